@@ -1,0 +1,1 @@
+"""Code shared by the ground station and the onboard agent: schema, geometry, planning."""

@@ -1,0 +1,122 @@
+"""The mission: what the operator asks for, validated, in the local ENU frame.
+
+Built by :mod:`uavcov.common.mission_file` from a TOML mission file or from command-line
+flags plus a GeoJSON file. Every geometry here is a shapely object in ENU metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import shapely
+from shapely.geometry import Point, Polygon
+from shapely.geometry.base import BaseGeometry
+
+from .footprint import Footprint
+from .geometry import EnuFrame
+from .planning.lloyd import MeshMethod
+
+__all__ = [
+    "AllocationMode",
+    "AllocationSettings",
+    "MeshSettings",
+    "Mission",
+    "NoFlyZone",
+    "PriorityArea",
+    "UavSpec",
+]
+
+AllocationMode = Literal["kmeans", "balanced"]
+
+
+@dataclass(frozen=True)
+class UavSpec:
+    """One quadcopter of the fleet: id >= 1, cruise speed, endurance and cruise altitude.
+
+    ``altitude_m`` is above the base (relative altitude, as ArduPilot's relative frame).
+    """
+
+    id: int
+    speed_mps: float
+    endurance_s: float
+    altitude_m: float
+
+    @property
+    def autonomy_m(self) -> float:
+        """Distance the UAV can fly on a full battery at cruise speed (m)."""
+        return self.speed_mps * self.endurance_s
+
+
+@dataclass(frozen=True)
+class NoFlyZone:
+    """A polygon no UAV may enter (ENU metres)."""
+
+    name: str
+    polygon: Polygon
+
+
+@dataclass(frozen=True)
+class PriorityArea:
+    """A polygon meshed ``weight`` times denser than the rest (the paper's sigma)."""
+
+    polygon: Polygon
+    weight: float
+
+
+@dataclass(frozen=True)
+class MeshSettings:
+    """Meshing settings. ``pois`` is a count, or None for ``"auto"`` (full coverage)."""
+
+    pois: int | None
+    method: MeshMethod = "lbfgs"
+    max_iterations: int = 1000
+    tolerance_m: float = 0.1
+
+
+@dataclass(frozen=True)
+class AllocationSettings:
+    """How PoIs are split among UAVs.
+
+    ``kmeans``: the paper's plain K-means; ``balanced``: K-means with cluster sizes
+    proportional to each UAV's autonomy. ``reserve_fraction`` of every UAV's endurance is
+    kept unused (battery reserve) when checking that tours are flyable.
+    """
+
+    mode: AllocationMode = "kmeans"
+    reserve_fraction: float = 0.2
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A validated mission, in the local ENU frame ``frame``.
+
+    ``area`` is the region of interest (Polygon or MultiPolygon, holes allowed); the
+    region actually meshed is ``area`` minus the no-fly zones (:attr:`region`).
+    ``source`` names the input (a file path or ``"command line"``) for messages.
+    """
+
+    name: str
+    source: str
+    frame: EnuFrame
+    area: BaseGeometry
+    no_fly: tuple[NoFlyZone, ...]
+    base_m: tuple[float, float]
+    footprint: Footprint
+    mesh: MeshSettings
+    allocation: AllocationSettings
+    fleet: tuple[UavSpec, ...]
+    seed: int
+    priority: tuple[PriorityArea, ...] = ()
+
+    @property
+    def region(self) -> BaseGeometry:
+        """The area to cover: ``area`` minus every no-fly zone (ENU metres)."""
+        if not self.no_fly:
+            return self.area
+        return shapely.difference(self.area, shapely.union_all([z.polygon for z in self.no_fly]))
+
+    @property
+    def base_point(self) -> Point:
+        """The base station as a shapely Point (ENU metres)."""
+        return Point(self.base_m)

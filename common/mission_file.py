@@ -1,0 +1,877 @@
+"""Mission inputs -> :class:`~uavcov.common.mission.Mission`: the TOML file and the flags form.
+
+Two ways in, one validated result:
+
+* :func:`load_mission` reads a version-1 TOML mission file (``docs/mission-file.md``);
+* :func:`mission_from_geojson` builds a mission from command-line values plus a GeoJSON
+  FeatureCollection whose features carry ``properties.role`` = ``area`` / ``no_fly`` /
+  ``base`` (:func:`read_geojson` reads that file).
+
+Every point becomes ENU metres in an :class:`~uavcov.common.geometry.EnuFrame` (pyproj).
+Every problem raises :class:`~uavcov.common.errors.InputError` naming the file (or
+``"command line"``), the dotted field (``region.outer[3]``, ``uav[2].speed_mps``,
+``features[2].properties.role``, ``--uavs``; indices count from 0) and what to fix.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import math
+import re
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, cast
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from shapely.geometry import MultiPolygon, Point, Polygon
+from shapely.geometry.base import BaseGeometry
+from shapely.geometry.polygon import orient
+
+from .errors import InputError
+from .footprint import Footprint, parse_footprint
+from .geometry import EnuFrame
+from .mission import (
+    AllocationMode,
+    AllocationSettings,
+    MeshSettings,
+    Mission,
+    NoFlyZone,
+    PriorityArea,
+    UavSpec,
+)
+from .planning.lloyd import MeshMethod
+
+__all__ = ["GeoJsonGeometry", "load_mission", "mission_from_geojson", "read_geojson"]
+
+FloatArray = NDArray[np.float64]
+CoordinateKind = Literal["local", "wgs84"]
+
+COMMAND_LINE = "command line"
+#: Local coordinates must satisfy |x|, |y| <= this; WGS84 points must lie this close to
+#: the origin (m).
+MAX_LOCAL_M = 100_000.0
+MAX_POIS = 20_000
+_MIN_AREA_M2 = 1e-6
+_METHODS: tuple[MeshMethod, ...] = ("lbfgs", "lloyd")
+_MODES: tuple[AllocationMode, ...] = ("kmeans", "balanced")
+_ROLES = ("area", "no_fly", "base")
+_LOCATION = re.compile(r"\[\s*([-+0-9.eE]+)\s+([-+0-9.eE]+)")
+_MISSING: Any = object()
+
+
+@dataclass(frozen=True)
+class GeoJsonGeometry:
+    """What a GeoJSON mission area file holds, in the ENU frame ``frame`` (metres).
+
+    ``area``: the union of the ``area`` features (Polygon or MultiPolygon, holes kept);
+    ``no_fly``: one zone per ``no_fly`` feature (name from ``properties.name``, default
+    ``features[i]``); ``base_m``: the ``base`` Point, or None; ``base_field``: where the
+    base came from (``features[i].geometry``), for messages.
+    """
+
+    area: BaseGeometry
+    no_fly: tuple[NoFlyZone, ...]
+    base_m: tuple[float, float] | None
+    frame: EnuFrame
+    base_field: str | None = None
+
+
+# --------------------------------------------------------------------------- values
+
+
+def _kind_of(value: object) -> str:
+    """The TOML/JSON type name of a parsed value, for messages."""
+    if isinstance(value, bool):
+        return "boolean"
+    if isinstance(value, int):
+        return "integer"
+    if isinstance(value, float):
+        return "float"
+    if isinstance(value, str):
+        return "string"
+    if isinstance(value, list):
+        return "array"
+    if isinstance(value, dict):
+        return "table"
+    if value is None:
+        return "null"
+    return type(value).__name__
+
+
+def _show(value: object) -> str:
+    """A short rendering of an offending value."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _number(source: str, field: str, value: object) -> float:
+    """A finite int or float (a bool is not a number; NaN and inf are rejected)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InputError(source, field, f"expected a number, got {_kind_of(value)} {_show(value)}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise InputError(source, field, f"expected a finite number, got {value!r}")
+    return number
+
+
+def _in_range(source: str, field: str, value: float, lo: float, hi: float, *,
+              lo_open: bool = False, unit: str = "") -> float:
+    """``value`` if ``lo <(=) value <= hi``, else an InputError stating the range."""
+    low_ok = value > lo if lo_open else value >= lo
+    if not (low_ok and value <= hi):
+        sign = "<" if lo_open else "<="
+        suffix = f" {unit}" if unit else ""
+        raise InputError(source, field, f"{value:g} is out of range: must be "
+                                        f"{lo:g} {sign} value <= {hi:g}{suffix}")
+    return value
+
+
+def _integer(source: str, field: str, value: object, lo: int, hi: int | None = None) -> int:
+    """An int (not a bool) with ``lo <= value (<= hi)``."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InputError(source, field,
+                         f"expected an integer, got {_kind_of(value)} {_show(value)}")
+    if value < lo or (hi is not None and value > hi):
+        upper = f" and <= {hi}" if hi is not None else ""
+        raise InputError(source, field, f"{value} is out of range: must be >= {lo}{upper}")
+    return value
+
+
+def _choice(source: str, field: str, value: object, choices: tuple[str, ...]) -> str:
+    """A string among ``choices``."""
+    allowed = ", ".join(repr(c) for c in choices)
+    if not isinstance(value, str):
+        raise InputError(source, field,
+                         f"expected one of {allowed}, got {_kind_of(value)} {_show(value)}")
+    if value not in choices:
+        raise InputError(source, field, f"unknown value {value!r}: use one of {allowed}")
+    return value
+
+
+def _footprint(source: str, field: str, value: object) -> Footprint:
+    """A footprint spec (``circle:R``, ``square:S``, ``rect:LxW``)."""
+    if not isinstance(value, str):
+        raise InputError(source, field, f"expected a string such as 'circle:150', got "
+                                        f"{_kind_of(value)} {_show(value)}")
+    try:
+        return parse_footprint(value)
+    except ValueError as exc:
+        problem = str(exc) if repr(value) in str(exc) else f"footprint {value!r}: {exc}"
+        raise InputError(source, field, problem) from None
+
+
+def _pois(source: str, field: str, value: object) -> int | None:
+    """A PoI count 1..MAX_POIS, or ``"auto"`` -> None."""
+    if value == "auto":
+        return None
+    if isinstance(value, str):
+        text = value.strip()
+        if not re.fullmatch(r"[+-]?\d+", text):
+            raise InputError(source, field,
+                             f"expected a positive integer or 'auto', got {value!r}")
+        value = int(text)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InputError(source, field, "expected a positive integer or 'auto', got "
+                                        f"{_kind_of(value)} {_show(value)}")
+    return _integer(source, field, value, 1, MAX_POIS)
+
+
+# --------------------------------------------------------------------------- TOML tables
+
+
+class _Table:
+    """A TOML table being read: checks types and keys, builds dotted field names."""
+
+    def __init__(self, source: str, data: Mapping[str, Any], prefix: str) -> None:
+        self.source = source
+        self.data = data
+        self.prefix = prefix
+
+    def field(self, key: str) -> str:
+        return f"{self.prefix}.{key}" if self.prefix else key
+
+    def check_keys(self, allowed: tuple[str, ...]) -> None:
+        """Reject any key not in ``allowed``, naming it, its table and a close match."""
+        for key in self.data:
+            if key in allowed:
+                continue
+            where = (f"[{self.prefix}]" if not self.prefix.endswith("]") else self.prefix) \
+                if self.prefix else "the top level"
+            close = difflib.get_close_matches(key, allowed, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise InputError(self.source, self.field(key),
+                             f"unknown key {key!r} in {where}{hint}; allowed keys: "
+                             + ", ".join(allowed))
+
+    def get(self, key: str, default: Any = _MISSING, *, hint: str = "") -> Any:
+        if key in self.data:
+            return self.data[key]
+        if default is _MISSING:
+            raise InputError(self.source, self.field(key),
+                             f"missing required key {key!r}" + (f": {hint}" if hint else ""))
+        return default
+
+    def table(self, key: str, *, hint: str = "") -> _Table:
+        """A required sub-table."""
+        table = self.optional_table(key)
+        if table is None:
+            raise InputError(self.source, self.field(key),
+                             f"missing required table [{self.field(key)}]"
+                             + (f": {hint}" if hint else ""))
+        return table
+
+    def optional_table(self, key: str) -> _Table | None:
+        """A sub-table, or None when absent."""
+        if key not in self.data:
+            return None
+        value = self.data[key]
+        if not isinstance(value, dict):
+            raise InputError(self.source, self.field(key),
+                             f"expected a table, got {_kind_of(value)} {_show(value)}")
+        return _Table(self.source, value, self.field(key))
+
+    def tables(self, key: str) -> list[_Table]:
+        """An array of tables (``[[key]]``); absent -> empty list."""
+        value = self.data.get(key, [])
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            raise InputError(self.source, self.field(key),
+                             f"expected an array of tables [[{self.field(key)}]], got "
+                             f"{_kind_of(value)} {_show(value)}")
+        return [_Table(self.source, v, f"{self.field(key)}[{i}]") for i, v in enumerate(value)]
+
+    def number(self, key: str, lo: float, hi: float, default: float | None = None, *,
+               lo_open: bool = False, unit: str = "") -> float:
+        """A finite number in range; ``default`` (None: required) when the key is absent."""
+        if key not in self.data and default is not None:
+            return default
+        number = _number(self.source, self.field(key), self.get(key))
+        return _in_range(self.source, self.field(key), number, lo, hi, lo_open=lo_open, unit=unit)
+
+    def integer(self, key: str, lo: int, hi: int | None = None,
+                default: int | None = None) -> int:
+        """An integer in range; ``default`` (None: required) when the key is absent."""
+        if key not in self.data and default is not None:
+            return default
+        return _integer(self.source, self.field(key), self.get(key), lo, hi)
+
+    def choice(self, key: str, choices: tuple[str, ...], default: str | None = None) -> str:
+        """One of ``choices``; ``default`` (None: required) when the key is absent."""
+        if key not in self.data and default is not None:
+            return default
+        return _choice(self.source, self.field(key), self.get(key), choices)
+
+
+# --------------------------------------------------------------------------- points
+
+
+def _points(source: str, field: str, value: object, kind: CoordinateKind, *,
+            max_dims: int = 2) -> FloatArray:
+    """A list of [x, y] (local metres) or [lon, lat] (deg) points -> (n, 2), range-checked.
+
+    ``max_dims = 3`` accepts (and drops) a third coordinate, as GeoJSON allows.
+    """
+    if not isinstance(value, list):
+        raise InputError(source, field,
+                         f"expected an array of points, got {_kind_of(value)} {_show(value)}")
+    out = np.empty((len(value), 2))
+    for i, point in enumerate(value):
+        out[i] = _point(source, f"{field}[{i}]", point, kind, max_dims=max_dims)
+    return out
+
+
+def _point(source: str, field: str, value: object, kind: CoordinateKind, *,
+           max_dims: int = 2) -> tuple[float, float]:
+    """One point: [x_m, y_m] with |x|, |y| <= 100 km, or [lon_deg, lat_deg] in range."""
+    shape = "[x_m, y_m]" if kind == "local" else "[lon_deg, lat_deg]"
+    if not isinstance(value, list) or not 2 <= len(value) <= max_dims:
+        raise InputError(source, field, f"expected a point {shape}, got {_show(value)}")
+    a = _number(source, field, value[0])
+    b = _number(source, field, value[1])
+    for extra in value[2:]:
+        _number(source, field, extra)
+    if kind == "local":
+        if abs(a) > MAX_LOCAL_M or abs(b) > MAX_LOCAL_M:
+            raise InputError(source, field, f"point [{a:g}, {b:g}] is out of range: local "
+                                            "coordinates must satisfy |x|, |y| <= "
+                                            f"{MAX_LOCAL_M:g} m")
+    else:
+        if not -180.0 <= a <= 180.0:
+            raise InputError(source, field, f"longitude {a:g} is out of range [-180, 180] "
+                                            "(points are [lon_deg, lat_deg], GeoJSON order)")
+        if not -90.0 <= b <= 90.0:
+            raise InputError(source, field, f"latitude {b:g} is out of range [-90, 90] "
+                                            "(points are [lon_deg, lat_deg], GeoJSON order)")
+    return a, b
+
+
+@dataclass(frozen=True)
+class _Coords:
+    """How one input's points map to ENU metres: already metres, or WGS84 via ``frame``."""
+
+    source: str
+    kind: CoordinateKind
+    frame: EnuFrame
+
+    def to_enu(self, points: FloatArray, field: str) -> FloatArray:
+        """(n, 2) input points -> (n, 2) ENU metres; WGS84 points must be <= 100 km away.
+
+        WGS84 points are taken at the origin's height; their ENU east/north are kept.
+        ``field`` names the array; a far point is reported as ``field[i]``.
+        """
+        if self.kind == "local":
+            return points
+        enu = self.frame.to_enu(points[:, 1], points[:, 0], self.frame.origin_alt_m)[:, :2]
+        dist = np.hypot(enu[:, 0], enu[:, 1])
+        if dist.size and float(dist.max()) > MAX_LOCAL_M:
+            i = int(np.argmax(dist))
+            raise InputError(self.source, f"{field}[{i}]",
+                             f"point [{points[i, 0]:g}, {points[i, 1]:g}] is "
+                             f"{dist[i] / 1000:.0f} km from the origin "
+                             f"({self.frame.origin_lat_deg:g}, {self.frame.origin_lon_deg:g}): "
+                             f"every point must be within {MAX_LOCAL_M / 1000:g} km "
+                             "(points are [lon_deg, lat_deg], GeoJSON order)")
+        return np.asarray(enu, dtype=float)
+
+    def point_enu(self, point: tuple[float, float], field: str) -> tuple[float, float]:
+        """One input point -> ENU (x_m, y_m); ``field`` names the point itself."""
+        if self.kind == "local":
+            return point
+        try:
+            enu = self.to_enu(np.array([point]), field)
+        except InputError as exc:
+            raise InputError(self.source, field, exc.problem) from None
+        return float(enu[0, 0]), float(enu[0, 1])
+
+    def where(self, x_m: float, y_m: float) -> str:
+        """An ENU location written in the input's own coordinates, for messages."""
+        if self.kind == "local":
+            return f"({x_m:.1f}, {y_m:.1f})"
+        lat, lon, _ = self.frame.to_geodetic([[x_m, y_m]])[0]
+        return f"[{lon:.7f}, {lat:.7f}] (lon, lat)"
+
+
+# --------------------------------------------------------------------------- polygons
+
+
+def _location(reason: str) -> tuple[float, float] | None:
+    """The ``[x y]`` location that shapely's ``is_valid_reason`` appends, if any."""
+    match = _LOCATION.search(reason)
+    if match is None:
+        return None
+    return float(match.group(1)), float(match.group(2))
+
+
+def _where_reason(coords: _Coords, reason: str) -> str:
+    loc = _location(reason)
+    return f"near {coords.where(*loc)}" if loc is not None else ""
+
+
+def _ring(coords: _Coords, field: str, points_enu: FloatArray) -> Polygon:
+    """One ring (closed or open) -> a valid hole-free Polygon, or an InputError on ``field``."""
+    pts = points_enu
+    if len(pts) > 1 and np.array_equal(pts[0], pts[-1]):
+        pts = pts[:-1]
+    distinct = np.unique(pts, axis=0) if len(pts) else pts
+    if len(distinct) < 3:
+        raise InputError(coords.source, field,
+                         f"polygon is empty: it has {len(distinct)} distinct point(s), "
+                         "needs at least 3")
+    centred = distinct - distinct.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    if sv[1] <= 1e-9 * max(float(sv[0]), 1.0):
+        raise InputError(coords.source, field,
+                         "polygon has zero area: all its points lie on one line")
+    poly = Polygon(pts)
+    reason = shapely.is_valid_reason(poly)
+    if reason != "Valid Geometry":
+        raise InputError(coords.source, field,
+                         f"polygon is self-intersecting {_where_reason(coords, reason)}: "
+                         "reorder its points so that edges do not cross"
+                         if "elf-intersection" in reason
+                         else f"polygon is invalid ({reason}) {_where_reason(coords, reason)}")
+    if poly.area < _MIN_AREA_M2:
+        raise InputError(coords.source, field,
+                         f"polygon has zero area ({poly.area:.3g} m^2)")
+    return orient(poly, 1.0)
+
+
+def _polygon(coords: _Coords, field: str, rings: list[tuple[FloatArray, str]]) -> Polygon:
+    """Outer ring + holes (ENU points, each with its field) -> a valid Polygon."""
+    shell = _ring(coords, rings[0][1], rings[0][0])
+    holes = [_ring(coords, hole_field, pts) for pts, hole_field in rings[1:]]
+    for hole, (_, hole_field) in zip(holes, rings[1:], strict=True):
+        if not shell.covers(hole):
+            outside = shapely.difference(hole, shell).representative_point()
+            raise InputError(coords.source, hole_field,
+                             f"hole is not inside the outer ring "
+                             f"(near {coords.where(outside.x, outside.y)}): move or drop it")
+    poly = Polygon(shell.exterior.coords, [h.exterior.coords for h in holes])
+    reason = shapely.is_valid_reason(poly)
+    if reason != "Valid Geometry":
+        raise InputError(coords.source, field,
+                         f"holes overlap each other or cut the polygon apart "
+                         f"{_where_reason(coords, reason)} ({reason.split('[')[0]})")
+    return orient(poly, 1.0)
+
+
+# --------------------------------------------------------------------------- mission checks
+
+
+def _region_checks(area: BaseGeometry, zones: list[tuple[NoFlyZone, str, str]], *,
+                   base_m: tuple[float, float], base_source: str, base_field: str,
+                   where: Callable[[float, float], str]) -> None:
+    """The no-fly zones leave something to cover, and the base is in none of them.
+
+    ``zones``: (zone, source, field) triples; ``where`` writes an ENU point for messages.
+    """
+    if zones:
+        union = shapely.union_all([z.polygon for z, _, _ in zones])
+        left = shapely.difference(area, union)
+        if left.is_empty or left.area <= max(_MIN_AREA_M2, 1e-9 * area.area):
+            for zone, zone_source, zone_field in zones:
+                if zone.polygon.covers(area):
+                    raise InputError(zone_source, zone_field,
+                                     f"no-fly zone {zone.name!r} covers the whole region "
+                                     f"({area.area:.0f} m^2): nothing is left to cover")
+            raise InputError(zones[0][1], "no_fly",
+                             f"the {len(zones)} no-fly zones together cover the whole region "
+                             f"({area.area:.0f} m^2): nothing is left to cover")
+    base = Point(base_m)
+    for zone, _, zone_field in zones:
+        if zone.polygon.covers(base):
+            raise InputError(base_source, base_field,
+                             f"base at {where(*base_m)} is inside no-fly zone {zone.name!r} "
+                             f"({zone_field}): move the base out of it")
+
+
+def _pois_vs_fleet(source: str, field: str, pois: int | None, n_uavs: int) -> None:
+    if pois is not None and pois < n_uavs:
+        raise InputError(source, field, f"{pois} PoIs for {n_uavs} UAVs: need at least one PoI "
+                                        "per UAV (raise pois, use 'auto' or fly fewer UAVs)")
+
+
+# --------------------------------------------------------------------------- files
+
+
+def _read_text(source: str, path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(source, "file", f"cannot read the file: {exc}") from None
+
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"{name} is not allowed: every number must be finite")
+
+
+# --------------------------------------------------------------------------- GeoJSON
+
+
+_Rings = list[tuple[FloatArray, str]]
+
+
+@dataclass(frozen=True)
+class _RawGeoJson:
+    """A GeoJSON file checked for structure, points still [lon, lat] degrees."""
+
+    source: str
+    #: per area feature: ([(rings, polygon field), ...], geometry field); a ring is
+    #: (points (n, 2) lon/lat, ring field)
+    areas: list[tuple[list[tuple[_Rings, str]], str]]
+    no_fly: list[tuple[_Rings, str, str]]  # (rings, geometry field, zone name)
+    base: tuple[tuple[float, float], str] | None  # ((lon, lat), feature field)
+
+
+def _geojson_rings(source: str, field: str, value: object) -> _Rings:
+    """GeoJSON Polygon coordinates -> [(points (n, 2) lon/lat, ring field), ...]."""
+    if not isinstance(value, list) or not value:
+        raise InputError(source, field, "expected Polygon coordinates "
+                                        f"[[[lon, lat], ...], ...], got {_show(value)}")
+    return [(_points(source, f"{field}[{i}]", ring, "wgs84", max_dims=3), f"{field}[{i}]")
+            for i, ring in enumerate(value)]
+
+
+def _read_geojson_raw(path: Path) -> _RawGeoJson:
+    source = str(path)
+    text = _read_text(source, path)
+    try:
+        doc = json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise InputError(source, "syntax", f"not valid JSON: {exc}") from None
+    except ValueError as exc:
+        raise InputError(source, "syntax", str(exc)) from None
+    if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
+        got = doc.get("type") if isinstance(doc, dict) else _kind_of(doc)
+        raise InputError(source, "type",
+                         f"expected a GeoJSON FeatureCollection, got {_show(got)}")
+    features = doc.get("features")
+    if not isinstance(features, list):
+        raise InputError(source, "features", f"expected an array of features, got "
+                                             f"{_kind_of(features)} {_show(features)}")
+    areas: list[tuple[list[tuple[_Rings, str]], str]] = []
+    no_fly: list[tuple[_Rings, str, str]] = []
+    base: tuple[tuple[float, float], str] | None = None
+    for i, feature in enumerate(features):
+        fld = f"features[{i}]"
+        if not isinstance(feature, dict) or feature.get("type") != "Feature":
+            raise InputError(source, fld, f"expected a GeoJSON Feature, got {_show(feature)}")
+        props = feature.get("properties")
+        props = props if isinstance(props, dict) else {}
+        role = props.get("role", _MISSING)
+        roles = ", ".join(repr(r) for r in _ROLES)
+        if role is _MISSING:
+            raise InputError(source, f"{fld}.properties.role", f"missing: set it to {roles}")
+        if role not in _ROLES:
+            raise InputError(source, f"{fld}.properties.role",
+                             f"unknown role {_show(role)}: use {roles}")
+        geometry = feature.get("geometry")
+        if not isinstance(geometry, dict):
+            raise InputError(source, f"{fld}.geometry",
+                             f"expected a geometry object, got {_show(geometry)}")
+        gtype = geometry.get("type")
+        gfield = f"{fld}.geometry"
+        allowed = {"area": ("Polygon", "MultiPolygon"), "no_fly": ("Polygon",),
+                   "base": ("Point",)}[role]
+        if gtype not in allowed:
+            raise InputError(source, f"{gfield}.type",
+                             f"a {role!r} feature must be a {' or '.join(allowed)}, "
+                             f"got {_show(gtype)}")
+        coords = geometry.get("coordinates")
+        cfield = f"{gfield}.coordinates"
+        if role == "base":
+            if base is not None:
+                raise InputError(source, f"{fld}.properties.role",
+                                 f"a second 'base' feature (the first is {base[1]}): "
+                                 "keep only one")
+            base = (_point(source, cfield, coords, "wgs84", max_dims=3), fld)
+        elif role == "no_fly":
+            rings = _geojson_rings(source, cfield, coords)
+            if len(rings) > 1:
+                raise InputError(source, f"{cfield}[1]",
+                                 "a no-fly zone cannot have holes: split it into polygons")
+            name = props.get("name")
+            no_fly.append((rings, gfield, name if isinstance(name, str) and name else fld))
+        elif gtype == "Polygon":
+            areas.append(([(_geojson_rings(source, cfield, coords), gfield)], gfield))
+        else:
+            if not isinstance(coords, list) or not coords:
+                raise InputError(source, cfield, f"expected MultiPolygon coordinates, "
+                                                 f"got {_show(coords)}")
+            areas.append(([(_geojson_rings(source, f"{cfield}[{k}]", part), f"{cfield}[{k}]")
+                           for k, part in enumerate(coords)], gfield))
+    if not areas:
+        raise InputError(source, "features",
+                         "no feature with properties.role = 'area': add the area polygon")
+    return _RawGeoJson(source=source, areas=areas, no_fly=no_fly, base=base)
+
+
+def _default_origin(raw: _RawGeoJson) -> EnuFrame:
+    """The base if there is one, else the centroid of the area (computed in lon/lat)."""
+    if raw.base is not None:
+        lon, lat = raw.base[0]
+        return EnuFrame(origin_lat_deg=lat, origin_lon_deg=lon)
+    polys = [Polygon(rings[0][0]) for polygons, _ in raw.areas for rings, _ in polygons]
+    centre = shapely.union_all([shapely.make_valid(p) for p in polys]).centroid
+    if centre.is_empty:
+        centre = Point(polys[0].exterior.coords[0])
+    return EnuFrame(origin_lat_deg=centre.y, origin_lon_deg=centre.x)
+
+
+def _convert_geojson(raw: _RawGeoJson, frame: EnuFrame) -> GeoJsonGeometry:
+    coords = _Coords(raw.source, "wgs84", frame)
+
+    def enu_rings(rings: _Rings) -> _Rings:
+        return [(coords.to_enu(pts, fld), fld) for pts, fld in rings]
+
+    area_parts: list[BaseGeometry] = []
+    for polygons, gfield in raw.areas:
+        built = [_polygon(coords, pfield, enu_rings(rings)) for rings, pfield in polygons]
+        geom: BaseGeometry = built[0] if len(built) == 1 else MultiPolygon(built)
+        reason = shapely.is_valid_reason(geom)
+        if reason != "Valid Geometry":
+            raise InputError(raw.source, gfield,
+                             f"parts of the MultiPolygon overlap {_where_reason(coords, reason)}: "
+                             "merge them or make them disjoint")
+        area_parts.append(geom)
+    area = area_parts[0] if len(area_parts) == 1 else shapely.union_all(area_parts)
+    zones = tuple(NoFlyZone(name=name, polygon=_polygon(coords, gfield, enu_rings(rings)))
+                  for rings, gfield, name in raw.no_fly)
+    base_m = None
+    base_field = None
+    if raw.base is not None:
+        base_field = f"{raw.base[1]}.geometry"
+        base_m = coords.point_enu(raw.base[0], f"{base_field}.coordinates")
+    return GeoJsonGeometry(area=area, no_fly=zones, base_m=base_m, frame=frame,
+                           base_field=base_field)
+
+
+def read_geojson(path: Path, frame: EnuFrame | None) -> GeoJsonGeometry:
+    """Read a GeoJSON FeatureCollection of ``area`` / ``no_fly`` / ``base`` features.
+
+    Coordinates are [lon_deg, lat_deg] (RFC 7946); a third (height) is accepted and
+    ignored. ``frame = None`` puts the origin at the base, or at the area centroid when
+    there is no base; the frame used is returned. Raises InputError (source = ``path``).
+    """
+    raw = _read_geojson_raw(path)
+    return _convert_geojson(raw, frame if frame is not None else _default_origin(raw))
+
+
+# --------------------------------------------------------------------------- TOML mission
+
+_TOP_KEYS = ("version", "name", "seed", "frame", "region", "no_fly", "base", "sensor",
+             "meshing", "allocation", "uav")
+
+
+def load_mission(path: Path) -> Mission:
+    """Read a version-1 TOML mission file (see ``docs/mission-file.md``) into a Mission.
+
+    Raises InputError (source = ``path`` as given; GeoJSON problems name that file).
+    """
+    source = str(path)
+    text = _read_text(source, path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(source, "syntax", f"not valid TOML: {exc}") from None
+    top = _Table(source, data, "")
+    top.check_keys(_TOP_KEYS)
+    version = top.get("version", hint="add 'version = 1' at the top of the file")
+    if isinstance(version, bool) or not isinstance(version, int) or version != 1:
+        raise InputError(source, "version",
+                         f"unsupported version {_show(version)}: this uavcov reads version 1")
+    name = top.get("name", path.stem)
+    if not isinstance(name, str) or not name.strip():
+        raise InputError(source, "name", f"expected a non-empty string, got {_show(name)}")
+    seed = top.integer("seed", 0, default=0)
+
+    # [frame] and the base decide the ENU origin, so they come first.
+    frame_t = top.table("frame", hint="add [frame] with coordinates = 'local' or 'wgs84'")
+    frame_t.check_keys(("coordinates", "origin_lat_deg", "origin_lon_deg", "origin_alt_m"))
+    kind = cast(CoordinateKind, frame_t.choice("coordinates", ("local", "wgs84")))
+    has_lat, has_lon = "origin_lat_deg" in frame_t.data, "origin_lon_deg" in frame_t.data
+    if has_lat != has_lon or (kind == "local" and not has_lat):
+        missing = "origin_lon_deg" if has_lat else "origin_lat_deg"
+        raise InputError(source, f"frame.{missing}",
+                         "missing: local coordinates need the origin's latitude and longitude"
+                         if kind == "local" else
+                         "missing: give both origin_lat_deg and origin_lon_deg, or neither")
+    origin_alt_m = frame_t.number("origin_alt_m", -1000.0, 10000.0, default=0.0, unit="m")
+
+    region_t = top.table("region", hint="add [region] with outer = [[x, y], ...] or geojson")
+    region_t.check_keys(("outer", "holes", "geojson"))
+    raw_geo: _RawGeoJson | None = None
+    if "geojson" in region_t.data:
+        for key in ("outer", "holes"):
+            if key in region_t.data:
+                raise InputError(source, f"region.{key}",
+                                 "give either region.geojson or region.outer/holes, not both")
+        rel = region_t.get("geojson")
+        if not isinstance(rel, str) or not rel:
+            raise InputError(source, "region.geojson",
+                             f"expected a file path string, got {_show(rel)}")
+        raw_geo = _read_geojson_raw(path.parent / rel)
+    else:
+        if "outer" not in region_t.data:
+            raise InputError(source, "region.outer",
+                             "missing: give outer = [[x, y], ...] or geojson = 'file.geojson'")
+        raw_outer = _points(source, "region.outer", region_t.get("outer"), kind)
+        raw_holes_v = region_t.get("holes", [])
+        if not isinstance(raw_holes_v, list):
+            raise InputError(source, "region.holes", "expected an array of rings, got "
+                             f"{_kind_of(raw_holes_v)} {_show(raw_holes_v)}")
+        raw_holes = [_points(source, f"region.holes[{i}]", ring, kind)
+                     for i, ring in enumerate(raw_holes_v)]
+
+    base_t = top.optional_table("base")
+    geo_base = raw_geo.base if raw_geo is not None else None
+    raw_base: tuple[float, float] | None = None
+    if base_t is not None:
+        base_t.check_keys(("position",))
+        raw_base = _point(source, "base.position", base_t.get("position"), kind)
+        if geo_base is not None:
+            raise InputError(source, "base.position",
+                             f"the GeoJSON file already has a base ({geo_base[1]}): "
+                             "give the base in one place only")
+        base_ll = raw_base  # the default WGS84 origin (only used with wgs84 coordinates)
+    elif geo_base is not None:
+        base_ll = geo_base[0]
+    else:
+        raise InputError(source, "base",
+                         "missing required table [base]: add position = [x, y]"
+                         + (" or a 'base' Point feature to the GeoJSON" if raw_geo else ""))
+
+    if has_lat:
+        lat = _in_range(source, "frame.origin_lat_deg",
+                        _number(source, "frame.origin_lat_deg", frame_t.get("origin_lat_deg")),
+                        -90.0, 90.0, unit="deg")
+        lon = _in_range(source, "frame.origin_lon_deg",
+                        _number(source, "frame.origin_lon_deg", frame_t.get("origin_lon_deg")),
+                        -180.0, 180.0, unit="deg")
+    else:  # wgs84 without an origin: the base
+        lon, lat = base_ll
+    frame = EnuFrame(origin_lat_deg=lat, origin_lon_deg=lon, origin_alt_m=origin_alt_m)
+    coords = _Coords(source, kind, frame)
+
+    # Geometry, now in ENU metres.
+    zones: list[tuple[NoFlyZone, str, str]] = []  # (zone, source, field)
+    base_m: tuple[float, float] | None = None
+    base_source, base_field = source, "base.position"
+    if raw_geo is not None:
+        geo = _convert_geojson(raw_geo, frame)
+        area = geo.area
+        zones += [(z, raw_geo.source, fld) for z, (_, fld, _) in
+                  zip(geo.no_fly, raw_geo.no_fly, strict=True)]
+        if geo.base_m is not None and geo.base_field is not None:
+            base_m, base_source, base_field = geo.base_m, raw_geo.source, geo.base_field
+    else:
+        rings = [(coords.to_enu(raw_outer, "region.outer"), "region.outer")]
+        rings += [(coords.to_enu(h, f"region.holes[{i}]"), f"region.holes[{i}]")
+                  for i, h in enumerate(raw_holes)]
+        area = _polygon(coords, "region", rings)
+    for i, zone_t in enumerate(top.tables("no_fly")):
+        zone_t.check_keys(("name", "polygon"))
+        zname = zone_t.get("name", f"no_fly[{i}]")
+        if not isinstance(zname, str) or not zname:
+            raise InputError(source, zone_t.field("name"),
+                             f"expected a non-empty string, got {_show(zname)}")
+        fld = zone_t.field("polygon")
+        pts = coords.to_enu(_points(source, fld, zone_t.get("polygon"), kind), fld)
+        zones.append((NoFlyZone(name=zname, polygon=_ring(coords, fld, pts)), source, fld))
+    if raw_base is not None:
+        base_m = coords.point_enu(raw_base, "base.position")
+    if base_m is None:  # pragma: no cover - ruled out above
+        raise InputError(source, "base", "missing required table [base]")
+    _region_checks(area, zones, base_m=base_m, base_source=base_source, base_field=base_field,
+                   where=coords.where)
+
+    sensor_t = top.table("sensor", hint="add [sensor] with footprint = 'circle:150'")
+    sensor_t.check_keys(("footprint",))
+    footprint = _footprint(source, "sensor.footprint", sensor_t.get("footprint"))
+
+    mesh_t = top.table("meshing", hint="add [meshing] with pois = 80 (or 'auto')")
+    mesh_t.check_keys(("pois", "method", "max_iterations", "tolerance_m", "priority"))
+    pois = _pois(source, "meshing.pois", mesh_t.get("pois", hint="a count, or 'auto'"))
+    method = cast(MeshMethod, mesh_t.choice("method", _METHODS, default="lbfgs"))
+    mesh = MeshSettings(
+        pois=pois, method=method,
+        max_iterations=mesh_t.integer("max_iterations", 1, 100_000, default=1000),
+        tolerance_m=mesh_t.number("tolerance_m", 0.0, 1000.0, default=0.1, lo_open=True,
+                                  unit="m"))
+    priority: list[PriorityArea] = []
+    for prio_t in mesh_t.tables("priority"):
+        prio_t.check_keys(("polygon", "weight"))
+        fld = prio_t.field("polygon")
+        pts = coords.to_enu(_points(source, fld, prio_t.get("polygon"), kind), fld)
+        priority.append(PriorityArea(polygon=_ring(coords, fld, pts),
+                                     weight=prio_t.number("weight", 0.0, 1000.0, lo_open=True)))
+
+    alloc_t = top.optional_table("allocation") or _Table(source, {}, "allocation")
+    alloc_t.check_keys(("mode", "reserve_fraction"))
+    mode = cast(AllocationMode, alloc_t.choice("mode", _MODES, default="kmeans"))
+    allocation = AllocationSettings(
+        mode=mode, reserve_fraction=alloc_t.number("reserve_fraction", 0.0, 0.9, default=0.2))
+
+    uav_tables = top.tables("uav")
+    if not uav_tables:
+        raise InputError(source, "uav", "no UAV: add at least one [[uav]] table")
+    fleet: list[UavSpec] = []
+    seen: dict[int, str] = {}
+    for uav_t in uav_tables:
+        uav_t.check_keys(("id", "speed_mps", "endurance_s", "altitude_m"))
+        uid = uav_t.integer("id", 1)
+        if uid in seen:
+            raise InputError(source, uav_t.field("id"),
+                             f"duplicate UAV id {uid} (already used by {seen[uid]}): ids must "
+                             "be unique")
+        seen[uid] = uav_t.prefix
+        fleet.append(UavSpec(
+            id=uid,
+            speed_mps=uav_t.number("speed_mps", 0.0, 50.0, lo_open=True, unit="m/s"),
+            endurance_s=uav_t.number("endurance_s", 0.0, 86_400.0, lo_open=True, unit="s"),
+            altitude_m=uav_t.number("altitude_m", 0.0, 500.0, lo_open=True, unit="m")))
+    _pois_vs_fleet(source, "meshing.pois", pois, len(fleet))
+
+    return Mission(name=name, source=source, frame=frame, area=area,
+                   no_fly=tuple(z for z, _, _ in zones), base_m=base_m, footprint=footprint,
+                   mesh=mesh, allocation=allocation, fleet=tuple(fleet), seed=seed,
+                   priority=tuple(priority))
+
+
+# --------------------------------------------------------------------------- flags form
+
+
+def _flag_number(field: str, value: object, lo: float, hi: float, *, lo_open: bool = False,
+                 unit: str = "") -> float:
+    return _in_range(COMMAND_LINE, field, _number(COMMAND_LINE, field, value), lo, hi,
+                     lo_open=lo_open, unit=unit)
+
+
+def mission_from_geojson(area_path: Path, *, uavs: int, footprint: str, pois: str,
+                         seed: int = 0, speed_mps: float = 10.0, endurance_s: float = 1200.0,
+                         altitude_m: float = 50.0, allocation: str = "kmeans",
+                         method: str = "lbfgs", max_iterations: int = 1000,
+                         tolerance_m: float = 0.1, reserve_fraction: float = 0.2,
+                         base_lat_lon: tuple[float, float] | None = None) -> Mission:
+    """The flags form: a GeoJSON area file plus command-line values -> a Mission.
+
+    Builds ``uavs`` identical UAVs with ids 1..N. The ENU origin is the base:
+    ``base_lat_lon`` (``--base``) or the GeoJSON ``base`` feature (exactly one of them).
+    Flag problems raise InputError(``"command line"``, ``"--flag"``, ...); file problems
+    name ``area_path``. ``pois`` is a count or ``"auto"``.
+    """
+    n_uavs = _integer(COMMAND_LINE, "--uavs", uavs, 1)
+    fp = _footprint(COMMAND_LINE, "--footprint", footprint)
+    n_pois = _pois(COMMAND_LINE, "--pois", pois)
+    seed = _integer(COMMAND_LINE, "--seed", seed, 0)
+    speed = _flag_number("--speed-mps", speed_mps, 0.0, 50.0, lo_open=True, unit="m/s")
+    endurance = _flag_number("--endurance-s", endurance_s, 0.0, 86_400.0, lo_open=True, unit="s")
+    altitude = _flag_number("--altitude-m", altitude_m, 0.0, 500.0, lo_open=True, unit="m")
+    mode = cast(AllocationMode, _choice(COMMAND_LINE, "--allocation", allocation, _MODES))
+    mesh_method = cast(MeshMethod, _choice(COMMAND_LINE, "--method", method, _METHODS))
+    iterations = _integer(COMMAND_LINE, "--max-iterations", max_iterations, 1, 100_000)
+    tolerance = _flag_number("--tolerance-m", tolerance_m, 0.0, 1000.0, lo_open=True, unit="m")
+    reserve = _flag_number("--reserve-fraction", reserve_fraction, 0.0, 0.9)
+    _pois_vs_fleet(COMMAND_LINE, "--pois", n_pois, n_uavs)
+
+    source = str(area_path)
+    raw = _read_geojson_raw(area_path)
+    if base_lat_lon is not None:
+        if not isinstance(base_lat_lon, tuple | list) or len(base_lat_lon) != 2:
+            raise InputError(COMMAND_LINE, "--base",
+                             f"expected LAT,LON, got {_show(base_lat_lon)}")
+        lat = _flag_number("--base", base_lat_lon[0], -90.0, 90.0, unit="deg (latitude)")
+        lon = _flag_number("--base", base_lat_lon[1], -180.0, 180.0, unit="deg (longitude)")
+        if raw.base is not None:
+            raise InputError(COMMAND_LINE, "--base",
+                             f"{source} already has a base ({raw.base[1]}): give the base "
+                             "in one place only")
+        frame = EnuFrame(origin_lat_deg=lat, origin_lon_deg=lon)
+    elif raw.base is not None:
+        frame = _default_origin(raw)
+    else:
+        raise InputError(COMMAND_LINE, "--base", f"no base: give --base LAT,LON or add a Point "
+                                                 f"feature with role 'base' to {source}")
+    geo = _convert_geojson(raw, frame)
+    if geo.base_m is not None and geo.base_field is not None:
+        base_m, base_source, base_field = geo.base_m, source, geo.base_field
+    else:
+        base_m, base_source, base_field = (0.0, 0.0), COMMAND_LINE, "--base"
+    coords = _Coords(source, "wgs84", frame)
+    zones = [(z, source, fld) for z, (_, fld, _) in zip(geo.no_fly, raw.no_fly, strict=True)]
+    _region_checks(geo.area, zones, base_m=base_m, base_source=base_source,
+                   base_field=base_field, where=coords.where)
+
+    fleet = tuple(UavSpec(id=i, speed_mps=speed, endurance_s=endurance, altitude_m=altitude)
+                  for i in range(1, n_uavs + 1))
+    return Mission(
+        name=area_path.stem, source=source, frame=frame, area=geo.area, no_fly=geo.no_fly,
+        base_m=base_m, footprint=fp,
+        mesh=MeshSettings(pois=n_pois, method=mesh_method, max_iterations=iterations,
+                          tolerance_m=tolerance),
+        allocation=AllocationSettings(mode=mode, reserve_fraction=reserve),
+        fleet=fleet, seed=seed)

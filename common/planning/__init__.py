@@ -1,0 +1,1 @@
+"""Pure planning algorithms over numpy arrays: meshing, coverage, allocation, tour estimates."""

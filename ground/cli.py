@@ -1,0 +1,199 @@
+"""``ground-station``: the ground station's command line (composition root).
+
+Subcommands:
+
+* ``plan MISSION.toml --out DIR`` or ``plan --area REGION.geojson --uavs N --footprint
+  circle:150 --pois auto --out DIR``: mesh and cluster, write plan.json, plan.geojson and
+  plan.png;
+* ``demo [--out DIR]``: the main job on the embedded default, the paper's scenario 2.
+
+Exit status: 0 done, 1 unexpected failure, 2 bad input or an infeasible mission (nothing
+written), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from collections.abc import Callable, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from uavcov.common.errors import InfeasibleMissionError, InputError
+from uavcov.common.logs import configure_logging
+
+from .allocation_worker import AllocationWorker
+
+if TYPE_CHECKING:
+    # Kept out of start-up: importing it pulls numpy, scipy and pyproj, and the
+    # allocation worker must be forked before those load.
+    from uavcov.common.mission import Mission
+
+    from .plan_model import Plan
+
+log = logging.getLogger("uavcov.ground")
+
+DEMO_SCENARIO = "paper_scenario_2.toml"
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="ground-station",
+        description="uavcov ground station: plan coverage missions for a group of UAVs.",
+    )
+    p.add_argument("--log-format", choices=("text", "json"), default="text",
+                   help="log line format on stderr (default: text)")
+    p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
+    sub = p.add_subparsers(dest="command", required=True)
+
+    plan = sub.add_parser("plan", help="mesh and cluster a mission, write the plan files",
+                          description="Mesh the region into PoIs (Lloyd / CVT), split them "
+                          "among the UAVs (K-means), write plan.json, plan.geojson, plan.png.")
+    plan.add_argument("mission", nargs="?", type=Path,
+                      help="mission TOML file (see docs/mission-file.md); or use --area")
+    _add_plan_flags(plan)
+
+    demo = sub.add_parser("demo", help="plan the paper's scenario 2 (4 UAVs, 80 PoIs)")
+    demo.add_argument("--out", type=Path, default=Path("uavcov-demo"),
+                      help="output folder (default: ./uavcov-demo)")
+    demo.add_argument("--no-figure", action="store_true", help="skip plan.png")
+    return p
+
+
+def _add_plan_flags(plan: argparse.ArgumentParser) -> None:
+    plan.add_argument("--out", type=Path, required=True, help="output folder")
+    plan.add_argument("--no-figure", action="store_true", help="skip plan.png")
+    plan.add_argument("--seed", type=int, help="random seed (overrides the mission file's)")
+    quick = plan.add_argument_group("quick form (instead of a mission file)")
+    quick.add_argument("--area", type=Path,
+                       help="GeoJSON FeatureCollection with role area / no_fly / base features")
+    quick.add_argument("--uavs", type=int, help="number of UAVs, named 1..N")
+    quick.add_argument("--footprint", help="circle:R | square:S | rect:LxW (metres)")
+    quick.add_argument("--pois", default="auto", help="number of PoIs, or auto (default)")
+    quick.add_argument("--speed", type=float, default=10.0, help="cruise speed m/s (10)")
+    quick.add_argument("--endurance", type=float, default=1200.0, help="endurance s (1200)")
+    quick.add_argument("--altitude", type=float, default=50.0, help="altitude m above base (50)")
+    quick.add_argument("--allocation", default="kmeans", help="kmeans | balanced (kmeans)")
+    quick.add_argument("--method", default="lbfgs", help="meshing: lbfgs | lloyd (lbfgs)")
+    quick.add_argument("--max-iterations", type=int, default=1000,
+                       help="cap on meshing iterations (1000)")
+    quick.add_argument("--tolerance", type=float, default=0.1,
+                       help="meshing movement tolerance m (0.1)")
+    quick.add_argument("--reserve", type=float, default=0.2,
+                       help="battery reserve fraction kept unused (0.2)")
+    quick.add_argument("--base", help="base as LAT,LON when the GeoJSON has no base feature")
+
+
+def _mission_from_args(args: argparse.Namespace) -> Mission:
+    from uavcov.common.mission_file import load_mission, mission_from_geojson
+
+    if args.mission is not None and args.area is not None:
+        raise InputError("command line", "--area", "give a mission file or --area, not both")
+    if args.mission is not None:
+        mission = load_mission(args.mission)
+    elif args.area is not None:
+        if args.uavs is None:
+            raise InputError("command line", "--uavs", "missing: how many UAVs fly (--uavs N)")
+        if args.footprint is None:
+            raise InputError("command line", "--footprint",
+                             "missing: the sensor footprint, e.g. --footprint circle:150")
+        mission = mission_from_geojson(
+            args.area, uavs=args.uavs, footprint=args.footprint, pois=args.pois,
+            seed=args.seed if args.seed is not None else 0, speed_mps=args.speed,
+            endurance_s=args.endurance, altitude_m=args.altitude, allocation=args.allocation,
+            method=args.method, max_iterations=args.max_iterations,
+            tolerance_m=args.tolerance, reserve_fraction=args.reserve,
+            base_lat_lon=_lat_lon(args.base) if args.base else None,
+        )
+    else:
+        raise InputError("command line", "mission", "give a mission TOML file or --area FILE")
+    if args.seed is not None and args.seed != mission.seed:
+        if args.seed < 0:
+            raise InputError("command line", "--seed", f"{args.seed} is negative")
+        mission = _with_seed(mission, args.seed)
+    return mission
+
+
+def _with_seed(mission: Mission, seed: int) -> Mission:
+    from dataclasses import replace
+
+    return replace(mission, seed=seed)
+
+
+def _lat_lon(text: str) -> tuple[float, float]:
+    try:
+        lat_s, lon_s = text.split(",")
+        return float(lat_s), float(lon_s)
+    except ValueError:
+        raise InputError("command line", "--base", f"{text!r} is not LAT,LON") from None
+
+
+def _demo_mission() -> Mission:
+    """The embedded default: the paper's scenario 2 shipped inside the package."""
+    from uavcov.common.mission_file import load_mission
+
+    scenario = resources.files("uavcov.ground.scenarios").joinpath(DEMO_SCENARIO)
+    with resources.as_file(scenario) as path:
+        return load_mission(path)
+
+
+def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> int:
+    with AllocationWorker() as worker:
+        from .plan_files import write_plan_outputs
+        from .planner import plan_mission
+
+        render: Callable[[Plan, Path], None] | None = None
+        if figure:
+            from .figures import render_plan_figure
+
+            render = render_plan_figure
+        mission = load()
+        log.info("planning", extra={"mission": mission.name, "seed": mission.seed,
+                                    "uavs": len(mission.fleet)})
+        t0 = time.perf_counter()
+        plan = plan_mission(mission, allocate_fn=worker.allocate)
+        t1 = time.perf_counter()
+        written = write_plan_outputs(plan, out_dir, figure=render)
+        t2 = time.perf_counter()
+    log.info("plan written", extra={"out": str(out_dir), "plan_s": round(t1 - t0, 3),
+                                    "write_s": round(t2 - t1, 3)})
+    if plan.coverage_fraction < 1.0 - 1e-9:
+        log.warning(
+            "the footprints do not cover the whole region",
+            extra={"covered_pct": round(100 * plan.coverage_fraction, 2),
+                   "hint": 'set meshing.pois = "auto" (or --pois auto) for full coverage'},
+        )
+    print(f"{mission.name}: {plan.pois_m.shape[0]} PoIs ({plan.mesh_iterations} meshing "
+          f"iterations), coverage {100 * plan.coverage_fraction:.2f} %, "
+          f"overlap {100 * plan.overlap_fraction:.1f} %")
+    for share in plan.shares:
+        print(f"  UAV {share.uav.id}: {len(share.poi_ids)} PoIs, est. tour "
+              f"{share.estimated_tour_m / 1000:.2f} km, {share.estimated_flight_s / 60:.1f} min")
+    for path in written:
+        print(f"  wrote {path}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``ground-station``; returns the exit status."""
+    args = _parser().parse_args(argv)
+    configure_logging(args.log_format, args.log_level)
+    try:
+        if args.command == "plan":
+            return _run_plan(lambda: _mission_from_args(args), args.out,
+                             figure=not args.no_figure)
+        if args.command == "demo":
+            return _run_plan(_demo_mission, args.out, figure=not args.no_figure)
+    except (InputError, InfeasibleMissionError) as exc:
+        print(f"ground-station: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,61 @@
+"""The result of planning a mission: PoIs, their cells, and each UAV's share.
+
+Produced by :func:`uavcov.ground.planner.plan_mission`, written out by
+:mod:`uavcov.ground.plan_files` (plan.json, plan.geojson) and
+:mod:`uavcov.ground.figures` (plan.png).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uavcov.common.mission import Mission, UavSpec
+
+__all__ = ["Plan", "UavShare"]
+
+
+@dataclass(frozen=True)
+class UavShare:
+    """One UAV's cluster of PoIs.
+
+    poi_ids: ascending PoI ids of the cluster; centroid_m: the cluster centre (ENU m);
+    estimated_tour_m: a nearest-neighbour closed tour base -> PoIs -> base (m), the
+    length the feasibility check used; estimated_flight_s: that tour at cruise speed.
+    """
+
+    uav: UavSpec
+    poi_ids: tuple[int, ...]
+    centroid_m: tuple[float, float]
+    estimated_tour_m: float
+    estimated_flight_s: float
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A planned mission.
+
+    pois_m: (n, 2) PoI positions, ENU metres, PoI id = row index; pois_geo: (n, 3)
+    lat_deg, lon_deg, alt_m of the PoIs (alt on the frame's tangent plane); cells: (n,)
+    shapely polygons, the clipped Voronoi cells; labels: (n,) index into ``shares`` of
+    each PoI's UAV; energy_history: (k,) CVT energy per meshing evaluation (m^4).
+    coverage_fraction / overlap_fraction: of the region by the footprints at the PoIs
+    (see :func:`uavcov.common.footprint.union_coverage`); lower_bound_pois: the hexagonal
+    lower bound on the PoI count; timings_s: wall seconds per planning stage.
+    """
+
+    mission: Mission
+    pois_m: NDArray[np.float64]
+    pois_geo: NDArray[np.float64]
+    cells: NDArray[np.object_]
+    labels: NDArray[np.intp]
+    shares: tuple[UavShare, ...]
+    mesh_iterations: int
+    mesh_converged: bool
+    energy_history: NDArray[np.float64]
+    coverage_fraction: float
+    overlap_fraction: float
+    lower_bound_pois: int
+    timings_s: dict[str, float] = field(default_factory=dict)

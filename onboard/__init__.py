@@ -1,0 +1,1 @@
+"""The agent on each quadcopter: solves its own tour and flies it through MAVLink."""
