@@ -114,26 +114,24 @@ def parse_footprint(text: str) -> Footprint:
     shape, sep, size = text.strip().partition(":")
     shape = shape.lower()
     if not sep:
-        raise ValueError(f"footprint {text!r} is not circle:R, square:S or rect:LxW")
+        raise ValueError(f"footprint {text!r} is not circle:R, square:S or rect:LxW (metres)")
+    if shape not in ("circle", "square", "rect"):
+        raise ValueError(f"unknown footprint shape {shape!r} in {text!r}: "
+                         "use circle:R, square:S or rect:LxW (metres)")
+    parts = size.lower().split("x") if shape == "rect" else [size]
+    if len(parts) != (2 if shape == "rect" else 1):
+        raise ValueError(f"footprint {text!r} has a malformed size {size!r}: "
+                         "a rectangle is rect:LxW, e.g. rect:120x80")
     try:
-        if shape == "circle":
-            r = float(size)
-            dims = (2 * r, 2 * r)
-        elif shape == "square":
-            s = float(size)
-            dims = (s, s)
-        elif shape == "rect":
-            a, x, b = size.lower().partition("x")
-            if not x:
-                raise ValueError
-            dims = (float(a), float(b))
-        else:
-            raise ValueError(f"unknown footprint shape {shape!r} in {text!r}: "
-                             "use circle:R, square:S or rect:LxW")
-    except ValueError as exc:
-        if exc.args:
-            raise
-        raise ValueError(f"footprint {text!r} has a malformed size") from None
+        values = [float(v) for v in parts]
+    except ValueError:
+        raise ValueError(f"footprint {text!r} has a malformed size {size!r}") from None
+    if shape == "circle":
+        dims = (2 * values[0], 2 * values[0])
+    elif shape == "square":
+        dims = (values[0], values[0])
+    else:
+        dims = (values[0], values[1])
     if not all(math.isfinite(d) and 0.0 < d <= 100_000.0 for d in dims):
         raise ValueError(f"footprint {text!r}: sizes must be positive metres up to 100 km")
     return Footprint(shape=shape, length_m=dims[0], width_m=dims[1])  # type: ignore[arg-type]

@@ -9,6 +9,7 @@ This is what keeps ``ground-station plan`` of the paper's scenario 2 under two s
 from __future__ import annotations
 
 import multiprocessing
+import sys
 from types import TracebackType
 from typing import TYPE_CHECKING
 
@@ -43,6 +44,17 @@ class AllocationWorker:
 
     def __init__(self) -> None:
         self._pool = multiprocessing.get_context("fork").Pool(1, initializer=_preload)
+
+    @classmethod
+    def start_if_cold(cls) -> AllocationWorker | None:
+        """A worker if this process has not imported numpy yet (safe to fork), else None.
+
+        Once numpy is loaded there is nothing to overlap, and forking a process whose
+        BLAS threads are running is unsafe; callers then allocate in-process.
+        """
+        if "numpy" in sys.modules or sys.platform == "win32":
+            return None
+        return cls()
 
     def allocate(self, points_m: NDArray[np.float64], autonomy_m: NDArray[np.float64],
                  seed: int, mode: str) -> Allocation:

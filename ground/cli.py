@@ -14,6 +14,7 @@ written), 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import sys
 import time
@@ -141,7 +142,12 @@ def _demo_mission() -> Mission:
 
 
 def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> int:
-    with AllocationWorker() as worker:
+    with contextlib.ExitStack() as stack:
+        worker = AllocationWorker.start_if_cold()
+        if worker is not None:
+            stack.enter_context(worker)
+        from uavcov.common.planning.allocation import AllocateFn, allocate
+
         from .plan_files import write_plan_outputs
         from .planner import plan_mission
 
@@ -154,7 +160,8 @@ def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> in
         log.info("planning", extra={"mission": mission.name, "seed": mission.seed,
                                     "uavs": len(mission.fleet)})
         t0 = time.perf_counter()
-        plan = plan_mission(mission, allocate_fn=worker.allocate)
+        allocate_fn: AllocateFn = worker.allocate if worker is not None else allocate
+        plan = plan_mission(mission, allocate_fn=allocate_fn)
         t1 = time.perf_counter()
         written = write_plan_outputs(plan, out_dir, figure=render)
         t2 = time.perf_counter()

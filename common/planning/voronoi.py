@@ -258,9 +258,14 @@ def clipped_voronoi(
     if edge_idx.size or with_cells:
         raw_cells = np.asarray(shapely.polygons(shapely.linearrings(vertices, indices=cell_of)))
     if edge_idx.size and raw_cells is not None:
-        clipped: NDArray[np.object_] = np.asarray(
-            shapely.intersection(raw_cells[edge_idx], domain.region)
-        )
+        edge_cells = raw_cells[edge_idx]
+        # Nearly co-circular generators give circumcentres a rounding error apart, which
+        # can cross into a microscopic bow-tie; repair those before the overlay.
+        broken = ~shapely.is_valid(edge_cells)
+        if broken.any():
+            edge_cells = edge_cells.copy()
+            edge_cells[broken] = shapely.make_valid(edge_cells[broken])
+        clipped: NDArray[np.object_] = np.asarray(shapely.intersection(edge_cells, domain.region))
         a, f, s, d, o = _geometry_moments(clipped, edge_idx, generators_m, n)
         mass += a
         first += f

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
-from shapely.geometry import Polygon, shape
+from shapely.geometry import MultiPolygon, Polygon, shape
 
 from uavcov.common.footprint import parse_footprint, union_coverage
 from uavcov.common.geometry import EnuFrame
@@ -214,6 +214,7 @@ def test_geojson_features_reopen_as_valid_shapely_geometries(plan: Plan) -> None
         assert not geom.is_empty
     area = shape(next(f for f in doc["features"] if f["properties"]["role"] == "area")
                  ["geometry"])
+    assert isinstance(area, Polygon)
     assert len(area.interiors) == 1  # the hole survives
 
 
@@ -376,7 +377,7 @@ def test_multipart_and_mixed_cells_become_valid_geojson_polygons(plan: Plan) -> 
     by_poi = {f["properties"]["poi_id"]: f["geometry"]
               for f in features if f["properties"]["role"] == "cell"}
     multi = shape(by_poi[0])
-    assert multi.geom_type == "MultiPolygon"
+    assert isinstance(multi, MultiPolygon)
     assert multi.is_valid
     assert all(p.exterior.is_ccw for p in multi.geoms)
     assert shape(by_poi[1]).geom_type == "Polygon"
