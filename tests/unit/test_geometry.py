@@ -47,7 +47,7 @@ def test_footprints_parse(spec: str, shape: str, dims: tuple[float, float]) -> N
 @pytest.mark.parametrize("spec", ["hexagon:3", "circle", "circle:-1", "circle:nan", "rect:3",
                                   "square:abc", "rect:0x5"])
 def test_bad_footprints_are_rejected_with_the_value(spec: str) -> None:
-    with pytest.raises(ValueError, match="footprint|shape"):
+    with pytest.raises(ValueError, match=r"footprint|shape"):
         parse_footprint(spec)
 
 

@@ -132,5 +132,6 @@ def test_project_inside_moves_outside_points_to_the_region() -> None:
     fallback = np.array([[500.0, 500.0], [500.0, 500.0]])
     moved = domain.project_inside(outside, fallback)
     assert domain.contains(moved).all()
-    # The nearest region point of (1500, 1500) is the reflex corner (1000, 1000)'s edges.
-    assert math.dist(moved[0], (1000.0, 1500.0)) < 1.0 or math.dist(moved[0], (1500.0, 1000.0)) < 1.0
+    # (1500, 1500) sits in the L's notch: its nearest region points lie on the notch edges.
+    nearest = min(math.dist(moved[0], (1000.0, 1500.0)), math.dist(moved[0], (1500.0, 1000.0)))
+    assert nearest < 1.0
