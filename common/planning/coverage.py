@@ -107,12 +107,14 @@ def cover_region(
     tolerance_m: float = 0.1,
     max_pois: int = 20_000,
     min_pois: int = 1,
+    minimax_steps: int = 60,
 ) -> CoverageSearch:
     """Find close to the fewest PoIs whose footprints cover ``domain`` completely.
 
     Searches the count from the hexagonal lower bound upward (then bisects), meshing each
     candidate (CVT) and refining it with minimax steps. Each candidate gets its own
     generator spawned from ``rng``, so the outcome depends only on the seed.
+    ``minimax_steps = 0`` keeps the plain CVT (the reference the benchmark compares with).
     Raises ValueError when even ``max_pois`` PoIs do not cover the region.
     """
     bound = footprint.lower_bound_pois(domain.area_m2)
@@ -126,7 +128,11 @@ def cover_region(
         sub = seeds[len(tried) % len(seeds)]
         m = mesh(domain, n, sub, method=method, max_iterations=max_iterations,
                  tolerance_m=tolerance_m)
-        z, ratio, used = minimax_refine(m.pois_m, domain, footprint)
+        if minimax_steps > 0:
+            z, ratio, used = minimax_refine(m.pois_m, domain, footprint, steps=minimax_steps)
+        else:
+            z, used = m.pois_m, 1
+            ratio = worst_cover_ratio(z, domain, footprint)[0]
         evaluations += m.iterations + used
         tried.append((n, ratio))
         results[n] = (z, m, ratio)
