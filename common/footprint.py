@@ -16,7 +16,13 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
-__all__ = ["CIRCLE_SEGMENTS", "Footprint", "parse_footprint", "union_coverage"]
+__all__ = [
+    "CIRCLE_SEGMENTS",
+    "Footprint",
+    "format_coverage",
+    "parse_footprint",
+    "union_coverage",
+]
 
 FootprintShape = Literal["circle", "square", "rect"]
 
@@ -135,6 +141,16 @@ def parse_footprint(text: str) -> Footprint:
     if not all(math.isfinite(d) and 0.0 < d <= 100_000.0 for d in dims):
         raise ValueError(f"footprint {text!r}: sizes must be positive metres up to 100 km")
     return Footprint(shape=shape, length_m=dims[0], width_m=dims[1])  # type: ignore[arg-type]
+
+
+def format_coverage(fraction: float) -> str:
+    """A covered fraction as a percentage that never rounds a gap up to 100 %.
+
+    ``0.9999986`` gives ``"99.99 %"``; anything within 1e-9 of 1 gives ``"100 %"``.
+    """
+    if fraction >= 1.0 - 1e-9:
+        return "100 %"
+    return f"{math.floor(fraction * 10_000) / 100:.2f} %"
 
 
 def union_coverage(region: BaseGeometry, footprints: NDArray[np.object_]) -> tuple[float, float]:

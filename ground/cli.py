@@ -146,6 +146,7 @@ def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> in
         worker = AllocationWorker.start_if_cold()
         if worker is not None:
             stack.enter_context(worker)
+        from uavcov.common.footprint import format_coverage
         from uavcov.common.planning.allocation import AllocateFn, allocate
 
         from .plan_files import write_plan_outputs
@@ -170,11 +171,11 @@ def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> in
     if plan.coverage_fraction < 1.0 - 1e-9:
         log.warning(
             "the footprints do not cover the whole region",
-            extra={"covered_pct": round(100 * plan.coverage_fraction, 2),
+            extra={"covered": format_coverage(plan.coverage_fraction),
                    "hint": 'set meshing.pois = "auto" (or --pois auto) for full coverage'},
         )
     print(f"{mission.name}: {plan.pois_m.shape[0]} PoIs ({plan.mesh_iterations} meshing "
-          f"iterations), coverage {100 * plan.coverage_fraction:.2f} %, "
+          f"iterations), coverage {format_coverage(plan.coverage_fraction)}, "
           f"overlap {100 * plan.overlap_fraction:.1f} %")
     for share in plan.shares:
         print(f"  UAV {share.uav.id}: {len(share.poi_ids)} PoIs, est. tour "

@@ -27,6 +27,8 @@ from matplotlib.ticker import MaxNLocator
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
+from uavcov.common.footprint import format_coverage
+
 from .plan_model import Plan
 
 __all__ = ["FIGURE_DPI", "render_plan_figure"]
@@ -105,7 +107,7 @@ def render_plan_figure(plan: Plan, path: Path) -> None:
         ax.xaxis.set_major_locator(MaxNLocator(5))
         ax.yaxis.set_major_locator(MaxNLocator(5))
 
-    fig.suptitle(f"{mission.name}: {n} PoIs, coverage {100.0 * plan.coverage_fraction:.1f} %"
+    fig.suptitle(f"{mission.name}: {n} PoIs, coverage {format_coverage(plan.coverage_fraction)}"
                  f" (overlap {100.0 * plan.overlap_fraction:.1f} %)")
     fig.savefig(path, format="png", dpi=FIGURE_DPI)
 

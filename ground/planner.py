@@ -46,9 +46,13 @@ def plan_mission(
     rng = np.random.default_rng(mission.seed)
     settings = mission.mesh
     if settings.pois is None:
-        search = cover_region(domain, mission.footprint, rng, method=settings.method,
-                              max_iterations=settings.max_iterations,
-                              tolerance_m=settings.tolerance_m, min_pois=len(mission.fleet))
+        try:
+            search = cover_region(domain, mission.footprint, rng, method=settings.method,
+                                  max_iterations=settings.max_iterations,
+                                  tolerance_m=settings.tolerance_m, min_pois=len(mission.fleet))
+        except ValueError as exc:
+            raise InfeasibleMissionError(f"{mission.source}: meshing.pois: auto: {exc};"
+                                         " use a larger footprint or split the region") from None
         pois_m, mesh_result = search.pois_m, search.mesh
     else:
         mesh_result = mesh(domain, settings.pois, rng, method=settings.method,

@@ -118,6 +118,11 @@ def cover_region(
     Raises ValueError when even ``max_pois`` PoIs do not cover the region.
     """
     bound = footprint.lower_bound_pois(domain.area_m2)
+    if bound > max_pois:
+        raise ValueError(
+            f"covering {domain.area_m2 / 1e6:.3f} km^2 with footprint {footprint.spec()} needs"
+            f" at least {bound} PoIs, more than the limit of {max_pois}"
+        )
     seeds = rng.spawn(64)
     tried: list[tuple[int, float]] = []
     results: dict[int, tuple[FloatArray, MeshResult, float]] = {}
