@@ -74,16 +74,17 @@ def _add_plan_flags(plan: argparse.ArgumentParser) -> None:
     quick.add_argument("--uavs", type=int, help="number of UAVs, named 1..N")
     quick.add_argument("--footprint", help="circle:R | square:S | rect:LxW (metres)")
     quick.add_argument("--pois", default="auto", help="number of PoIs, or auto (default)")
-    quick.add_argument("--speed", type=float, default=10.0, help="cruise speed m/s (10)")
-    quick.add_argument("--endurance", type=float, default=1200.0, help="endurance s (1200)")
-    quick.add_argument("--altitude", type=float, default=50.0, help="altitude m above base (50)")
+    quick.add_argument("--speed-mps", type=float, default=10.0, help="cruise speed m/s (10)")
+    quick.add_argument("--endurance-s", type=float, default=1200.0, help="endurance s (1200)")
+    quick.add_argument("--altitude-m", type=float, default=50.0,
+                       help="altitude m above the base (50)")
     quick.add_argument("--allocation", default="kmeans", help="kmeans | balanced (kmeans)")
     quick.add_argument("--method", default="lbfgs", help="meshing: lbfgs | lloyd (lbfgs)")
     quick.add_argument("--max-iterations", type=int, default=1000,
                        help="cap on meshing iterations (1000)")
-    quick.add_argument("--tolerance", type=float, default=0.1,
+    quick.add_argument("--tolerance-m", type=float, default=0.1,
                        help="meshing movement tolerance m (0.1)")
-    quick.add_argument("--reserve", type=float, default=0.2,
+    quick.add_argument("--reserve-fraction", type=float, default=0.2,
                        help="battery reserve fraction kept unused (0.2)")
     quick.add_argument("--base", help="base as LAT,LON when the GeoJSON has no base feature")
 
@@ -103,10 +104,11 @@ def _mission_from_args(args: argparse.Namespace) -> Mission:
                              "missing: the sensor footprint, e.g. --footprint circle:150")
         mission = mission_from_geojson(
             args.area, uavs=args.uavs, footprint=args.footprint, pois=args.pois,
-            seed=args.seed if args.seed is not None else 0, speed_mps=args.speed,
-            endurance_s=args.endurance, altitude_m=args.altitude, allocation=args.allocation,
-            method=args.method, max_iterations=args.max_iterations,
-            tolerance_m=args.tolerance, reserve_fraction=args.reserve,
+            seed=args.seed if args.seed is not None else 0, speed_mps=args.speed_mps,
+            endurance_s=args.endurance_s, altitude_m=args.altitude_m,
+            allocation=args.allocation, method=args.method,
+            max_iterations=args.max_iterations, tolerance_m=args.tolerance_m,
+            reserve_fraction=args.reserve_fraction,
             base_lat_lon=_lat_lon(args.base) if args.base else None,
         )
     else:
@@ -146,6 +148,7 @@ def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> in
         worker = AllocationWorker.start_if_cold()
         if worker is not None:
             stack.enter_context(worker)
+        mission = load()  # bad input fails here, before the heavy imports below
         from uavcov.common.footprint import format_coverage
         from uavcov.common.planning.allocation import AllocateFn, allocate
 
@@ -157,7 +160,6 @@ def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> in
             from .figures import render_plan_figure
 
             render = render_plan_figure
-        mission = load()
         log.info("planning", extra={"mission": mission.name, "seed": mission.seed,
                                     "uavs": len(mission.fleet)})
         t0 = time.perf_counter()

@@ -151,9 +151,11 @@ def _check_flyable(mission: Mission, shares: tuple[UavShare, ...]) -> None:
         need = sum(s.estimated_tour_m for s in shares)
         have = sum(s.uav.speed_mps * s.uav.endurance_s * (1.0 - reserve) for s in shares)
         raise InfeasibleMissionError(
-            f"{mission.source}: the fleet cannot cover the region within its endurance: "
+            f"{mission.source}: fleet: cannot cover the region within its endurance: "
             + "; ".join(problems)
             + f". Fleet total: tours {need / 1000:.2f} km vs usable range {have / 1000:.2f} km."
-            " Add UAVs, raise endurance or speed, lower the reserve, or use"
-            " allocation.mode = \"balanced\"."
+            " Add UAVs, raise endurance or speed, lower the reserve"
+            + ("" if mission.allocation.mode == "balanced" else
+               ", or balance the shares (allocation.mode = \"balanced\", --allocation balanced)")
+            + "."
         )

@@ -165,7 +165,7 @@ def enu_reference(frame: EnuFrame, lon_lat: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize(("stem", "uav_ids", "pois", "iterations", "radius_m"), [
     ("paper_scenario_1", (1,), 20, 80, 200.0),
-    ("paper_scenario_2", (1, 2, 3, 4), 80, 180, 150.0),
+    ("paper_scenario_2", (1, 2, 3, 4), 80, 180, 160.0),
 ])
 def test_paper_scenarios_load_with_table_1_settings(stem: str, uav_ids: tuple[int, ...], pois: int,
                                                     iterations: int, radius_m: float) -> None:
