@@ -1,7 +1,12 @@
 """``uav-agent``: the onboard agent's command line (composition root).
 
-For now: ``uav-agent --id N show DIR/plan.json`` prints the PoIs a plan gives UAV N, the
-input its tour solver and flight will start from. Exit status: 0 ok, 2 bad input.
+* ``uav-agent tsp FILE [--ga paper|enhanced] [--seed N] [--time-budget S] ...`` solves a
+  TSPLIB ``EUC_2D`` file (node 1 is the base) or a JSON list of ``[x, y]`` points (the
+  first is the base) with the onboard GA and prints one JSON object
+  ``{"order", "length", "seconds", "generations"}``;
+* ``uav-agent --id N show DIR/plan.json`` prints the share of a plan given to UAV N.
+
+Exit status: 0 ok, 2 bad input.
 """
 
 from __future__ import annotations
@@ -21,10 +26,23 @@ __all__ = ["main"]
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="uav-agent",
                                 description="uavcov onboard agent for one quadcopter.")
-    p.add_argument("--id", type=int, required=True, help="this UAV's id (>= 1)")
+    p.add_argument("--id", type=int, help="this UAV's id (>= 1)")
     sub = p.add_subparsers(dest="command", required=True)
     show = sub.add_parser("show", help="print this UAV's share of a plan.json")
     show.add_argument("plan", type=Path, help="plan.json written by ground-station plan")
+    tsp = sub.add_parser("tsp", help="solve a closed tour from node 0 with the onboard GA",
+                         description="Solve a TSPLIB EUC_2D file (node 1 = base) or a JSON "
+                         "list of [x, y] points (first = base); print the tour as JSON.")
+    tsp.add_argument("file", type=Path, help=".tsp (TSPLIB) or .json point list")
+    tsp.add_argument("--ga", choices=("paper", "enhanced"), default="enhanced",
+                     help="paper: the paper's GA; enhanced (default): the memetic GA")
+    tsp.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    tsp.add_argument("--time-budget", type=float, help="stop after S seconds (enhanced)")
+    tsp.add_argument("--population", type=int,
+                     help="population size, rounded up to a multiple of 4 (paper 20, enhanced 8)")
+    tsp.add_argument("--generations", type=int,
+                     help="generations (paper: exactly, default 100; enhanced: at most)")
+    tsp.add_argument("--tour-out", type=Path, help="also write a TSPLIB .tour file")
     return p
 
 
@@ -43,22 +61,67 @@ def uav_share(plan: dict[str, Any], uav_id: int, source: str) -> dict[str, Any]:
     raise InputError(source, "uavs", f"no UAV with id {uav_id} (the plan has {ids})")
 
 
+def _show(args: argparse.Namespace) -> int:
+    if args.id is None or args.id < 1:
+        raise InputError("command line", "--id", f"{args.id} is not a UAV id (>= 1)")
+    try:
+        doc = json.loads(args.plan.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(str(args.plan), "file", f"cannot read plan: {exc}") from None
+    print(json.dumps(uav_share(doc, args.id, str(args.plan)), indent=2))
+    return 0
+
+
+def _positive(flag: str, value: float | None) -> None:
+    if value is not None and not value > 0:
+        raise InputError("command line", flag, f"{value} must be positive")
+
+
+def _tsp(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from uavcov.common.planning.tsp_ga import solve_enhanced, solve_paper
+    from uavcov.common.tsplib import read_instance, write_tour
+
+    _positive("--time-budget", args.time_budget)
+    _positive("--population", args.population)
+    _positive("--generations", args.generations)
+    if args.seed < 0:
+        raise InputError("command line", "--seed", f"{args.seed} is negative")
+    instance = read_instance(args.file)
+    dist = instance.distances()
+    if args.ga == "enhanced":
+        from uavcov.common.planning.tsp_kernels import warm_up
+
+        warm_up()  # loads the compiled kernels, so "seconds" measures the solve only
+    rng = np.random.default_rng(args.seed)
+    if args.ga == "paper":
+        result = solve_paper(dist, rng, population=args.population or 20,
+                             generations=args.generations or 100)
+    else:
+        result = solve_enhanced(dist, rng, population=args.population or 8,
+                                max_generations=args.generations or 100_000,
+                                time_budget_s=args.time_budget)
+    if args.tour_out is not None:
+        write_tour(args.tour_out, instance.name, result.order, result.length)
+    length: float | int = int(round(result.length)) if instance.rounded else result.length
+    print(json.dumps({"order": [int(i) for i in result.order], "length": length,
+                      "seconds": round(result.seconds, 6), "generations": result.generations}))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``uav-agent``; returns the exit status."""
     args = _parser().parse_args(argv)
     try:
-        if args.id < 1:
-            raise InputError("command line", "--id", f"{args.id} is not a UAV id (>= 1)")
-        try:
-            doc = json.loads(args.plan.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise InputError(str(args.plan), "file", f"cannot read plan: {exc}") from None
-        share = uav_share(doc, args.id, str(args.plan))
-        print(json.dumps(share, indent=2))
-        return 0
+        if args.command == "show":
+            return _show(args)
+        if args.command == "tsp":
+            return _tsp(args)
     except InputError as exc:
         print(f"uav-agent: error: {exc}", file=sys.stderr)
         return 2
+    return 1
 
 
 if __name__ == "__main__":

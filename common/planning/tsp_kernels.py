@@ -17,6 +17,7 @@ __all__ = [
     "evolve",
     "local_search",
     "seed_kernel_rng",
+    "warm_up",
 ]
 
 _EPS = 1e-9
@@ -298,3 +299,18 @@ def evolve(dist: NDArray[np.float64], nbr: NDArray[np.int64], population: NDArra
             best_len = current
             improvements += 1
     return improvements
+
+
+def warm_up() -> None:
+    """Load (or compile, the first time) every kernel, so later timings measure solving."""
+    pts = np.array([[0.0, 0.0], [3.0, 1.0], [4.0, 4.0], [1.0, 5.0], [-2.0, 3.0], [-1.0, 1.0],
+                    [2.0, 2.0], [5.0, 2.0], [0.5, 3.0]])
+    dist = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
+    n = pts.shape[0]
+    nbr = np.argsort(dist + np.diag(np.full(n, np.inf)), axis=1)[:, :4].astype(np.int64)
+    population = np.tile(np.arange(n, dtype=np.int64), (4, 1))
+    lengths = np.array([closed_length(dist, t) for t in population])
+    evolve(dist, np.ascontiguousarray(nbr), population, lengths, np.empty(2), 4)
+    tour = np.arange(n, dtype=np.int64)
+    local_search(dist, np.ascontiguousarray(nbr), tour, tour.copy(), np.ones(n, np.bool_),
+                 np.arange(4 * n + 16, dtype=np.int64), n)
