@@ -104,7 +104,7 @@ def _tsp(args: argparse.Namespace) -> int:
                                 time_budget_s=args.time_budget)
     if args.tour_out is not None:
         write_tour(args.tour_out, instance.name, result.order, result.length)
-    length: float | int = int(round(result.length)) if instance.rounded else result.length
+    length: float | int = round(result.length) if instance.rounded else result.length
     print(json.dumps({"order": [int(i) for i in result.order], "length": length,
                       "seconds": round(result.seconds, 6), "generations": result.generations}))
     return 0

@@ -3,13 +3,18 @@
 A leg between two points (PoIs or the base) is *blocked* when it meets the interior of a
 raw no-fly zone; touching a zone's boundary or one of its vertices is allowed. A blocked
 leg goes around the zones along a visibility graph whose nodes are the vertices of the
-zones buffered by a clearance with mitred corners (overlapping buffers merged), so the
+zones buffered by a clearance with mitred corners (and of the buffers' union), so the
 detour keeps the clearance at the corners and has few waypoints. Every edge of the graph,
 and every connection from a point to a node, is itself an unblocked segment, so no leg of
 any path this module returns crosses a zone.
 
 All-pairs distances are min-plus products ``P2V (n, V) . VV (V, V) . V2P (V, n)`` over the
-graph's all-pairs shortest paths, evaluated in numpy in row chunks.
+graph's all-pairs shortest paths, evaluated in numpy.
+
+With ``clearance_m == 0`` the nodes are the zones' own vertices and the distances are the
+exact shortest-path metric of the free space. With a clearance they are not quite a
+metric: a direct leg may graze a zone inside its clearance band while a detour keeps the
+clearance, so ``d(i, k)`` can exceed ``d(i, j) + d(j, k)`` by the order of the clearance.
 """
 
 from __future__ import annotations
@@ -29,34 +34,21 @@ IntArray = NDArray[np.intp]
 
 _MITRE_LIMIT = 2.0  # corners sharper than ~60 degrees are bevelled, not spiked
 _BLOCKING = "T********"  # DE-9IM: the segment's interior meets the zone's interior
-_CHUNK_ELEMENTS = 1 << 22  # float64 elements per min-plus block (32 MiB)
+_CORE_INSET_M = 1e-3  # a segment meeting a zone shrunk by this surely meets its interior
 
 
-def _min_plus(
-    left: FloatArray, right: FloatArray, with_argmin: bool
-) -> tuple[FloatArray, IntArray | None]:
-    """Min-plus product ``out[i, j] = min_k left[i, k] + right[k, j]``.
+def _min_plus(left: FloatArray, right: FloatArray) -> FloatArray:
+    """Min-plus product ``out[i, j] = min_k left[i, k] + right[k, j]``, (n, k) . (k, m).
 
-    ``left`` is (n, k), ``right`` (k, m); returns the (n, m) minimum and, if asked, the
-    (n, m) minimising ``k``. Rows are processed in chunks to bound memory.
+    One vectorised (n, m) pass per ``k`` keeps memory at O(n m) whatever the sizes.
     """
     n, k = left.shape
-    m = right.shape[1]
-    out = np.full((n, m), np.inf)
-    arg = np.zeros((n, m), dtype=np.intp) if with_argmin else None
-    if k == 0 or n == 0 or m == 0:
-        return out, arg
-    step = max(1, _CHUNK_ELEMENTS // (k * m))
-    for start in range(0, n, step):
-        stop = min(n, start + step)
-        block = left[start:stop, :, None] + right[None, :, :]  # (rows, k, m)
-        if arg is not None:
-            best = np.argmin(block, axis=1)
-            arg[start:stop] = best
-            out[start:stop] = np.take_along_axis(block, best[:, None, :], axis=1)[:, 0, :]
-        else:
-            out[start:stop] = np.min(block, axis=1)
-    return out, arg
+    out = np.full((n, right.shape[1]), np.inf)
+    term = np.empty_like(out)
+    for c in range(k):
+        np.add(left[:, c, None], right[None, c, :], out=term)
+        np.minimum(out, term, out=out)
+    return out
 
 
 def _fmt(point_m: FloatArray) -> str:
@@ -83,14 +75,19 @@ class FlyableSpace:
         self._zones: NDArray[np.object_] = np.array(zones, dtype=object)
         shapely.prepare(self._zones)
         self._tree = shapely.STRtree(self._zones)
+        cores = shapely.buffer(
+            self._zones, -_CORE_INSET_M, join_style="mitre", mitre_limit=_MITRE_LIMIT
+        )
+        shapely.prepare(cores)
+        self._core_tree = shapely.STRtree(cores)
         self.nodes_m: FloatArray = self._graph_nodes()
-        """(V, 2) detour waypoints: vertices of the merged buffered zones, outside every zone."""
+        """(V, 2) detour waypoints: buffered-zone vertices that lie outside every raw zone."""
         self._node_dist, self._node_pred = self._node_graph()
 
     # -- construction ---------------------------------------------------------------------
 
     def _graph_nodes(self) -> FloatArray:
-        """(V, 2) exterior and hole vertices of the merged buffers not inside a raw zone.
+        """(V, 2) vertices of the buffered zones and of their union, not inside a raw zone.
 
         Hole vertices are kept as well: a point in a pocket enclosed by the buffers (but
         not by the raw zones) needs them to reach the gap it can fly out through.
@@ -100,9 +97,11 @@ class FlyableSpace:
         buffered = shapely.buffer(
             self._zones, self.clearance_m, join_style="mitre", mitre_limit=_MITRE_LIMIT
         )
-        merged = shapely.union_all(buffered)
+        # The merged outline adds the points where buffers cross; the zones' own buffered
+        # vertices keep the waypoints that thread a gap narrower than twice the clearance.
+        parts = [*shapely.get_parts(shapely.union_all(buffered)), *buffered]
         rings: list[FloatArray] = []
-        for part in shapely.get_parts(merged):
+        for part in parts:
             if not isinstance(part, Polygon) or part.is_empty:
                 continue
             for ring in (part.exterior, *part.interiors):
@@ -122,7 +121,7 @@ class FlyableSpace:
         a, b = self.nodes_m[ii], self.nodes_m[jj]
         clear = ~self._blocked(a, b)
         weights = np.zeros((v, v))
-        lengths = np.hypot(*(b - a).T)
+        lengths = np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])
         # csgraph treats 0 as "no edge"; coincident nodes were merged by np.unique.
         weights[ii[clear], jj[clear]] = lengths[clear]
         dist, pred = shortest_path(weights, method="D", directed=False, return_predecessors=True)
@@ -132,12 +131,12 @@ class FlyableSpace:
 
     def _inside_zone(self, points_m: FloatArray) -> IntArray:
         """(n,) index of a raw zone whose interior holds each point, or -1."""
-        out = np.full(points_m.shape[0], -1, dtype=np.intp)
-        if len(self._zones) == 0 or points_m.shape[0] == 0:
-            return out
-        pts = shapely.points(points_m)
-        p_idx, z_idx = self._tree.query(pts, predicate="within")
-        out[p_idx[::-1]] = z_idx[::-1]  # lowest zone index wins
+        n, none = points_m.shape[0], len(self._zones)
+        out = np.full(n, none, dtype=np.intp)
+        if none and n:
+            p_idx, z_idx = self._tree.query(shapely.points(points_m), predicate="within")
+            np.minimum.at(out, p_idx, z_idx)  # the lowest zone index wins
+        out[out == none] = -1
         return out
 
     def _blocked(self, a_m: FloatArray, b_m: FloatArray) -> NDArray[np.bool_]:
@@ -152,14 +151,19 @@ class FlyableSpace:
             geoms[same] = shapely.points(a_m[same])
         if not np.all(same):
             geoms[~same] = shapely.linestrings(np.stack([a_m[~same], b_m[~same]], axis=1))
-        s_idx, z_idx = self._tree.query(geoms, predicate="intersects")
+        # Fast pass: meeting a zone's slightly shrunk core means meeting its interior.
+        s_idx, _ = self._core_tree.query(geoms, predicate="intersects")
+        out[s_idx] = True
+        # Exact pass on the rest: only these can merely touch a zone's boundary.
+        rest = np.flatnonzero(~out)
+        s_idx, z_idx = self._tree.query(geoms[rest], predicate="intersects")
         if s_idx.size:
-            hit = shapely.relate_pattern(geoms[s_idx], self._zones[z_idx], _BLOCKING)
-            out[s_idx[hit]] = True
+            hit = shapely.relate_pattern(geoms[rest[s_idx]], self._zones[z_idx], _BLOCKING)
+            out[rest[s_idx[hit]]] = True
         return out
 
     def leg_is_clear(self, a_m: FloatArray, b_m: FloatArray) -> bool:
-        """Whether the straight leg from ``a_m`` (2,) to ``b_m`` (2,) avoids every zone's interior."""
+        """Whether the straight leg ``a_m`` (2,) -> ``b_m`` (2,) avoids every zone's interior."""
         a = np.asarray(a_m, dtype=np.float64).reshape(1, 2)
         b = np.asarray(b_m, dtype=np.float64).reshape(1, 2)
         return not bool(self._blocked(a, b)[0])
@@ -194,7 +198,7 @@ class FlyableSpace:
         n, v = points_m.shape[0], self.nodes_m.shape[0]
         a = np.repeat(points_m, v, axis=0)
         b = np.tile(self.nodes_m, (n, 1))
-        dist = np.hypot(*(b - a).T)
+        dist: FloatArray = np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1])
         dist[self._blocked(a, b)] = np.inf
         return dist.reshape(n, v)
 
@@ -215,25 +219,35 @@ class FlyableSpace:
         if len(self._zones) == 0 or n < 2:
             return euclid
         self.check_points(pts, labels)
-        ii, jj = np.triu_indices(n, k=1)
-        blocked = self._blocked(pts[ii], pts[jj])
-        out = euclid.copy()
-        if np.any(blocked):
-            p2v = self._to_nodes(pts)
-            p2vv, _ = _min_plus(p2v, self._node_dist, with_argmin=False)  # (n, V)
-            via, _ = _min_plus(p2vv, p2v.T, with_argmin=False)  # (n, n)
-            bi, bj = ii[blocked], jj[blocked]
-            d = np.minimum(via[bi, bj], via[bj, bi])
-            out[bi, bj] = d
-            out[bj, bi] = d
+        out = self._pairwise(pts, euclid)
         if not np.all(np.isfinite(out)):
-            finite = np.isfinite(out).sum(axis=1)
-            i = int(np.argmin(finite))  # the most cut-off point is the enclosed one
+            # Name a point that cannot reach the open sky outside every zone.
+            outside = shapely.total_bounds(self._zones)[:2] - (self.clearance_m + 1.0)
+            both = np.vstack([pts, outside])
+            diff = both[:, None, :] - both[None, :, :]
+            reach = self._pairwise(both, np.hypot(diff[..., 0], diff[..., 1]))[-1, :-1]
+            cut_off = np.flatnonzero(~np.isfinite(reach))
+            i = int(cut_off[0]) if cut_off.size else int(np.argmin(np.isfinite(out).sum(1)))
             j = int(np.flatnonzero(~np.isfinite(out[i]))[0])
             raise ValueError(
                 f"{labels[i]} at {_fmt(pts[i])} m has no flyable path to {labels[j]} at "
                 f"{_fmt(pts[j])} m: it is enclosed by no-fly zones"
             )
+        return out
+
+    def _pairwise(self, pts: FloatArray, euclid: FloatArray) -> FloatArray:
+        """(n, n) flyable distances given the (n, n) Euclidean ones; inf where cut off."""
+        ii, jj = np.triu_indices(pts.shape[0], k=1)
+        blocked = self._blocked(pts[ii], pts[jj])
+        out = euclid.copy()
+        if np.any(blocked):
+            p2v = self._to_nodes(pts)
+            p2vv = _min_plus(p2v, self._node_dist)  # (n, V)
+            via = _min_plus(p2vv, p2v.T)  # (n, n)
+            bi, bj = ii[blocked], jj[blocked]
+            d = np.minimum(via[bi, bj], via[bj, bi])
+            out[bi, bj] = d
+            out[bj, bi] = d
         return out
 
     def _node_chain(self, u: int, v: int) -> list[int]:
@@ -243,18 +257,20 @@ class FlyableSpace:
             chain.append(int(self._node_pred[u, chain[-1]]))
         return chain[::-1]
 
-    def _detour(self, a_m: FloatArray, b_m: FloatArray, a2v: FloatArray, b2v: FloatArray) -> FloatArray:
+    def _detour(
+        self, a_m: FloatArray, b_m: FloatArray, a2v: FloatArray, b2v: FloatArray
+    ) -> FloatArray:
         """(k, 2) shortest via-node path a -> b given each end's (V,) distances to the nodes."""
-        reach, arg = _min_plus(a2v[None, :], self._node_dist, with_argmin=True)  # (1, V)
-        assert arg is not None
-        total = reach[0] + b2v
-        v = int(np.argmin(total))
-        if not np.isfinite(total[v]):
+        via = a2v[:, None] + self._node_dist  # (V, V): a -> first node u -> last node v
+        first = np.argmin(via, axis=0) if via.size else np.zeros(0, dtype=np.intp)
+        total = via[first, np.arange(via.shape[1])] + b2v  # (V,) a -> ... -> v -> b
+        v = int(np.argmin(total)) if total.size else -1
+        if v < 0 or not np.isfinite(total[v]):
             raise ValueError(
                 f"no flyable path from {_fmt(a_m)} m to {_fmt(b_m)} m: "
                 "one end is enclosed by no-fly zones"
             )
-        chain = self._node_chain(int(arg[0, v]), v)
+        chain = self._node_chain(int(first[v]), v)
         return np.vstack([a_m, self.nodes_m[chain], b_m])
 
     def path(self, a_m: FloatArray, b_m: FloatArray) -> FloatArray:
