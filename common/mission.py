@@ -24,10 +24,12 @@ __all__ = [
     "Mission",
     "NoFlyZone",
     "PriorityArea",
+    "RoutingSettings",
     "UavSpec",
 ]
 
-AllocationMode = Literal["kmeans", "balanced"]
+AllocationMode = Literal["kmeans", "balanced", "makespan"]
+GaKind = Literal["paper", "enhanced"]
 
 
 @dataclass(frozen=True)
@@ -78,13 +80,33 @@ class MeshSettings:
 class AllocationSettings:
     """How PoIs are split among UAVs.
 
-    ``kmeans``: the paper's plain K-means; ``balanced``: K-means with cluster sizes
-    proportional to each UAV's autonomy. ``reserve_fraction`` of every UAV's endurance is
-    kept unused (battery reserve) when checking that tours are flyable.
+    ``makespan`` (default): K-means, then PoIs move between UAVs until the longest tour
+    time is as short as it gets within every UAV's endurance; ``kmeans``: the paper's
+    plain K-means; ``balanced``: K-means with cluster sizes proportional to each UAV's
+    autonomy. ``reserve_fraction`` of every UAV's endurance is kept unused (battery
+    reserve) when checking that tours are flyable.
     """
 
-    mode: AllocationMode = "kmeans"
+    mode: AllocationMode = "makespan"
     reserve_fraction: float = 0.2
+
+
+@dataclass(frozen=True)
+class RoutingSettings:
+    """How each UAV's tour is solved (paper step 3) and kept clear of no-fly zones.
+
+    ``ga``: ``enhanced`` (memetic GA, default) or ``paper`` (the paper's GA, which runs
+    exactly ``generations`` generations of ``population`` tours; Table 1). For
+    ``enhanced``, ``population`` is the GA's population and ``generations`` a cap, and
+    ``time_budget_s`` (None: until stall) bounds each tour's solve. Legs that would cross
+    a no-fly zone detour around it, ``clearance_m`` away from its corners.
+    """
+
+    ga: GaKind = "enhanced"
+    population: int | None = None
+    generations: int | None = None
+    time_budget_s: float | None = None
+    clearance_m: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -108,6 +130,7 @@ class Mission:
     fleet: tuple[UavSpec, ...]
     seed: int
     priority: tuple[PriorityArea, ...] = ()
+    routing: RoutingSettings = RoutingSettings()
 
     @property
     def region(self) -> BaseGeometry:

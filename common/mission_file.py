@@ -38,10 +38,12 @@ from .geometry import EnuFrame
 from .mission import (
     AllocationMode,
     AllocationSettings,
+    GaKind,
     MeshSettings,
     Mission,
     NoFlyZone,
     PriorityArea,
+    RoutingSettings,
     UavSpec,
 )
 from .planning.lloyd import MeshMethod
@@ -58,7 +60,14 @@ MAX_LOCAL_M = 100_000.0
 MAX_POIS = 20_000
 _MIN_AREA_M2 = 1e-6
 _METHODS: tuple[MeshMethod, ...] = ("lbfgs", "lloyd")
-_MODES: tuple[AllocationMode, ...] = ("kmeans", "balanced")
+_MODES: tuple[AllocationMode, ...] = ("makespan", "kmeans", "balanced")
+_GAS: tuple[GaKind, ...] = ("enhanced", "paper")
+#: [routing] ranges: GA population, generation count, per-tour time budget (s) and no-fly
+#: clearance (m).
+_POPULATION = (4, 10_000)
+_GENERATIONS = (1, 1_000_000)
+_MAX_TIME_BUDGET_S = 3600.0
+_MAX_CLEARANCE_M = 1000.0
 _ROLES = ("area", "no_fly", "base")
 _LOCATION = re.compile(r"\[\s*([-+0-9.eE]+)\s+([-+0-9.eE]+)")
 _MISSING: Any = object()
@@ -258,6 +267,20 @@ class _Table:
         if key not in self.data and default is not None:
             return default
         return _integer(self.source, self.field(key), self.get(key), lo, hi)
+
+    def optional_integer(self, key: str, lo: int, hi: int | None = None) -> int | None:
+        """An integer in range, or None when the key is absent."""
+        if key not in self.data:
+            return None
+        return _integer(self.source, self.field(key), self.data[key], lo, hi)
+
+    def optional_number(self, key: str, lo: float, hi: float, *, lo_open: bool = False,
+                        unit: str = "") -> float | None:
+        """A finite number in range, or None when the key is absent."""
+        if key not in self.data:
+            return None
+        number = _number(self.source, self.field(key), self.data[key])
+        return _in_range(self.source, self.field(key), number, lo, hi, lo_open=lo_open, unit=unit)
 
     def choice(self, key: str, choices: tuple[str, ...], default: str | None = None) -> str:
         """One of ``choices``; ``default`` (None: required) when the key is absent."""
@@ -624,7 +647,7 @@ def read_geojson(path: Path, frame: EnuFrame | None) -> GeoJsonGeometry:
 # --------------------------------------------------------------------------- TOML mission
 
 _TOP_KEYS = ("version", "name", "seed", "frame", "region", "no_fly", "base", "sensor",
-             "meshing", "allocation", "uav")
+             "meshing", "allocation", "routing", "uav")
 
 
 def load_mission(path: Path) -> Mission:
@@ -772,9 +795,20 @@ def load_mission(path: Path) -> Mission:
 
     alloc_t = top.optional_table("allocation") or _Table(source, {}, "allocation")
     alloc_t.check_keys(("mode", "reserve_fraction"))
-    mode = cast(AllocationMode, alloc_t.choice("mode", _MODES, default="kmeans"))
+    mode = cast(AllocationMode, alloc_t.choice("mode", _MODES, default="makespan"))
     allocation = AllocationSettings(
         mode=mode, reserve_fraction=alloc_t.number("reserve_fraction", 0.0, 0.9, default=0.2))
+
+    route_t = top.optional_table("routing") or _Table(source, {}, "routing")
+    route_t.check_keys(("ga", "population", "generations", "time_budget_s", "clearance_m"))
+    routing = RoutingSettings(
+        ga=cast(GaKind, route_t.choice("ga", _GAS, default="enhanced")),
+        population=route_t.optional_integer("population", *_POPULATION),
+        generations=route_t.optional_integer("generations", *_GENERATIONS),
+        time_budget_s=route_t.optional_number("time_budget_s", 0.0, _MAX_TIME_BUDGET_S,
+                                              lo_open=True, unit="s"),
+        clearance_m=route_t.number("clearance_m", 0.0, _MAX_CLEARANCE_M, default=10.0,
+                                   unit="m"))
 
     uav_tables = top.tables("uav")
     if not uav_tables:
@@ -799,7 +833,7 @@ def load_mission(path: Path) -> Mission:
     return Mission(name=name, source=source, frame=frame, area=area,
                    no_fly=tuple(z for z, _, _ in zones), base_m=base_m, footprint=footprint,
                    mesh=mesh, allocation=allocation, fleet=tuple(fleet), seed=seed,
-                   priority=tuple(priority))
+                   priority=tuple(priority), routing=routing)
 
 
 # --------------------------------------------------------------------------- flags form
@@ -813,16 +847,21 @@ def _flag_number(field: str, value: object, lo: float, hi: float, *, lo_open: bo
 
 def mission_from_geojson(area_path: Path, *, uavs: int, footprint: str, pois: str,
                          seed: int = 0, speed_mps: float = 10.0, endurance_s: float = 1200.0,
-                         altitude_m: float = 50.0, allocation: str = "kmeans",
+                         altitude_m: float = 50.0, allocation: str = "makespan",
                          method: str = "lbfgs", max_iterations: int = 1000,
                          tolerance_m: float = 0.1, reserve_fraction: float = 0.2,
-                         base_lat_lon: tuple[float, float] | None = None) -> Mission:
+                         base_lat_lon: tuple[float, float] | None = None,
+                         ga: str = "enhanced", population: int | None = None,
+                         generations: int | None = None, time_budget_s: float | None = None,
+                         clearance_m: float = 10.0) -> Mission:
     """The flags form: a GeoJSON area file plus command-line values -> a Mission.
 
     Builds ``uavs`` identical UAVs with ids 1..N. The ENU origin is the base:
     ``base_lat_lon`` (``--base``) or the GeoJSON ``base`` feature (exactly one of them).
     Flag problems raise InputError(``"command line"``, ``"--flag"``, ...); file problems
-    name ``area_path``. ``pois`` is a count or ``"auto"``.
+    name ``area_path``. ``pois`` is a count or ``"auto"``. ``ga`` .. ``clearance_m`` are
+    the ``[routing]`` settings (``--ga``, ``--population``, ``--generations``,
+    ``--time-budget``, ``--clearance-m``); None leaves a setting to the solver.
     """
     n_uavs = _integer(COMMAND_LINE, "--uavs", uavs, 1)
     fp = _footprint(COMMAND_LINE, "--footprint", footprint)
@@ -836,6 +875,17 @@ def mission_from_geojson(area_path: Path, *, uavs: int, footprint: str, pois: st
     iterations = _integer(COMMAND_LINE, "--max-iterations", max_iterations, 1, 100_000)
     tolerance = _flag_number("--tolerance-m", tolerance_m, 0.0, 1000.0, lo_open=True, unit="m")
     reserve = _flag_number("--reserve-fraction", reserve_fraction, 0.0, 0.9)
+    routing = RoutingSettings(
+        ga=cast(GaKind, _choice(COMMAND_LINE, "--ga", ga, _GAS)),
+        population=None if population is None else
+        _integer(COMMAND_LINE, "--population", population, *_POPULATION),
+        generations=None if generations is None else
+        _integer(COMMAND_LINE, "--generations", generations, *_GENERATIONS),
+        time_budget_s=None if time_budget_s is None else
+        _flag_number("--time-budget", time_budget_s, 0.0, _MAX_TIME_BUDGET_S, lo_open=True,
+                     unit="s"),
+        clearance_m=_flag_number("--clearance-m", clearance_m, 0.0, _MAX_CLEARANCE_M,
+                                 unit="m"))
     _pois_vs_fleet(COMMAND_LINE, "--pois", n_pois, n_uavs)
 
     source = str(area_path)
@@ -874,4 +924,4 @@ def mission_from_geojson(area_path: Path, *, uavs: int, footprint: str, pois: st
         mesh=MeshSettings(pois=n_pois, method=mesh_method, max_iterations=iterations,
                           tolerance_m=tolerance),
         allocation=AllocationSettings(mode=mode, reserve_fraction=reserve),
-        fleet=fleet, seed=seed)
+        fleet=fleet, seed=seed, routing=routing)

@@ -78,7 +78,10 @@ def _add_plan_flags(plan: argparse.ArgumentParser) -> None:
     quick.add_argument("--endurance-s", type=float, default=1200.0, help="endurance s (1200)")
     quick.add_argument("--altitude-m", type=float, default=50.0,
                        help="altitude m above the base (50)")
-    quick.add_argument("--allocation", default="kmeans", help="kmeans | balanced (kmeans)")
+    quick.add_argument("--allocation", default="makespan",
+                       choices=("makespan", "kmeans", "balanced"),
+                       help="makespan (shortest longest tour) | kmeans (the paper's) | "
+                            "balanced (sizes proportional to autonomy) (makespan)")
     quick.add_argument("--method", default="lbfgs", help="meshing: lbfgs | lloyd (lbfgs)")
     quick.add_argument("--max-iterations", type=int, default=1000,
                        help="cap on meshing iterations (1000)")
@@ -87,6 +90,19 @@ def _add_plan_flags(plan: argparse.ArgumentParser) -> None:
     quick.add_argument("--reserve-fraction", type=float, default=0.2,
                        help="battery reserve fraction kept unused (0.2)")
     quick.add_argument("--base", help="base as LAT,LON when the GeoJSON has no base feature")
+    quick.add_argument("--ga", default="enhanced", choices=("paper", "enhanced"),
+                       help="tour solver: enhanced (memetic GA) | paper (the paper's GA) "
+                            "(enhanced)")
+    quick.add_argument("--population", type=int, metavar="N",
+                       help="GA population, 4..10000 (solver's choice)")
+    quick.add_argument("--generations", type=int, metavar="N",
+                       help="GA generations (paper: exactly; enhanced: a cap), 1..1000000 "
+                            "(solver's choice)")
+    quick.add_argument("--time-budget", type=float, metavar="S",
+                       help="enhanced GA: time budget per tour s, 0 < S <= 3600 "
+                            "(until stall)")
+    quick.add_argument("--clearance-m", type=float, default=10.0, metavar="M",
+                       help="detours keep this far from no-fly corners m, 0..1000 (10)")
 
 
 def _mission_from_args(args: argparse.Namespace) -> Mission:
@@ -110,6 +126,8 @@ def _mission_from_args(args: argparse.Namespace) -> Mission:
             max_iterations=args.max_iterations, tolerance_m=args.tolerance_m,
             reserve_fraction=args.reserve_fraction,
             base_lat_lon=_lat_lon(args.base) if args.base else None,
+            ga=args.ga, population=args.population, generations=args.generations,
+            time_budget_s=args.time_budget, clearance_m=args.clearance_m,
         )
     else:
         raise InputError("command line", "mission", "give a mission TOML file or --area FILE")

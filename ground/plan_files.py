@@ -1,19 +1,22 @@
-"""Writing a :class:`~uavcov.ground.plan_model.Plan` out: plan.json, plan.geojson, plan.png.
+"""Writing a :class:`~uavcov.ground.plan_model.Plan` out: plan.json, plan.geojson, plan.png
+and each UAV's flight exports (``uav-<id>.plan``, ``uav-<id>.waypoints``).
 
-The two serialisers are pure (a Plan in, a JSON-ready dict of plain Python values out);
+The serialisers and :func:`flight_plans` are pure (a Plan in, plain Python values out);
 :func:`write_plan_outputs` is the only function here that touches the file system. The
-formats are documented in ``docs/plan-format.md``.
+formats are documented in ``docs/plan-format.md`` and ``docs/flight-exports.md``.
 
-Determinism: the same Plan gives byte-identical plan.json and plan.geojson (except the
-``timings_s`` member of plan.json, which records wall-clock time). Every latitude and
+Determinism: the same Plan gives byte-identical files (except the ``timings_s`` member of
+plan.json, which records wall-clock time, GA solve times included). Every latitude and
 longitude is rounded to :data:`DEG_DECIMALS` decimals (1e-9 deg, about 0.1 mm) and every
-ENU position or length in metres to :data:`M_DECIMALS` decimals (0.1 mm); nothing else is
-rounded and nothing is sorted.
+ENU position, altitude or length in metres to :data:`M_DECIMALS` decimals (0.1 mm); nothing
+else is rounded and nothing is sorted. The flight plans carry the same rounded values as
+plan.json's ``tour.waypoints``, so the two agree exactly.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import math
 import os
@@ -28,9 +31,12 @@ import shapely
 from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
+from uavcov.common.flight_plan import FlightPlan, Waypoint
 from uavcov.common.geometry import EnuFrame
+from uavcov.common.mission import NoFlyZone
 
-from .plan_model import Plan
+from .exports import plan_file_name, qgc_plan_text, waypoints_file, waypoints_file_name
+from .plan_model import Plan, UavShare
 
 __all__ = [
     "DEG_DECIMALS",
@@ -39,6 +45,7 @@ __all__ = [
     "M_DECIMALS",
     "PLAN_FORMAT_VERSION",
     "PNG_NAME",
+    "flight_plans",
     "plan_to_geojson",
     "plan_to_json",
     "write_plan_outputs",
@@ -51,11 +58,105 @@ DEG_DECIMALS = 9
 #: Decimals kept on ENU positions and lengths in metres (1e-4 m).
 M_DECIMALS = 4
 
+#: At most this many entries in a tour's ``convergence_m`` (longer GA histories are thinned).
+CONVERGENCE_MAX = 500
+
 JSON_NAME = "plan.json"
 GEOJSON_NAME = "plan.geojson"
 PNG_NAME = "plan.png"
 
 FloatArray = NDArray[np.float64]
+
+# UavTour.path_poi tags of the vertices that are not PoIs.
+_DETOUR = -1
+_BASE = -2
+
+
+# ------------------------------------------------------------------------ flight plans
+
+
+def flight_plans(plan: Plan) -> tuple[FlightPlan, ...]:
+    """One :class:`FlightPlan` per UAV, in fleet order, from its tour.
+
+    Waypoints are the tour's path vertices without the base at both ends (PoIs and detour
+    points, ``poi_id`` None for a detour), at the UAV's cruise altitude; home is the base,
+    ``home_alt_m`` the frame origin's altitude; the fence holds every no-fly zone's exterior
+    ring (counter-clockwise, open). Latitudes and longitudes are rounded to DEG_DECIMALS and
+    altitudes to M_DECIMALS, exactly as in plan.json. One vectorised ENU -> WGS84 pass.
+
+    Raises ValueError naming the UAV if a tour's path and tags disagree in length, the base
+    is not at both ends, or the PoIs along the path are not ``poi_order`` or not the
+    cluster's ``poi_ids``.
+    """
+    mission = plan.mission
+    legs_m: list[FloatArray] = []
+    tags: list[NDArray[np.intp]] = []
+    for share in plan.shares:
+        path_m, poi = _checked_path(share)
+        inner = poi != _BASE
+        legs_m.append(path_m[inner])
+        tags.append(poi[inner])
+    stacked = np.vstack([np.asarray([mission.base_m], dtype=float).reshape(1, 2), *legs_m])
+    geo = mission.frame.to_geodetic(stacked)
+    lat = [_deg(v) for v in geo[:, 0]]
+    lon = [_deg(v) for v in geo[:, 1]]
+    fence = _fence(mission.frame, mission.no_fly)
+
+    plans: list[FlightPlan] = []
+    start = 1
+    for share, poi in zip(plan.shares, tags, strict=True):
+        alt_m = _m(share.uav.altitude_m)
+        waypoints = tuple(
+            Waypoint(lat[start + j], lon[start + j], alt_m, None if p == _DETOUR else int(p))
+            for j, p in enumerate(poi)
+        )
+        start += len(poi)
+        plans.append(
+            FlightPlan(
+                uav_id=int(share.uav.id),
+                home_lat_deg=lat[0],
+                home_lon_deg=lon[0],
+                home_alt_m=_m(mission.frame.origin_alt_m),
+                takeoff_alt_m=alt_m,
+                cruise_speed_mps=float(share.uav.speed_mps),
+                waypoints=waypoints,
+                fence=fence,
+            )
+        )
+    return tuple(plans)
+
+
+def _checked_path(share: UavShare) -> tuple[FloatArray, NDArray[np.intp]]:
+    """The tour's (m, 2) path and (m,) tags, checked against the tour and the cluster."""
+    tour = share.tour
+    path_m = np.asarray(tour.path_m, dtype=float).reshape(-1, 2)
+    poi = np.asarray(tour.path_poi).astype(np.intp).reshape(-1)
+    who = f"UAV {share.uav.id}"
+    if path_m.shape[0] != poi.shape[0]:
+        raise ValueError(f"{who}: tour.path_m has {path_m.shape[0]} vertices but "
+                         f"tour.path_poi {poi.shape[0]} tags")
+    if poi.shape[0] < 2 or poi[0] != _BASE or poi[-1] != _BASE:
+        raise ValueError(f"{who}: tour.path_poi must start and end at the base (-2)")
+    middle = poi[1:-1]
+    if np.any((middle < 0) & (middle != _DETOUR)):
+        raise ValueError(f"{who}: tour.path_poi holds a tag other than a PoI id, -1 or -2 "
+                         "between its ends")
+    visited = [int(p) for p in middle if p >= 0]
+    if visited != [int(p) for p in tour.poi_order]:
+        raise ValueError(f"{who}: the PoIs along tour.path_m are not tour.poi_order")
+    if sorted(visited) != sorted(int(p) for p in share.poi_ids):
+        raise ValueError(f"{who}: the tour does not visit exactly the cluster's poi_ids")
+    return path_m, poi
+
+
+def _fence(frame: EnuFrame,
+           zones: tuple[NoFlyZone, ...]) -> tuple[tuple[tuple[float, float], ...], ...]:
+    """Each zone's exterior ring as open (lat_deg, lon_deg) vertices, counter-clockwise."""
+    rings = []
+    for ring in _exteriors_lonlat(frame, [z.polygon for z in zones]):
+        if len(ring) >= 4:  # closed: at least 3 distinct vertices
+            rings.append(tuple((lat, lon) for lon, lat in ring[:-1]))
+    return tuple(rings)
 
 
 # --------------------------------------------------------------------------- plan.json
@@ -72,6 +173,10 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
     base_geo = frame.to_geodetic(np.asarray([mission.base_m], dtype=float))[0]
     lower_bound = int(plan.lower_bound_pois)
     history = np.asarray(plan.energy_history, dtype=float)
+    routing = mission.routing
+    fplans = flight_plans(plan)
+    timings: dict[str, Any] = {str(k): float(v) for k, v in plan.timings_s.items()}
+    timings["tour_solve_s"] = {str(int(s.uav.id)): float(s.tour.solve_s) for s in plan.shares}
 
     doc: dict[str, Any] = {
         "version": PLAN_FORMAT_VERSION,
@@ -85,6 +190,14 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
             "method": mission.mesh.method,
             "allocation": mission.allocation.mode,
             "reserve_fraction": float(mission.allocation.reserve_fraction),
+            "routing": {
+                "ga": routing.ga,
+                "population": None if routing.population is None else int(routing.population),
+                "generations": None if routing.generations is None else int(routing.generations),
+                "time_budget_s": (None if routing.time_budget_s is None
+                                  else float(routing.time_budget_s)),
+                "clearance_m": _m(routing.clearance_m),
+            },
             "origin": {
                 "lat_deg": _deg(frame.origin_lat_deg),
                 "lon_deg": _deg(frame.origin_lon_deg),
@@ -97,8 +210,12 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
                 "lon_deg": _deg(base_geo[1]),
             },
             "no_fly": [
-                {"name": zone.name, "polygon_lonlat": _exterior_lonlat(frame, zone.polygon)}
-                for zone in mission.no_fly
+                {"name": zone.name, "polygon_lonlat": ring}
+                for zone, ring in zip(
+                    mission.no_fly,
+                    _exteriors_lonlat(frame, [z.polygon for z in mission.no_fly]),
+                    strict=True,
+                )
             ],
         },
         "pois": [
@@ -123,8 +240,9 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
                 "estimated_tour_m": _m(share.estimated_tour_m),
                 "estimated_flight_s": float(share.estimated_flight_s),
                 "autonomy_m": _m(share.uav.autonomy_m),
+                "tour": _tour_json(share, fp),
             }
-            for share in plan.shares
+            for share, fp in zip(plan.shares, fplans, strict=True)
         ],
         "coverage": {
             "covered_fraction": float(plan.coverage_fraction),
@@ -137,11 +255,39 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
             "converged": bool(plan.mesh_converged),
             "final_energy_m4": float(history[-1]) if history.size else None,
         },
-        "timings_s": {str(k): float(v) for k, v in plan.timings_s.items()},
+        "timings_s": timings,
     }
     result = _plain(doc, "plan")
     assert isinstance(result, dict)
     return result
+
+
+def _tour_json(share: UavShare, fp: FlightPlan) -> dict[str, Any]:
+    tour = share.tour
+    return {
+        "poi_ids": [int(i) for i in tour.poi_order],
+        "waypoints": [
+            {"lat_deg": w.lat_deg, "lon_deg": w.lon_deg, "alt_m": w.alt_m, "poi_id": w.poi_id}
+            for w in fp.waypoints
+        ],
+        "length_m": _m(tour.length_m),
+        "flight_time_s": float(tour.flight_time_s),
+        "generations": int(tour.generations),
+        "convergence_m": [_m(v) for v in _thin(np.asarray(tour.history_m, dtype=float))],
+    }
+
+
+def _thin(history: FloatArray) -> FloatArray:
+    """At most CONVERGENCE_MAX entries of ``history``, evenly spaced, first and last kept.
+
+    Entry k of a thinned history of L entries out of G is ``history[k * (G - 1) // (L - 1)]``.
+    """
+    g = history.shape[0]
+    if g <= CONVERGENCE_MAX:
+        return history
+    k = np.arange(CONVERGENCE_MAX)
+    thinned: FloatArray = history[k * (g - 1) // (CONVERGENCE_MAX - 1)]
+    return thinned
 
 
 # ------------------------------------------------------------------------ plan.geojson
@@ -152,8 +298,11 @@ def plan_to_geojson(plan: Plan) -> dict[str, Any]:
 
     Features, in this order, by ``properties.role``: ``area`` (the region of interest,
     holes kept), ``no_fly`` (one per zone), ``base``, ``cell`` (one per PoI, by id),
-    ``poi`` (by id), ``cluster_centroid`` (one per UAV, in plan order). Polygon exteriors
-    are counter-clockwise, holes clockwise. An empty cell has ``"geometry": null``.
+    ``poi`` (by id), ``cluster_centroid`` (one per UAV, in plan order), ``tour`` (one
+    LineString per UAV, base -> ... -> base, in plan order) and ``detour`` (one Point per
+    detour vertex, UAV by UAV in flight order). Polygon exteriors are counter-clockwise,
+    holes clockwise. An empty cell, or a tour with fewer than two distinct vertices, has
+    ``"geometry": null``.
     """
     mission = plan.mission
     frame = mission.frame
@@ -169,14 +318,21 @@ def plan_to_geojson(plan: Plan) -> dict[str, Any]:
     lonlat = _areal_to_lonlat(frame, areal)
     area_ll, zones_ll, cells_ll = lonlat[0], lonlat[1 : 1 + k], lonlat[1 + k :]
 
+    # One pass for every point and tour vertex too.
+    paths_m = [_checked_path(s)[0] for s in plan.shares]
+    detour_of = [np.asarray(s.tour.path_poi).reshape(-1) == _DETOUR for s in plan.shares]
+    u = len(plan.shares)
     points_m = np.vstack(
         [
             np.asarray([mission.base_m], dtype=float),
             np.asarray([s.centroid_m for s in plan.shares], dtype=float).reshape(-1, 2),
+            *paths_m,
         ]
     )
     points_ll = _enu_to_lonlat(frame, points_m)
-    base_ll, centroids_ll = points_ll[0], points_ll[1:]
+    base_ll, centroids_ll = points_ll[0], points_ll[1 : 1 + u]
+    bounds = np.cumsum([1 + u] + [p.shape[0] for p in paths_m])
+    paths_ll = [points_ll[a:b] for a, b in itertools.pairwise(bounds)]
     pois_ll = np.round(plan.pois_geo[:, [1, 0]].astype(float), DEG_DECIMALS)
 
     features: list[dict[str, Any]] = [
@@ -199,6 +355,17 @@ def plan_to_geojson(plan: Plan) -> dict[str, Any]:
         _feature(_point(centroids_ll[k]), {"role": "cluster_centroid", "uav_id": int(s.uav.id)})
         for k, s in enumerate(plan.shares)
     ]
+    features += [
+        _feature(_line(paths_ll[k]), {"role": "tour", "uav_id": int(s.uav.id),
+                                      "length_m": _m(s.tour.length_m),
+                                      "poi_count": len(s.tour.poi_order)})
+        for k, s in enumerate(plan.shares)
+    ]
+    features += [
+        _feature(_point(lonlat), {"role": "detour", "uav_id": int(s.uav.id)})
+        for k, s in enumerate(plan.shares)
+        for lonlat in paths_ll[k][detour_of[k]]
+    ]
     doc: dict[str, Any] = {
         "type": "FeatureCollection",
         "version": PLAN_FORMAT_VERSION,
@@ -215,26 +382,50 @@ def plan_to_geojson(plan: Plan) -> dict[str, Any]:
 
 
 def write_plan_outputs(
-    plan: Plan, out_dir: Path, *, figure: Callable[[Plan, Path], None] | None
+    plan: Plan,
+    out_dir: Path,
+    *,
+    figure: Callable[[Plan, Path], None] | None,
+    flight_exports: bool = True,
 ) -> list[Path]:
-    """Write plan.json, plan.geojson and (if ``figure`` is given) plan.png into ``out_dir``.
+    """Write plan.json, plan.geojson, plan.png (if ``figure`` is given) and, if
+    ``flight_exports``, ``uav-<id>.plan`` and ``uav-<id>.waypoints`` for every UAV into
+    ``out_dir``.
 
     All-or-nothing: everything is serialised and rendered into a temporary directory
     beside ``out_dir`` first (``figure(plan, path)`` must write a PNG to ``path``), then
     each file is moved in with :func:`os.replace`. If anything fails, no file of this run
-    is left in ``out_dir``: files already moved are taken back and any previous
-    plan.json / plan.geojson / plan.png is restored. Other files in ``out_dir`` are never
-    touched; ``out_dir`` (and its parents) are created if missing. Returns the written
-    paths in the order json, geojson, png.
+    is left in ``out_dir``: files already moved are taken back and any previous version of
+    them is restored. Other files in ``out_dir`` are never touched; ``out_dir`` (and its
+    parents) are created if missing. Returns the written paths in the order json,
+    geojson, png, then ``.plan`` and ``.waypoints`` UAV by UAV in fleet order.
+
+    Raises ValueError if two UAVs share an id, and
+    :class:`~uavcov.ground.exports.PlanFileError` (a ValueError) for a flight plan that
+    cannot be exported, before anything is written.
     """
     out_dir = Path(out_dir)
+    texts: list[tuple[str, bytes]] = [
+        (JSON_NAME, _json_bytes(plan_to_json(plan))),
+        (GEOJSON_NAME, _geojson_bytes(plan_to_geojson(plan))),
+    ]
+    exports: list[tuple[str, bytes]] = []
+    if flight_exports:
+        seen: set[int] = set()
+        for fp in flight_plans(plan):
+            if fp.uav_id in seen:
+                raise ValueError(f"UAV id {fp.uav_id} appears twice in the plan")
+            seen.add(fp.uav_id)
+            exports.append((plan_file_name(fp.uav_id), qgc_plan_text(fp).encode()))
+            exports.append((waypoints_file_name(fp.uav_id), waypoints_file(fp).encode()))
+
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp",
                                     dir=out_dir.parent))
     try:
-        names = [JSON_NAME, GEOJSON_NAME]
-        _write_bytes(staging / JSON_NAME, _json_bytes(plan_to_json(plan)))
-        _write_bytes(staging / GEOJSON_NAME, _geojson_bytes(plan_to_geojson(plan)))
+        names = [name for name, _ in texts]
+        for name, data in texts:
+            _write_bytes(staging / name, data)
         if figure is not None:
             png = staging / PNG_NAME
             figure(plan, png)
@@ -242,6 +433,9 @@ def write_plan_outputs(
                 raise FileNotFoundError(f"figure function did not write {png}")
             _fsync(png)
             names.append(PNG_NAME)
+        for name, data in exports:
+            _write_bytes(staging / name, data)
+            names.append(name)
         out_dir.mkdir(parents=True, exist_ok=True)
         _commit(staging, out_dir, names)
     finally:
@@ -422,18 +616,31 @@ def _point(lonlat: FloatArray) -> dict[str, Any]:
     return {"type": "Point", "coordinates": [float(lonlat[0]), float(lonlat[1])]}
 
 
+def _line(lonlat: FloatArray) -> dict[str, Any] | None:
+    """A (m, 2) lon/lat polyline as a GeoJSON LineString (None unless 2+ distinct vertices)."""
+    if np.unique(lonlat, axis=0).shape[0] < 2:
+        return None
+    return {"type": "LineString", "coordinates": lonlat.tolist()}
+
+
 def _feature(geometry: dict[str, Any] | None, properties: dict[str, Any]) -> dict[str, Any]:
     return {"type": "Feature", "properties": properties, "geometry": geometry}
 
 
-def _exterior_lonlat(frame: EnuFrame, polygon: BaseGeometry) -> list[list[float]]:
-    """Counter-clockwise closed exterior ring of a no-fly polygon, as [lon, lat] pairs."""
-    poly = _areal_to_lonlat(frame, np.asarray([polygon], dtype=object))[0]
-    if poly.is_empty:
+def _exteriors_lonlat(frame: EnuFrame,
+                      polygons: list[BaseGeometry]) -> list[list[list[float]]]:
+    """Counter-clockwise closed exterior ring of each no-fly polygon, as [lon, lat] pairs
+    ([] for an empty one; the largest part's for a MultiPolygon)."""
+    if not polygons:
         return []
-    if isinstance(poly, shapely.MultiPolygon):
-        poly = max(poly.geoms, key=lambda p: p.area)
-    return _ring(poly.exterior)
+    rings: list[list[list[float]]] = []
+    for geom in _areal_to_lonlat(frame, np.asarray(polygons, dtype=object)):
+        if geom.is_empty:
+            rings.append([])
+            continue
+        parts = geom.geoms if isinstance(geom, shapely.MultiPolygon) else [geom]
+        rings.append(_ring(max(parts, key=lambda p: p.area).exterior))
+    return rings
 
 
 def _plain(value: Any, where: str) -> Any:

@@ -14,23 +14,52 @@ from numpy.typing import NDArray
 
 from uavcov.common.mission import Mission, UavSpec
 
-__all__ = ["Plan", "UavShare"]
+__all__ = ["Plan", "UavShare", "UavTour"]
+
+
+@dataclass(frozen=True)
+class UavTour:
+    """A UAV's closed tour from the base, as solved by the GA and made flyable.
+
+    poi_order: PoI ids in flight order; path_m: (m, 2) ENU polyline base -> ... -> base
+    including the detour points around no-fly zones; path_poi: (m,) the PoI id at each
+    path vertex, -1 for a detour point and -2 for the base (first and last); length_m:
+    flyable length of the path; flight_time_s: at cruise speed; solve_s: GA wall time;
+    generations: GA generations run; history_m: (generations,) best tour length after each.
+    """
+
+    poi_order: tuple[int, ...]
+    path_m: NDArray[np.float64]
+    path_poi: NDArray[np.intp]
+    length_m: float
+    flight_time_s: float
+    solve_s: float
+    generations: int
+    history_m: NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class UavShare:
-    """One UAV's cluster of PoIs.
+    """One UAV's cluster of PoIs and its tour.
 
     poi_ids: ascending PoI ids of the cluster; centroid_m: the cluster centre (ENU m);
-    estimated_tour_m: a nearest-neighbour closed tour base -> PoIs -> base (m), the
-    length the feasibility check used; estimated_flight_s: that tour at cruise speed.
+    tour: the GA tour through them (its length is what the feasibility check used).
     """
 
     uav: UavSpec
     poi_ids: tuple[int, ...]
     centroid_m: tuple[float, float]
-    estimated_tour_m: float
-    estimated_flight_s: float
+    tour: UavTour
+
+    @property
+    def estimated_tour_m(self) -> float:
+        """Flyable tour length (m)."""
+        return self.tour.length_m
+
+    @property
+    def estimated_flight_s(self) -> float:
+        """Tour time at cruise speed (s)."""
+        return self.tour.flight_time_s
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,8 @@
-"""Planning a mission (pure): mesh the region, split the PoIs among the fleet, check it flies.
+"""Planning a mission (pure): mesh the region, split the PoIs among the fleet, route each UAV.
 
 ``plan_mission`` reads no file and opens no socket; its clock is injected (only for the
 timings it reports) and its randomness comes from ``mission.seed`` alone, so the same
-mission gives the same PoIs and clusters bit for bit.
+mission gives the same PoIs, clusters and tours bit for bit.
 """
 
 from __future__ import annotations
@@ -15,18 +15,21 @@ from numpy.typing import NDArray
 
 from uavcov.common.errors import InfeasibleMissionError
 from uavcov.common.footprint import union_coverage
-from uavcov.common.mission import Mission
-from uavcov.common.planning.allocation import AllocateFn, Allocation, allocate
+from uavcov.common.mission import Mission, RoutingSettings
+from uavcov.common.planning.allocation import AllocateFn, allocate
 from uavcov.common.planning.coverage import cover_region
+from uavcov.common.planning.flyable import FlyableSpace
 from uavcov.common.planning.lloyd import mesh
-from uavcov.common.planning.tour_estimate import estimate_tour
+from uavcov.common.planning.makespan import balance_makespan, solve_cluster_tours
+from uavcov.common.planning.tsp_ga import TourResult, solve_enhanced, solve_paper
 from uavcov.common.planning.voronoi import Domain, PriorityZone, clipped_voronoi
 
-from .plan_model import Plan, UavShare
+from .plan_model import Plan, UavShare, UavTour
 
-__all__ = ["plan_mission"]
+__all__ = ["plan_mission", "tour_solver"]
 
 FloatArray = NDArray[np.float64]
+TourSolver = Callable[[FloatArray, np.random.Generator], TourResult]
 
 
 def plan_mission(
@@ -35,9 +38,10 @@ def plan_mission(
     clock: Callable[[], float] = time.perf_counter,
     allocate_fn: AllocateFn = allocate,
 ) -> Plan:
-    """Mesh, cluster and check a mission. Raises InfeasibleMissionError with the numbers.
+    """Mesh, cluster and route a mission. Raises InfeasibleMissionError with the numbers.
 
-    ``allocate_fn`` computes the clusters (by default :func:`allocate`, in this process).
+    ``allocate_fn`` computes the K-means clusters (by default :func:`allocate`, in this
+    process).
     """
     timings: dict[str, float] = {}
     t0 = clock()
@@ -68,8 +72,20 @@ def plan_mission(
     t2 = clock()
     timings["coverage_s"] = t2 - t1
 
-    labels, shares = _allocate(mission, pois_m, allocate_fn)
-    timings["allocation_s"] = clock() - t2
+    space = FlyableSpace([z.polygon for z in mission.no_fly],
+                         clearance_m=mission.routing.clearance_m)
+    nodes_m = np.vstack([np.asarray(mission.base_m, dtype=float)[None, :], pois_m])
+    names = ["base", *(f"PoI {i}" for i in range(pois_m.shape[0]))]
+    try:
+        space.check_points(nodes_m, names)
+        dist = space.distances(nodes_m, names)
+    except ValueError as exc:
+        raise InfeasibleMissionError(f"{mission.source}: no_fly: {exc}") from None
+    t3 = clock()
+    timings["flyable_distances_s"] = t3 - t2
+
+    labels, shares = _allocate_and_route(mission, pois_m, dist, space, nodes_m, allocate_fn)
+    timings["allocation_and_routing_s"] = clock() - t3
     _check_flyable(mission, shares)
 
     return Plan(
@@ -89,46 +105,97 @@ def plan_mission(
     )
 
 
-def _allocate(
-    mission: Mission, pois_m: FloatArray, allocate_fn: AllocateFn
+def tour_solver(routing: RoutingSettings) -> TourSolver:
+    """The GA the routing settings ask for, as ``solver(dist, rng) -> TourResult``."""
+    if routing.ga == "paper":
+        population = routing.population or 20
+        generations = routing.generations or 100
+
+        def paper(dist: FloatArray, rng: np.random.Generator) -> TourResult:
+            return solve_paper(dist, rng, population=population, generations=generations)
+
+        return paper
+    population = routing.population or 8
+    max_generations = routing.generations or 100_000
+    budget = routing.time_budget_s
+
+    def enhanced(dist: FloatArray, rng: np.random.Generator) -> TourResult:
+        return solve_enhanced(dist, rng, population=population,
+                              max_generations=max_generations, time_budget_s=budget)
+
+    return enhanced
+
+
+def _allocate_and_route(
+    mission: Mission, pois_m: FloatArray, dist: FloatArray, space: FlyableSpace,
+    nodes_m: FloatArray, allocate_fn: AllocateFn,
 ) -> tuple[NDArray[np.intp], tuple[UavShare, ...]]:
-    """Cluster the PoIs, give each cluster to a UAV and estimate each UAV's tour."""
+    """Cluster the PoIs, give each cluster to a UAV, solve and expand each UAV's tour."""
     fleet = mission.fleet
     k = len(fleet)
     autonomy = np.array([u.autonomy_m for u in fleet])
-    alloc = allocate_fn(pois_m, autonomy, mission.seed, mission.allocation.mode)
-    if mission.allocation.mode == "balanced":
-        cluster_of_uav = np.arange(k)
+    speeds = np.array([u.speed_mps for u in fleet])
+    reserve = mission.allocation.reserve_fraction
+    limits = np.array([u.endurance_s for u in fleet]) * (1.0 - reserve)
+    solver = tour_solver(mission.routing)
+    rng = np.random.default_rng([mission.seed, 3])  # the routing stream
+    mode = mission.allocation.mode
+    alloc = allocate_fn(pois_m, autonomy, mission.seed,
+                        "balanced" if mode == "balanced" else "kmeans")
+    if mode == "balanced":
+        labels = alloc.labels.copy()
+        tours, orders = solve_cluster_tours(dist, labels, k, rng, solver)
     else:
-        cluster_of_uav = _match_clusters(mission, pois_m, alloc, autonomy)
-    base = np.asarray(mission.base_m, dtype=float)
-    labels = np.empty(pois_m.shape[0], dtype=np.intp)
+        tours, orders = solve_cluster_tours(dist, alloc.labels, k, rng, solver)
+        cluster_of_uav = _match_clusters(tours, autonomy)
+        uav_of_cluster = np.argsort(cluster_of_uav)
+        labels = uav_of_cluster[alloc.labels]
+        tours = tuple(tours[c] for c in cluster_of_uav)
+        orders = tuple(orders[c] for c in cluster_of_uav)
+        if mode == "makespan":
+            base = np.asarray(mission.base_m, dtype=float)
+            angles = np.arctan2(pois_m[:, 1] - base[1], pois_m[:, 0] - base[0])
+            balanced = balance_makespan(dist, labels, speeds, limits, rng, solver=solver,
+                                        angles_rad=angles)
+            labels, tours, orders = balanced.labels, balanced.tours, balanced.orders
     shares = []
     for j, uav in enumerate(fleet):
-        ids = np.flatnonzero(alloc.labels == cluster_of_uav[j])
-        labels[ids] = j
-        _, length = estimate_tour(base, pois_m[ids])
-        centre = alloc.centres_m[cluster_of_uav[j]]
+        ids = np.flatnonzero(labels == j)
+        centre = pois_m[ids].mean(axis=0) if ids.size else np.asarray(mission.base_m)
         shares.append(UavShare(
             uav=uav,
             poi_ids=tuple(int(i) for i in ids),
             centroid_m=(float(centre[0]), float(centre[1])),
-            estimated_tour_m=length,
-            estimated_flight_s=length / uav.speed_mps,
+            tour=_flyable_tour(orders[j], tours[j], uav.speed_mps, space, nodes_m),
         ))
-    return labels, tuple(shares)
+    return np.asarray(labels, dtype=np.intp), tuple(shares)
 
 
-def _match_clusters(
-    mission: Mission, pois_m: FloatArray, alloc: Allocation, autonomy: FloatArray
-) -> NDArray[np.intp]:
-    """Plain K-means: the longest cluster tour goes to the UAV with the most autonomy."""
-    k = autonomy.shape[0]
-    base = np.asarray(mission.base_m, dtype=float)
-    lengths = np.array([estimate_tour(base, pois_m[alloc.labels == c])[1] for c in range(k)])
+def _flyable_tour(order: NDArray[np.intp], result: TourResult, speed_mps: float,
+                  space: FlyableSpace, nodes_m: FloatArray) -> UavTour:
+    """Expand a tour (PoI indices in flight order) into the flown path with detours."""
+    cycle = np.concatenate([[0], order + 1]).astype(np.intp)
+    path, vertex_node = space.route(nodes_m, cycle)
+    path_poi = np.where(vertex_node > 0, vertex_node - 1, np.where(vertex_node == 0, -2, -1))
+    length = float(np.hypot(*np.diff(path, axis=0).T).sum()) if path.shape[0] > 1 else 0.0
+    return UavTour(
+        poi_order=tuple(int(i) for i in order),
+        path_m=path,
+        path_poi=np.asarray(path_poi, dtype=np.intp),
+        length_m=length,
+        flight_time_s=length / speed_mps,
+        solve_s=result.seconds,
+        generations=result.generations,
+        history_m=result.history,
+    )
+
+
+def _match_clusters(tours: tuple[TourResult, ...], autonomy: FloatArray) -> NDArray[np.intp]:
+    """Cluster of each UAV: the longest cluster tour goes to the UAV with the most autonomy."""
+    lengths = np.array([t.length for t in tours])
     clusters_by_length = np.argsort(-lengths, kind="stable")
     uavs_by_autonomy = np.argsort(-autonomy, kind="stable")
-    cluster_of_uav = np.empty(k, dtype=np.intp)
+    cluster_of_uav = np.empty(autonomy.shape[0], dtype=np.intp)
     cluster_of_uav[uavs_by_autonomy] = clusters_by_length
     return cluster_of_uav
 

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from .tsp_ga import TourResult, solve_enhanced, tour_length
 
-__all__ = ["BalancedTours", "balance_makespan", "solve_cluster_tours"]
+__all__ = ["BalancedTours", "balance_makespan", "solve_cluster_tours", "sweep_labels"]
 
 FloatArray = NDArray[np.float64]
 TourSolver = Callable[[FloatArray, np.random.Generator], TourResult]
@@ -64,6 +64,59 @@ def _cycle(order: NDArray[np.intp]) -> NDArray[np.intp]:
     return np.concatenate([[0], order + 1]).astype(np.intp)
 
 
+def sweep_labels(dist: FloatArray, angles_rad: FloatArray, speeds_mps: FloatArray,
+                 ) -> NDArray[np.intp]:
+    """Angular sectors around the base, one per UAV, sized so tour times come out even.
+
+    The classic sweep: PoIs sorted by bearing from the base (cut at the widest empty
+    gap) are dealt to UAVs in turn, each taking PoIs while its cheapest-insertion tour
+    stays within a threshold time, found by bisection. Petal-shaped tours like these are
+    what a fleet needs when the base is far from the region. Returns labels (n,).
+    """
+    n, k = angles_rad.shape[0], speeds_mps.shape[0]
+    order = np.argsort(angles_rad, kind="stable")
+    gaps = np.diff(np.concatenate([angles_rad[order], [angles_rad[order[0]] + 2 * np.pi]]))
+    order = np.roll(order, -(int(np.argmax(gaps)) + 1))
+    nodes = order + 1
+
+    def deal(limit_s: float) -> NDArray[np.intp] | None:
+        labels = np.empty(n, dtype=np.intp)
+        j, tour, length = 0, [0], 0.0
+        for node in nodes:
+            cycle = np.asarray(tour)
+            nxt = np.roll(cycle, -1)
+            cost = dist[cycle, node] + dist[node, nxt] - dist[cycle, nxt]
+            e = int(np.argmin(cost))
+            if len(tour) > 1 and (length + cost[e]) / speeds_mps[j] > limit_s:
+                j += 1
+                if j >= k:
+                    return None
+                tour, length = [0], 0.0
+                cost = np.array([2.0 * dist[0, node]])
+                e = 0
+            tour.insert(e + 1, int(node))
+            length += float(cost[e])
+            labels[node - 1] = j
+        return labels
+
+    lo = 2.0 * float(dist[0, 1:].max()) / float(speeds_mps.max())
+    hi = lo
+    found = deal(hi)
+    while found is None:
+        hi *= 1.5
+        found = deal(hi)
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        attempt = deal(mid)
+        if attempt is None:
+            lo = mid
+        else:
+            hi, found = mid, attempt
+        if hi - lo < 1e-3 * hi:
+            break
+    return found
+
+
 def balance_makespan(
     dist: FloatArray,
     labels: NDArray[np.intp],
@@ -73,12 +126,29 @@ def balance_makespan(
     *,
     rounds: int = 8,
     solver: TourSolver = _default_solver,
+    angles_rad: FloatArray | None = None,
 ) -> BalancedTours:
     """Rebalance ``labels`` (n,) among k = len(speeds_mps) UAVs to minimise the longest tour.
 
     dist: (n+1, n+1) flyable distances, node 0 the base; limits_s: (k,) each UAV's usable
     flight time (a move never pushes a tour past it, though the start may already be).
+    With ``angles_rad`` (n,), the PoIs' bearings from the base, a second start from
+    :func:`sweep_labels` is improved the same way and the better outcome is kept.
     """
+    best = _improve(dist, labels, speeds_mps, limits_s, rng, rounds, solver)
+    if angles_rad is not None and speeds_mps.shape[0] > 1:
+        sweep = sweep_labels(dist, angles_rad, speeds_mps)
+        other = _improve(dist, sweep, speeds_mps, limits_s, rng, rounds, solver)
+        if other.times_s.max() < best.times_s.max() - 1e-9:
+            best = other
+    return best
+
+
+def _improve(
+    dist: FloatArray, labels: NDArray[np.intp], speeds_mps: FloatArray, limits_s: FloatArray,
+    rng: np.random.Generator, rounds: int, solver: TourSolver,
+) -> BalancedTours:
+    """PoI moves from one start, as described in the module docstring."""
     k = speeds_mps.shape[0]
     labels = labels.copy()
     tours, orders = solve_cluster_tours(dist, labels, k, rng, solver)

@@ -11,7 +11,6 @@ from uavcov.common.planning.allocation import (
     plain_kmeans,
     proportional_sizes,
 )
-from uavcov.common.planning.tour_estimate import estimate_tour
 
 POINTS = np.random.default_rng(0).uniform(0, 2000, size=(150, 2))
 
@@ -61,21 +60,3 @@ def test_proportional_sizes_sum_to_n_and_give_everyone_one(n: int, weights: list
 def test_allocate_rejects_an_unknown_mode() -> None:
     with pytest.raises(ValueError, match="unknown allocation mode"):
         allocate(POINTS, np.ones(2), 0, "random")
-
-
-def test_tour_estimate_is_a_permutation_no_longer_than_nearest_neighbour() -> None:
-    base = np.array([1000.0, -200.0])
-    order, length = estimate_tour(base, POINTS[:40])
-    assert sorted(order.tolist()) == list(range(40))
-    nodes = np.vstack([base, POINTS[:40][order], base])
-    assert length == pytest.approx(float(np.hypot(*np.diff(nodes, axis=0).T).sum()))
-    # Greedy nearest neighbour from the base, for comparison.
-    left = list(range(40))
-    here, nn = base, 0.0
-    while left:
-        j = min(left, key=lambda i: float(np.hypot(*(POINTS[i] - here))))
-        nn += float(np.hypot(*(POINTS[j] - here)))
-        here = POINTS[j]
-        left.remove(j)
-    nn += float(np.hypot(*(base - here)))
-    assert length <= nn + 1e-9

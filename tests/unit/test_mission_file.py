@@ -16,7 +16,7 @@ from shapely.geometry.base import BaseGeometry
 
 from uavcov.common.errors import InputError
 from uavcov.common.geometry import EnuFrame
-from uavcov.common.mission import Mission, UavSpec
+from uavcov.common.mission import Mission, RoutingSettings, UavSpec
 from uavcov.common.mission_file import load_mission, mission_from_geojson, read_geojson
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -61,6 +61,13 @@ weight = 3.0
 [allocation]
 mode = "balanced"
 reserve_fraction = 0.3
+
+[routing]
+ga = "paper"
+population = 30
+generations = 250
+time_budget_s = 2.5
+clearance_m = 15.0
 
 [[uav]]
 id = 1
@@ -170,6 +177,7 @@ def enu_reference(frame: EnuFrame, lon_lat: np.ndarray) -> np.ndarray:
 def test_paper_scenarios_load_with_table_1_settings(stem: str, uav_ids: tuple[int, ...], pois: int,
                                                     iterations: int, radius_m: float) -> None:
     mission = load_mission(SCENARIOS / f"{stem}.toml")
+    assert mission.allocation.mode == "kmeans"
     assert mission.name == stem.replace("_", "-")
     assert tuple(u.id for u in mission.fleet) == uav_ids
     assert mission.mesh.pois == pois
@@ -187,6 +195,18 @@ def test_paper_scenarios_load_with_table_1_settings(stem: str, uav_ids: tuple[in
     for zone in mission.no_fly:
         assert shapely.box(0, 0, 3000, 2000).contains(zone.polygon)
     assert (mission.frame.origin_lat_deg, mission.frame.origin_lon_deg) == (36.60, 3.00)
+
+
+@pytest.mark.parametrize(("stem", "population", "generations"), [
+    ("paper_scenario_1", 20, 100),
+    ("paper_scenario_2", 80, 150),
+])
+def test_paper_scenarios_route_with_table_1_ga_settings(stem: str, population: int,
+                                                        generations: int) -> None:
+    mission = load_mission(SCENARIOS / f"{stem}.toml")
+    assert mission.routing == RoutingSettings(ga="paper", population=population,
+                                              generations=generations, time_budget_s=None,
+                                              clearance_m=10.0)
 
 
 def test_paper_scenario_2_flies_four_uavs_at_staggered_altitudes() -> None:
@@ -212,6 +232,8 @@ def test_a_valid_local_mission_loads_every_field(tmp_path: Path) -> None:
     assert mission.priority[0].polygon.area == pytest.approx(20_000.0)
     assert mission.allocation.mode == "balanced"
     assert mission.allocation.reserve_fraction == 0.3
+    assert mission.routing == RoutingSettings(ga="paper", population=30, generations=250,
+                                              time_budget_s=2.5, clearance_m=15.0)
     assert mission.fleet == (UavSpec(1, 10.0, 1200.0, 50.0), UavSpec(2, 12.0, 900.0, 60.0))
 
 
@@ -227,6 +249,8 @@ def test_optional_keys_take_their_documented_defaults(tmp_path: Path) -> None:
     for old in ('name = "test"\n', "seed = 3\n", 'method = "lloyd"\n',
                 "max_iterations = 200\n", "tolerance_m = 0.5\n",
                 '[allocation]\nmode = "balanced"\nreserve_fraction = 0.3\n',
+                '[routing]\nga = "paper"\npopulation = 30\ngenerations = 250\n'
+                'time_budget_s = 2.5\nclearance_m = 15.0\n',
                 'name = "tower"\n'):
         text = edit(text, old, "")
     mission = load_mission(write(tmp_path, text, "my-field.toml"))
@@ -234,9 +258,34 @@ def test_optional_keys_take_their_documented_defaults(tmp_path: Path) -> None:
     assert mission.seed == 0
     assert (mission.mesh.method, mission.mesh.max_iterations, mission.mesh.tolerance_m) == (
         "lbfgs", 1000, 0.1)
-    assert (mission.allocation.mode, mission.allocation.reserve_fraction) == ("kmeans", 0.2)
+    assert (mission.allocation.mode, mission.allocation.reserve_fraction) == ("makespan", 0.2)
+    assert mission.routing == RoutingSettings(ga="enhanced", population=None, generations=None,
+                                              time_budget_s=None, clearance_m=10.0)
     assert mission.no_fly[0].name == "no_fly[0]"
     assert mission.frame.origin_alt_m == 0.0
+
+
+@pytest.mark.parametrize("mode", ["makespan", "kmeans", "balanced"])
+def test_every_allocation_mode_is_accepted(tmp_path: Path, mode: str) -> None:
+    mission = load_mission(write(tmp_path, edit(VALID, 'mode = "balanced"', f'mode = "{mode}"')))
+    assert mission.allocation.mode == mode
+
+
+def test_an_empty_routing_table_takes_the_defaults(tmp_path: Path) -> None:
+    text = edit(VALID, 'ga = "paper"\npopulation = 30\ngenerations = 250\n'
+                       'time_budget_s = 2.5\nclearance_m = 15.0\n', "")
+    assert load_mission(write(tmp_path, text)).routing == RoutingSettings()
+
+
+def test_routing_accepts_the_ends_of_its_ranges_and_integer_seconds(tmp_path: Path) -> None:
+    text = edit(edit(edit(edit(VALID, "population = 30", "population = 4"),
+                          "generations = 250", "generations = 1"),
+                     "time_budget_s = 2.5", "time_budget_s = 3600"),
+                "clearance_m = 15.0", "clearance_m = 0")
+    routing = load_mission(write(tmp_path, text)).routing
+    assert (routing.population, routing.generations) == (4, 1)
+    assert routing.time_budget_s == 3600.0
+    assert routing.clearance_m == 0.0
 
 
 def test_pois_auto_means_full_coverage(tmp_path: Path) -> None:
@@ -307,6 +356,12 @@ def test_wgs84_mission_without_origin_puts_the_origin_at_the_base() -> None:
     mission = load_mission(ROOT / "examples" / "field-wgs84.toml")
     assert (mission.frame.origin_lon_deg, mission.frame.origin_lat_deg) == (1.7479783, 48.2989208)
     assert mission.base_m == pytest.approx((0.0, 0.0), abs=1e-6)
+
+
+def test_example_mission_file_spells_out_the_product_defaults() -> None:
+    mission = load_mission(ROOT / "examples" / "field-wgs84.toml")
+    assert mission.allocation.mode == "makespan"
+    assert mission.routing == RoutingSettings(ga="enhanced", clearance_m=10.0)
 
 
 def test_example_mission_file_and_geojson_describe_the_same_field() -> None:
@@ -386,6 +441,37 @@ def test_geojson_flags_form_builds_uavs_1_to_n_with_the_given_specs() -> None:
     assert mission.base_m == (0.0, 0.0)
 
 
+def test_flags_form_defaults_to_makespan_allocation_and_the_enhanced_ga() -> None:
+    mission = flags(DATA / "small-area.geojson")
+    assert mission.allocation.mode == "makespan"
+    assert mission.routing == RoutingSettings(ga="enhanced", population=None, generations=None,
+                                              time_budget_s=None, clearance_m=10.0)
+
+
+def test_flags_form_passes_the_routing_settings_through() -> None:
+    mission = flags(DATA / "small-area.geojson", ga="paper", population=20, generations=100,
+                    time_budget_s=1.5, clearance_m=25.0)
+    assert mission.routing == RoutingSettings(ga="paper", population=20, generations=100,
+                                              time_budget_s=1.5, clearance_m=25.0)
+
+
+def test_plan_command_line_passes_the_routing_flags_to_the_flags_form() -> None:
+    from uavcov.ground import cli
+
+    args = cli._parser().parse_args([
+        "plan", "--out", "unused", "--area", str(DATA / "small-area.geojson"), "--uavs", "2",
+        "--footprint", "circle:100", "--pois", "30", "--ga", "paper", "--population", "20",
+        "--generations", "100", "--time-budget", "1.5", "--clearance-m", "25"])
+    mission = cli._mission_from_args(args)
+    assert mission.routing == RoutingSettings(ga="paper", population=20, generations=100,
+                                              time_budget_s=1.5, clearance_m=25.0)
+    defaults = cli._mission_from_args(cli._parser().parse_args([
+        "plan", "--out", "unused", "--area", str(DATA / "small-area.geojson"), "--uavs", "2",
+        "--footprint", "circle:100", "--pois", "30"]))
+    assert defaults.allocation.mode == "makespan"
+    assert defaults.routing == RoutingSettings()
+
+
 def test_flags_form_base_puts_the_origin_at_the_given_point(tmp_path: Path) -> None:
     mission = flags(write_geojson(tmp_path, [AREA]), base_lat_lon=(36.599, 2.999))
     assert mission.base_m == (0.0, 0.0)
@@ -434,6 +520,8 @@ def test_unsupported_version_is_rejected(tmp_path: Path) -> None:
      "meshing.priority[0]"),
     ("origin_lon_deg = 3.0", "origin_lon_deg = 3.0\norigin_height_m = 3.0",
      "frame.origin_height_m", "[frame]"),
+    ("clearance_m = 15.0", "clearance_m = 15.0\nmutation_rate = 0.1",
+     "routing.mutation_rate", "[routing]"),
 ])
 def test_unknown_key_is_rejected_naming_the_key_and_its_table(tmp_path: Path, old: str, new: str,
                                                               field: str, table: str) -> None:
@@ -447,6 +535,13 @@ def test_unknown_key_suggests_the_closest_known_key(tmp_path: Path) -> None:
     err = load_error(tmp_path, edit(VALID, "speed_mps = 12.0", "speed_ms = 12.0"))
     assert err.field == "uav[1].speed_ms"
     assert "did you mean 'speed_mps'" in err.problem
+
+
+def test_misspelt_routing_key_suggests_the_known_one(tmp_path: Path) -> None:
+    err = load_error(tmp_path, edit(VALID, "time_budget_s = 2.5", "time_budget = 2.5"))
+    assert err.field == "routing.time_budget"
+    assert "did you mean 'time_budget_s'" in err.problem
+    assert "ga, population, generations, time_budget_s, clearance_m" in err.problem
 
 
 @pytest.mark.parametrize(("old", "field"), [
@@ -499,6 +594,15 @@ def test_mission_without_uav_is_rejected(tmp_path: Path) -> None:
     ('footprint = "circle:100"', "footprint = 100", "sensor.footprint", "got integer 100"),
     ("position = [-100.0, -100.0]", "position = [-100.0, true]", "base.position",
      "expected a number, got boolean True"),
+    ('ga = "paper"', "ga = 1", "routing.ga", "got integer 1"),
+    ("population = 30", "population = 30.0", "routing.population",
+     "expected an integer, got float 30.0"),
+    ("generations = 250", 'generations = "250"', "routing.generations",
+     "expected an integer, got string '250'"),
+    ("time_budget_s = 2.5", "time_budget_s = true", "routing.time_budget_s",
+     "expected a number, got boolean True"),
+    ("clearance_m = 15.0", 'clearance_m = "15"', "routing.clearance_m",
+     "expected a number, got string '15'"),
 ])
 def test_wrong_type_is_rejected(tmp_path: Path, old: str, new: str, field: str,
                                 expected: str) -> None:
@@ -513,6 +617,8 @@ def test_wrong_type_is_rejected(tmp_path: Path, old: str, new: str, field: str,
     ("weight = 3.0", "weight = -inf", "meshing.priority[0].weight"),
     ("[1000.0, 0.0], [1000.0, 800.0]", "[1000.0, 0.0], [nan, 800.0]", "region.outer[2]"),
     ("origin_lat_deg = 36.6", "origin_lat_deg = nan", "frame.origin_lat_deg"),
+    ("time_budget_s = 2.5", "time_budget_s = inf", "routing.time_budget_s"),
+    ("clearance_m = 15.0", "clearance_m = nan", "routing.clearance_m"),
 ])
 def test_nan_and_inf_are_rejected_anywhere(tmp_path: Path, old: str, new: str, field: str) -> None:
     err = load_error(tmp_path, edit(VALID, old, new))
@@ -540,6 +646,14 @@ def test_nan_and_inf_are_rejected_anywhere(tmp_path: Path, old: str, new: str, f
     ("weight = 3.0", "weight = 1001.0", "meshing.priority[0].weight", "1001"),
     ("reserve_fraction = 0.3", "reserve_fraction = 0.95", "allocation.reserve_fraction", "0.95"),
     ("reserve_fraction = 0.3", "reserve_fraction = -0.1", "allocation.reserve_fraction", "-0.1"),
+    ("population = 30", "population = 3", "routing.population", "3"),
+    ("population = 30", "population = 10001", "routing.population", "10001"),
+    ("generations = 250", "generations = 0", "routing.generations", "0"),
+    ("generations = 250", "generations = 1000001", "routing.generations", "1000001"),
+    ("time_budget_s = 2.5", "time_budget_s = 0.0", "routing.time_budget_s", "0"),
+    ("time_budget_s = 2.5", "time_budget_s = 3601.0", "routing.time_budget_s", "3601"),
+    ("clearance_m = 15.0", "clearance_m = -1.0", "routing.clearance_m", "-1"),
+    ("clearance_m = 15.0", "clearance_m = 1001.0", "routing.clearance_m", "1001"),
 ])
 def test_out_of_range_value_is_rejected_with_the_value_and_the_range(tmp_path: Path, old: str,
                                                                      new: str, field: str,
@@ -717,6 +831,7 @@ def test_unknown_or_malformed_footprint_is_rejected(tmp_path: Path, spec: str,
 @pytest.mark.parametrize(("old", "new", "field", "value"), [
     ('method = "lloyd"', 'method = "gradient"', "meshing.method", "'gradient'"),
     ('mode = "balanced"', 'mode = "greedy"', "allocation.mode", "'greedy'"),
+    ('ga = "paper"', 'ga = "genetic"', "routing.ga", "'genetic'"),
     ('coordinates = "local"', 'coordinates = "utm"', "frame.coordinates", "'utm'"),
 ])
 def test_unknown_method_mode_or_coordinates_is_rejected(tmp_path: Path, old: str, new: str,
@@ -889,6 +1004,16 @@ def test_flags_with_fewer_pois_than_uavs_are_rejected() -> None:
     ({"reserve_fraction": 1.0}, "--reserve-fraction"),
     ({"seed": -1}, "--seed"),
     ({"base_lat_lon": (95.0, 3.0)}, "--base"),
+    ({"ga": "genetic"}, "--ga"),
+    ({"population": 3}, "--population"),
+    ({"population": 10_001}, "--population"),
+    ({"generations": 0}, "--generations"),
+    ({"generations": 1_000_001}, "--generations"),
+    ({"time_budget_s": 0.0}, "--time-budget"),
+    ({"time_budget_s": 3601.0}, "--time-budget"),
+    ({"time_budget_s": math.inf}, "--time-budget"),
+    ({"clearance_m": -1.0}, "--clearance-m"),
+    ({"clearance_m": 1001.0}, "--clearance-m"),
 ])
 def test_bad_flag_values_name_the_flag(overrides: dict[str, Any], field: str) -> None:
     err = flag_error(DATA / "small-area.geojson", **overrides)

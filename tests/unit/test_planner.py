@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import shapely
-from shapely.geometry import Polygon, box
+from shapely.geometry import LineString, Polygon, box
 
 from uavcov.common.errors import InfeasibleMissionError
 from uavcov.common.footprint import parse_footprint
@@ -17,6 +17,7 @@ from uavcov.common.mission import (
     MeshSettings,
     Mission,
     NoFlyZone,
+    RoutingSettings,
     UavSpec,
 )
 from uavcov.ground.planner import plan_mission
@@ -35,7 +36,7 @@ def small_mission(**changes: object) -> Mission:
         base_m=(-100.0, -100.0),
         footprint=parse_footprint("circle:90"),
         mesh=MeshSettings(pois=40),
-        allocation=AllocationSettings(),
+        allocation=AllocationSettings(mode="kmeans"),
         fleet=tuple(UavSpec(i, 10.0, 900.0, 40.0 + 5 * i) for i in (1, 2, 3)),
         seed=4,
     )
@@ -97,3 +98,50 @@ def test_auto_mode_with_a_tiny_footprint_is_refused_before_meshing() -> None:
     with pytest.raises(InfeasibleMissionError, match="at least"):
         plan_mission(small_mission(mesh=MeshSettings(pois=None),
                                    footprint=parse_footprint("circle:2")))
+
+
+def _legs(path: np.ndarray) -> list[LineString]:
+    return [LineString([path[i], path[i + 1]]) for i in range(path.shape[0] - 1)]
+
+
+def test_every_tour_starts_and_ends_at_the_base_and_visits_its_share_once() -> None:
+    plan = plan_mission(small_mission())
+    for share in plan.shares:
+        tour = share.tour
+        assert sorted(tour.poi_order) == list(share.poi_ids)
+        assert tuple(tour.path_poi[tour.path_poi >= 0].tolist()) == tour.poi_order
+        assert tour.path_poi[0] == -2
+        assert tour.path_poi[-1] == -2
+        assert np.allclose(tour.path_m[0], small_mission().base_m)
+        assert np.allclose(tour.path_m[-1], small_mission().base_m)
+        assert tour.flight_time_s == pytest.approx(tour.length_m / share.uav.speed_mps)
+
+
+def test_no_leg_of_any_tour_crosses_a_no_fly_zone() -> None:
+    # A wall of no-fly zone between the base and the region forces detours.
+    wall = NoFlyZone("wall", box(-400, -20, 500, 60).difference(AREA))
+    mission = small_mission(no_fly=(wall, NO_FLY), base_m=(100.0, -250.0))
+    plan = plan_mission(mission)
+    detours = 0
+    for share in plan.shares:
+        detours += int((share.tour.path_poi == -1).sum())
+        for leg in _legs(share.tour.path_m):
+            for zone in mission.no_fly:
+                assert not leg.relate_pattern(zone.polygon, "T********"), (share.uav.id, leg)
+    assert detours > 0
+
+
+def test_makespan_allocation_shortens_the_longest_tour() -> None:
+    kmeans = plan_mission(small_mission(allocation=AllocationSettings(mode="kmeans")))
+    makespan = plan_mission(small_mission(allocation=AllocationSettings(mode="makespan")))
+    longest = max(s.tour.flight_time_s for s in kmeans.shares)
+    assert max(s.tour.flight_time_s for s in makespan.shares) <= longest + 1e-9
+    ids = sorted(i for s in makespan.shares for i in s.poi_ids)
+    assert ids == list(range(40))
+
+
+def test_the_paper_ga_runs_its_generations() -> None:
+    plan = plan_mission(small_mission(routing=RoutingSettings(ga="paper", population=20,
+                                                              generations=30)))
+    assert all(s.tour.generations == 30 for s in plan.shares)
+    assert all(s.tour.history_m.shape == (30,) for s in plan.shares)
