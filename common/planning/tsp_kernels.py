@@ -200,7 +200,8 @@ def _activate(active: NDArray[np.bool_], queue: NDArray[np.int64], qlen: int,
 @njit(cache=True)
 def _perturb(tour: NDArray[np.int64], pos: NDArray[np.int64], kind: int, window: int,
              active: NDArray[np.bool_], queue: NDArray[np.int64]) -> int:
-    """Apply a random move of ``kind`` (0 flip, 1 swap of two segments, 2 slide).
+    """Apply a random move of ``kind``: 1 swap two adjacent segments, 0 flip (the same with
+    one segment reversed), 2 slide (move a segment, maybe reversed, a little along).
 
     Cut points lie within ``window`` positions of each other, so that the local search
     that follows only has to repair a neighbourhood. Returns the activated queue length.
@@ -210,17 +211,17 @@ def _perturb(tour: NDArray[np.int64], pos: NDArray[np.int64], kind: int, window:
     # Mostly local moves; one in eight spans the whole tour to leave deep local optima.
     w = min(window if np.random.random() < 0.875 else n, n - 2)
     p = np.random.randint(0, n)
-    slide_length = 1 + np.random.randint(0, 3)
-    if (kind == 1 and n < 8) or (kind == 2 and n < slide_length + 4):
-        kind = 0
-    if kind == 0:  # flip: reverse a random segment (a random 2-opt move)
+    slide_length = 1 + np.random.randint(0, max(w // 3, 3))
+    if n < 8 or (kind == 2 and n < slide_length + 4):
+        kind = 3
+    if kind == 3:  # tiny tours: reverse a random segment
         length = 2 + np.random.randint(0, max(w - 1, 1))
         q = (p + length - 1) % n
         ends = (tour[(p - 1) % n], tour[p], tour[q], tour[(q + 1) % n])
         _reverse(tour, pos, p, q)
         for x in ends:
             qlen = _activate(active, queue, qlen, x)
-    elif kind == 1:  # swap: exchange two adjacent segments (a local double bridge)
+    elif kind <= 1:  # swap two adjacent segments (a local double bridge); flip: and reverse one
         l1 = 1 + np.random.randint(0, max(w // 2, 1))
         l2 = 1 + np.random.randint(0, max(w // 2, 1))
         seg = np.empty(l1 + l2, np.int64)
@@ -231,12 +232,12 @@ def _perturb(tour: NDArray[np.int64], pos: NDArray[np.int64], kind: int, window:
         for k in range(l2):
             tour[(p + k) % n] = seg[l1 + k]
         for k in range(l1):
-            tour[(p + l2 + k) % n] = seg[k]
+            tour[(p + l2 + k) % n] = seg[l1 - 1 - k] if kind == 0 else seg[k]
         for k in range(l1 + l2):
             pos[tour[(p + k) % n]] = (p + k) % n
         for x in touched:
             qlen = _activate(active, queue, qlen, x)
-    else:  # slide: move a short segment a few places along the tour
+    else:  # slide: move a segment a few places along the tour
         length = slide_length
         s1 = tour[p]
         shift = length + 1 + np.random.randint(0, max(w, 1))

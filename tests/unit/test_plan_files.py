@@ -321,7 +321,7 @@ def test_flight_plans_refuse_a_tour_that_skips_a_poi(plan: Plan) -> None:
 
 def test_long_ga_history_is_thinned_keeping_first_and_last(plan: Plan) -> None:
     share = plan.shares[0]
-    history = 5000.0 - np.arange(1234) * 0.5
+    history = 5000.0 - np.arange(1234, dtype=np.float64) * 0.5
     tour = dataclasses.replace(share.tour, history_m=history, generations=1234)
     long_plan = dataclasses.replace(plan, shares=(dataclasses.replace(share, tour=tour),
                                                   *plan.shares[1:]))
@@ -335,8 +335,8 @@ def test_long_ga_history_is_thinned_keeping_first_and_last(plan: Plan) -> None:
 # --------------------------------------------------------------------------- plan.geojson
 
 
-def _to_enu(frame: EnuFrame, geom: shapely.Geometry) -> shapely.Geometry:
-    return shapely.transform(geom, lambda ll: frame.to_enu(ll[:, 1], ll[:, 0])[:, :2])
+def _to_enu(frame: EnuFrame, geom: shapely.Geometry, alt_m: float = 0.0) -> shapely.Geometry:
+    return shapely.transform(geom, lambda ll: frame.to_enu(ll[:, 1], ll[:, 0], alt_m)[:, :2])
 
 
 def test_geojson_features_reopen_as_valid_shapely_geometries(plan: Plan) -> None:
@@ -375,15 +375,16 @@ def test_geojson_tours_reopen_as_valid_lines_from_the_base_through_their_pois(
         assert f["properties"] == {"role": "tour", "uav_id": share.uav.id,
                                    "length_m": round(share.tour.length_m, 4),
                                    "poi_count": len(share.poi_ids)}
-        enu = _to_enu(frame, line)
-        xy = np.asarray(enu.coords)
+        enu = _to_enu(frame, line, frame.origin_alt_m)
+        xy = shapely.get_coordinates(enu)
         assert np.max(np.hypot(*(xy - share.tour.path_m).T)) < 1e-3
         assert np.hypot(*(xy[0] - base)) < 1e-3
         assert np.hypot(*(xy[-1] - base)) < 1e-3
-        assert enu.length == pytest.approx(share.tour.length_m, rel=1e-6)
+        assert shapely.length(enu) == pytest.approx(share.tour.length_m, rel=1e-6)
     assert [f["properties"]["uav_id"] for f in detours] == [s.uav.id for s in plan.shares]
     for f, share in zip(detours, plan.shares, strict=True):
-        point = np.asarray(_to_enu(frame, shape(f["geometry"])).coords)[0]
+        point = shapely.get_coordinates(
+            _to_enu(frame, shape(f["geometry"]), frame.origin_alt_m))[0]
         expected = share.tour.path_m[share.tour.path_poi == -1][0]
         assert np.hypot(*(point - expected)) < 1e-3
 
@@ -431,28 +432,30 @@ EXPORT_NAMES = ["uav-1.plan", "uav-1.waypoints", "uav-2.plan", "uav-2.waypoints"
 
 def test_writing_twice_gives_byte_identical_files(plan: Plan, tmp_path: Path) -> None:
     first = write_plan_outputs(plan, tmp_path / "a", figure=None)
-    rebuilt = build_plan()
-    # Wall-clock values live only in timings_s; a rerun differs there and nowhere else.
-    rebuilt = dataclasses.replace(
-        rebuilt, timings_s={"mesh": 0.5, "allocate": 0.02},
-        shares=tuple(dataclasses.replace(s, tour=dataclasses.replace(s.tour, solve_s=9.0))
-                     for s in rebuilt.shares))
-    second = write_plan_outputs(rebuilt, tmp_path / "b", figure=None)
+    second = write_plan_outputs(build_plan(), tmp_path / "b", figure=None)
     assert [p.name for p in first] == ["plan.json", "plan.geojson", *EXPORT_NAMES]
-    timings = [json.loads(p.read_text(encoding="utf-8")).pop("timings_s") for p in
-               (first[0], second[0])]
-    assert timings[0] != timings[1]
-    for path in (first[0], second[0]):
-        doc = json.loads(path.read_text(encoding="utf-8"))
-        doc["timings_s"] = {}
-        path.write_text(json.dumps(doc), encoding="utf-8")
     for p, q in zip(first, second, strict=True):
         assert p.read_bytes() == q.read_bytes(), p.name
+    again = write_plan_outputs(plan, tmp_path / "a", figure=None)
+    assert [p.read_bytes() for p in again] == [q.read_bytes() for q in second]
+
+
+def test_only_timings_s_depends_on_wall_clock_times(plan: Plan, tmp_path: Path) -> None:
+    slower = dataclasses.replace(
+        plan, timings_s={"mesh": 0.5, "allocate": 0.02},
+        shares=tuple(dataclasses.replace(s, tour=dataclasses.replace(s.tour, solve_s=9.0))
+                     for s in plan.shares))
     first = write_plan_outputs(plan, tmp_path / "a", figure=None)
-    again = write_plan_outputs(plan, tmp_path / "c", figure=None)
-    assert [p.read_bytes() for p in again] == [q.read_bytes() for q in first]
-    for p, q in zip(first, second, strict=True):
-        assert p.read_bytes() == q.read_bytes()
+    second = write_plan_outputs(slower, tmp_path / "b", figure=None)
+    for p, q in zip(first[1:], second[1:], strict=True):
+        assert p.read_bytes() == q.read_bytes(), p.name
+    # timings_s is plan.json's last member: every byte before it is the same.
+    head = [p.read_bytes().split(b'"timings_s"')[0] for p in (first[0], second[0])]
+    assert head[0] == head[1]
+    docs = [json.loads(p.read_text(encoding="utf-8")) for p in (first[0], second[0])]
+    assert docs[1]["timings_s"]["tour_solve_s"] == {"1": 9.0, "2": 9.0}
+    assert docs[0].pop("timings_s") != docs[1].pop("timings_s")
+    assert docs[0] == docs[1]
 
 
 def test_written_files_parse_back_to_the_serialised_documents(plan: Plan,
@@ -557,6 +560,23 @@ def test_figure_handles_an_empty_energy_history(plan: Plan, tmp_path: Path) -> N
     path = tmp_path / "plan.png"
     render_plan_figure(dataclasses.replace(plan, energy_history=np.zeros(0)), path)
     assert path.read_bytes()[:8] == PNG_MAGIC
+
+
+def test_figure_handles_tours_without_ga_history_or_detours(plan: Plan, tmp_path: Path) -> None:
+    shares = []
+    for share in plan.shares:
+        keep = share.tour.path_poi != -1
+        tour = dataclasses.replace(share.tour, path_m=share.tour.path_m[keep],
+                                   path_poi=share.tour.path_poi[keep], generations=0,
+                                   history_m=np.zeros(0))
+        shares.append(dataclasses.replace(share, tour=tour))
+    bare = dataclasses.replace(plan, shares=tuple(shares))
+    path = tmp_path / "plan.png"
+    render_plan_figure(bare, path)
+    assert path.read_bytes()[:8] == PNG_MAGIC
+    assert not [f for f in plan_to_geojson(bare)["features"]
+                if f["properties"]["role"] == "detour"]
+    assert all(u["tour"]["convergence_m"] == [] for u in plan_to_json(bare)["uavs"])
 
 
 def test_figures_module_never_imports_pyplot() -> None:
