@@ -175,7 +175,7 @@ def _flyable_tour(order: NDArray[np.intp], result: TourResult, speed_mps: float,
                   space: FlyableSpace, nodes_m: FloatArray) -> UavTour:
     """Expand a tour (PoI indices in flight order) into the flown path with detours."""
     cycle = np.concatenate([[0], order + 1]).astype(np.intp)
-    path, vertex_node = space.route(nodes_m, cycle)
+    path, vertex_node = space.route(nodes_m, [int(i) for i in cycle])
     path_poi = np.where(vertex_node > 0, vertex_node - 1, np.where(vertex_node == 0, -2, -1))
     length = float(np.hypot(*np.diff(path, axis=0).T).sum()) if path.shape[0] > 1 else 0.0
     return UavTour(

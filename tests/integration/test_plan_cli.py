@@ -25,6 +25,12 @@ FIELD_WGS84 = ROOT / "examples" / "field-wgs84.toml"
 FIELD_GEOJSON = ROOT / "examples" / "field.geojson"
 TIMEOUT_S = 60
 PLAN_FILES = ("plan.json", "plan.geojson", "plan.png")
+
+
+def expected_files(plan_json: dict[str, Any]) -> set[str]:
+    """The plan files plus one QGC .plan and one .waypoints export per UAV."""
+    exports = {f"uav-{u['id']}.{ext}" for u in plan_json["uavs"] for ext in ("plan", "waypoints")}
+    return set(PLAN_FILES) | exports
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 ERROR_PREFIX = "ground-station: error: "
 
@@ -349,7 +355,7 @@ SHIPPED = [
 def test_plan_of_shipped_example_writes_json_geojson_and_png(
         request: pytest.FixtureRequest, fixture: str, mission: Path) -> None:
     out: Path = request.getfixturevalue(fixture)
-    assert tree(out) == set(PLAN_FILES)
+    assert tree(out) == expected_files(load_json(out / "plan.json"))
     assert load_json(out / "plan.json")["kind"] == "uavcov.plan"
     assert load_json(out / "plan.geojson")["type"] == "FeatureCollection"
     assert (out / "plan.png").read_bytes().startswith(PNG_MAGIC)
@@ -444,7 +450,7 @@ def test_demo_writes_the_plan_and_prints_a_summary_of_it(tmp_path: Path) -> None
     result = ground_station("demo", "--out", out, cwd=tmp_path)
 
     assert_ok(result)
-    assert tree(out) == set(PLAN_FILES)
+    assert tree(out) == expected_files(load_json(out / "plan.json"))
     doc = load_json(out / "plan.json")
     lines = result.stdout.splitlines()
     assert lines[0].startswith(f"{doc['mission']['name']}: {len(doc['pois'])} PoIs")

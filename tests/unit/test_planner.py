@@ -119,7 +119,9 @@ def test_every_tour_starts_and_ends_at_the_base_and_visits_its_share_once() -> N
 
 def test_no_leg_of_any_tour_crosses_a_no_fly_zone() -> None:
     # A wall of no-fly zone between the base and the region forces detours.
-    wall = NoFlyZone("wall", box(-400, -20, 500, 60).difference(AREA))
+    wall_shape = box(-400, -20, 500, 60).difference(AREA)
+    assert isinstance(wall_shape, Polygon)
+    wall = NoFlyZone("wall", wall_shape)
     mission = small_mission(no_fly=(wall, NO_FLY), base_m=(100.0, -250.0))
     plan = plan_mission(mission)
     detours = 0
