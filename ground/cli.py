@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 from uavcov.common.errors import InfeasibleMissionError, InputError
 from uavcov.common.logs import configure_logging
 
-from .allocation_worker import AllocationWorker
+from .plan_worker import PlanWorker
 
 if TYPE_CHECKING:
     # Kept out of start-up: importing it pulls numpy, scipy and pyproj, and the
@@ -161,9 +161,13 @@ def _demo_mission() -> Mission:
         return load_mission(path)
 
 
+def _import_figures() -> None:
+    from . import figures  # noqa: F401
+
+
 def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> int:
     with contextlib.ExitStack() as stack:
-        worker = AllocationWorker.start_if_cold()
+        worker = PlanWorker.start_if_cold(_import_figures if figure else None)
         if worker is not None:
             stack.enter_context(worker)
         mission = load()  # bad input fails here, before the heavy imports below
@@ -173,17 +177,17 @@ def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> in
         from .plan_files import write_plan_outputs
         from .planner import plan_mission
 
-        render: Callable[[Plan, Path], None] | None = None
-        if figure:
-            from .figures import render_plan_figure
-
-            render = render_plan_figure
         log.info("planning", extra={"mission": mission.name, "seed": mission.seed,
                                     "uavs": len(mission.fleet)})
         t0 = time.perf_counter()
         allocate_fn: AllocateFn = worker.allocate if worker is not None else allocate
         plan = plan_mission(mission, allocate_fn=allocate_fn)
         t1 = time.perf_counter()
+        render: Callable[[Plan, Path], None] | None = None
+        if figure:  # imported here: with a worker, it loaded while K-means ran
+            from .figures import render_plan_figure
+
+            render = render_plan_figure
         written = write_plan_outputs(plan, out_dir, figure=render)
         t2 = time.perf_counter()
     log.info("plan written", extra={"out": str(out_dir), "plan_s": round(t1 - t0, 3),

@@ -1,15 +1,19 @@
-"""Run the allocation (scikit-learn K-means) in a process that imports scikit-learn early.
+"""A helper process for ``ground-station plan`` that runs K-means off the main path.
 
-scikit-learn takes about half a second to import. The ground station starts this worker
-first thing, so the import happens on the second core while the main process imports
-the rest, reads the mission and meshes; by the time the PoIs are ready, K-means is too.
-This is what keeps ``ground-station plan`` of the paper's scenario 2 under two seconds.
+scikit-learn takes about half a second to import, matplotlib about a third. The ground
+station forks this worker first thing, so scikit-learn is imported on the second core
+while the main process imports the rest, reads the mission and meshes; while the worker
+runs K-means, the main process imports what it needs next (matplotlib, for the figure).
+This is what keeps ``ground-station plan`` of the paper's scenario 2 under two seconds,
+start-up included. (Drawing the figure in the worker, or a second worker, measured slower
+on two cores: the imports then compete for the same cores at the same time.)
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import sys
+from collections.abc import Callable
 from types import TracebackType
 from typing import TYPE_CHECKING
 
@@ -19,7 +23,7 @@ if TYPE_CHECKING:
 
     from uavcov.common.planning.allocation import Allocation
 
-__all__ = ["AllocationWorker"]
+__all__ = ["PlanWorker"]
 
 
 def _preload() -> None:
@@ -35,18 +39,20 @@ def _allocate(points_m: NDArray[np.float64], autonomy_m: NDArray[np.float64], se
     return allocate(points_m, autonomy_m, seed, mode)
 
 
-class AllocationWorker:
+class PlanWorker:
     """A one-process pool whose :meth:`allocate` runs ``allocate`` there.
 
-    Create it before importing numpy or anything that starts threads: the worker is
-    forked from the still-small process, so it starts at once without re-importing.
+    ``meanwhile`` is called in this process while the worker computes (to import
+    something). Create the worker before importing numpy or anything that starts
+    threads: it is forked from the still-small process, so it starts at once.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, meanwhile: Callable[[], object] | None = None) -> None:
         self._pool = multiprocessing.get_context("fork").Pool(1, initializer=_preload)
+        self._meanwhile = meanwhile
 
     @classmethod
-    def start_if_cold(cls) -> AllocationWorker | None:
+    def start_if_cold(cls, meanwhile: Callable[[], object] | None = None) -> PlanWorker | None:
         """A worker if this process has not imported numpy yet (safe to fork), else None.
 
         Once numpy is loaded there is nothing to overlap, and forking a process whose
@@ -54,12 +60,16 @@ class AllocationWorker:
         """
         if "numpy" in sys.modules or sys.platform == "win32":
             return None
-        return cls()
+        return cls(meanwhile)
 
     def allocate(self, points_m: NDArray[np.float64], autonomy_m: NDArray[np.float64],
                  seed: int, mode: str) -> Allocation:
         """:func:`uavcov.common.planning.allocation.allocate`, computed in the worker."""
-        result: Allocation = self._pool.apply(_allocate, (points_m, autonomy_m, seed, mode))
+        pending = self._pool.apply_async(_allocate, (points_m, autonomy_m, seed, mode))
+        if self._meanwhile is not None:
+            self._meanwhile()
+            self._meanwhile = None
+        result: Allocation = pending.get()
         return result
 
     def close(self) -> None:
@@ -67,7 +77,7 @@ class AllocationWorker:
         self._pool.terminate()
         self._pool.join()
 
-    def __enter__(self) -> AllocationWorker:
+    def __enter__(self) -> PlanWorker:
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
