@@ -84,6 +84,17 @@ def _move_segment(tour: NDArray[np.int64], pos: NDArray[np.int64], s1: int, leng
 
 
 @njit(cache=True)
+def _enqueue(active: NDArray[np.bool_], queue: NDArray[np.int64], head: int, qlen: int,
+             node: int) -> int:
+    """Append ``node`` to the ring queue starting at ``head`` unless it is already active."""
+    if not active[node]:
+        active[node] = True
+        queue[(head + qlen) % queue.shape[0]] = node
+        qlen += 1
+    return qlen
+
+
+@njit(cache=True)
 def local_search(dist: NDArray[np.float64], nbr: NDArray[np.int64], tour: NDArray[np.int64],
                  pos: NDArray[np.int64], active: NDArray[np.bool_],
                  queue: NDArray[np.int64], qlen: int) -> None:
@@ -125,10 +136,7 @@ def local_search(dist: NDArray[np.float64], nbr: NDArray[np.int64], tour: NDArra
                         else:
                             _reverse(tour, pos, pc, (pa - 1) % n)
                         for x in (a, b, c, d):
-                            if not active[x]:
-                                active[x] = True
-                                queue[(head + qlen) % cap] = x
-                                qlen += 1
+                            qlen = _enqueue(active, queue, head, qlen, x)
                         improved = True
                         break
                 if improved:
@@ -179,22 +187,9 @@ def local_search(dist: NDArray[np.float64], nbr: NDArray[np.int64], tour: NDArra
                     y = tour[(pos[best_c] + 1) % n]
                     _move_segment(tour, pos, a, length, best_c, best_rev)
                     for x in (a, s2, prev, nxt, best_c, y):
-                        if not active[x]:
-                            active[x] = True
-                            queue[(head + qlen) % cap] = x
-                            qlen += 1
+                        qlen = _enqueue(active, queue, head, qlen, x)
                     improved = True
                     break
-
-
-@njit(cache=True)
-def _activate(active: NDArray[np.bool_], queue: NDArray[np.int64], qlen: int,
-              node: int) -> int:
-    if not active[node]:
-        active[node] = True
-        queue[qlen] = node
-        qlen += 1
-    return qlen
 
 
 @njit(cache=True)
@@ -220,7 +215,7 @@ def _perturb(tour: NDArray[np.int64], pos: NDArray[np.int64], kind: int, window:
         ends = (tour[(p - 1) % n], tour[p], tour[q], tour[(q + 1) % n])
         _reverse(tour, pos, p, q)
         for x in ends:
-            qlen = _activate(active, queue, qlen, x)
+            qlen = _enqueue(active, queue, 0, qlen, x)
     elif kind <= 1:  # swap two adjacent segments (a local double bridge); flip: and reverse one
         l1 = 1 + np.random.randint(0, max(w // 2, 1))
         l2 = 1 + np.random.randint(0, max(w // 2, 1))
@@ -236,7 +231,7 @@ def _perturb(tour: NDArray[np.int64], pos: NDArray[np.int64], kind: int, window:
         for k in range(l1 + l2):
             pos[tour[(p + k) % n]] = (p + k) % n
         for x in touched:
-            qlen = _activate(active, queue, qlen, x)
+            qlen = _enqueue(active, queue, 0, qlen, x)
     else:  # slide: move a segment a few places along the tour
         length = slide_length
         s1 = tour[p]
@@ -248,7 +243,7 @@ def _perturb(tour: NDArray[np.int64], pos: NDArray[np.int64], kind: int, window:
                    tour[(p + length) % n], c, tour[(pos[c] + 1) % n])
         _move_segment(tour, pos, s1, length, c, np.random.randint(0, 2) == 1)
         for x in touched:
-            qlen = _activate(active, queue, qlen, x)
+            qlen = _enqueue(active, queue, 0, qlen, x)
     return qlen
 
 
