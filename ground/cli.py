@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -167,10 +168,10 @@ def _import_figures() -> None:
 
 def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> int:
     with contextlib.ExitStack() as stack:
-        worker = PlanWorker.start_if_cold(_import_figures if figure else None)
+        mission = load()  # bad input fails here, before the heavy imports below
+        worker = PlanWorker.start_if_safe(_import_figures if figure else None)
         if worker is not None:
             stack.enter_context(worker)
-        mission = load()  # bad input fails here, before the heavy imports below
         from uavcov.common.footprint import format_coverage
         from uavcov.common.planning.allocation import AllocateFn, allocate
 
@@ -212,6 +213,9 @@ def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> in
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ground-station``; returns the exit status."""
     args = _parser().parse_args(argv)
+    # Planning's matrices are small: one BLAS thread is as fast, and it keeps this process
+    # single-threaded, so the plan worker can be forked safely.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     configure_logging(args.log_format, args.log_level)
     try:
         if args.command == "plan":

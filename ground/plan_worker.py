@@ -1,9 +1,10 @@
 """A helper process for ``ground-station plan`` that runs K-means off the main path.
 
 scikit-learn takes about half a second to import, matplotlib about a third. The ground
-station forks this worker first thing, so scikit-learn is imported on the second core
-while the main process imports the rest, reads the mission and meshes; while the worker
-runs K-means, the main process imports what it needs next (matplotlib, for the figure).
+station forks this worker as soon as the mission is read (numpy, scipy and shapely are
+then loaded and shared), so scikit-learn is imported on the second core while the main
+process meshes; while the worker runs K-means, the main process imports what it needs
+next (matplotlib, for the figure).
 This is what keeps ``ground-station plan`` of the paper's scenario 2 under two seconds,
 start-up included. (Drawing the figure in the worker, or a second worker, measured slower
 on two cores: the imports then compete for the same cores at the same time.)
@@ -12,6 +13,7 @@ on two cores: the imports then compete for the same cores at the same time.)
 from __future__ import annotations
 
 import multiprocessing
+import os
 import sys
 from collections.abc import Callable
 from types import TracebackType
@@ -43,8 +45,8 @@ class PlanWorker:
     """A one-process pool whose :meth:`allocate` runs ``allocate`` there.
 
     ``meanwhile`` is called in this process while the worker computes (to import
-    something). Create the worker before importing numpy or anything that starts
-    threads: it is forked from the still-small process, so it starts at once.
+    something). The worker is forked, so it starts at once with everything already
+    imported; forking is only safe while this process has a single thread.
     """
 
     def __init__(self, meanwhile: Callable[[], object] | None = None) -> None:
@@ -52,15 +54,20 @@ class PlanWorker:
         self._meanwhile = meanwhile
 
     @classmethod
-    def start_if_cold(cls, meanwhile: Callable[[], object] | None = None) -> PlanWorker | None:
-        """A worker if this process has not imported numpy yet (safe to fork), else None.
+    def start_if_safe(cls, meanwhile: Callable[[], object] | None = None) -> PlanWorker | None:
+        """A worker if this process runs a single OS thread (safe to fork), else None.
 
-        Once numpy is loaded there is nothing to overlap, and forking a process whose
-        BLAS threads are running is unsafe; callers then allocate in-process.
+        A process with threads (a BLAS pool, a test runner, a Zenoh session) must not
+        fork; callers then allocate in-process. The ground station's ``main`` caps
+        OpenBLAS at one thread so that importing numpy starts none.
         """
-        if "numpy" in sys.modules or sys.platform == "win32":
+        if "sklearn" in sys.modules:
+            return None  # already imported: nothing to overlap
+        try:
+            threads = len(os.listdir("/proc/self/task"))
+        except OSError:  # not Linux
             return None
-        return cls(meanwhile)
+        return cls(meanwhile) if threads == 1 else None
 
     def allocate(self, points_m: NDArray[np.float64], autonomy_m: NDArray[np.float64],
                  seed: int, mode: str) -> Allocation:
