@@ -63,8 +63,12 @@ def plan_mission(
                            max_iterations=settings.max_iterations,
                            tolerance_m=settings.tolerance_m)
         pois_m = mesh_result.pois_m
-    moments = clipped_voronoi(pois_m, domain, with_cells=True)
-    assert moments.cells is not None
+    if pois_m is mesh_result.pois_m:
+        cells = mesh_result.cells
+    else:  # the coverage search moved the PoIs after meshing
+        moments = clipped_voronoi(pois_m, domain, with_cells=True)
+        assert moments.cells is not None
+        cells = moments.cells
     t1 = clock()
     timings["meshing_s"] = t1 - t0
 
@@ -92,7 +96,7 @@ def plan_mission(
         mission=mission,
         pois_m=pois_m,
         pois_geo=mission.frame.to_geodetic(pois_m),
-        cells=moments.cells,
+        cells=cells,
         labels=labels,
         shares=shares,
         mesh_iterations=mesh_result.iterations,
