@@ -4,9 +4,12 @@
   TSPLIB ``EUC_2D`` file (node 1 is the base) or a JSON list of ``[x, y]`` points (the
   first is the base) with the onboard GA and prints one JSON object
   ``{"order", "length", "seconds", "generations"}``;
-* ``uav-agent --id N show DIR/plan.json`` prints the share of a plan given to UAV N.
+* ``uav-agent --id N show DIR/plan.json`` prints the share of a plan given to UAV N;
+* ``uav-agent --id N fly DIR/plan.json [--mavlink URL] [--speedup X] [--timeout S]`` flies
+  UAV N's tour on the built-in simulator (or the autopilot at URL), see
+  :mod:`uavcov.onboard.fly`.
 
-Exit status: 0 ok, 2 bad input.
+Exit status: 0 ok, 1 flight failure (``fly``), 2 bad input.
 """
 
 from __future__ import annotations
@@ -30,6 +33,22 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     show = sub.add_parser("show", help="print this UAV's share of a plan.json")
     show.add_argument("plan", type=Path, help="plan.json written by ground-station plan")
+    fly = sub.add_parser("fly", help="fly this UAV's tour of a plan.json (simulator by default)",
+                         description="Fly this UAV's tour: upload, arm, take off, AUTO, RTL. "
+                         "Exit 0 only when every PoI was reached and the vehicle is landed "
+                         "and disarmed.")
+    fly.add_argument("plan", type=Path, help="plan.json written by ground-station plan")
+    fly.add_argument("--mavlink", metavar="URL",
+                     help="autopilot to fly: udp:HOST:PORT (send to), udpin:HOST:PORT "
+                     "(listen), tcp:HOST:PORT, serial:PATH[:BAUD]; default: start the "
+                     "built-in simulator")
+    fly.add_argument("--speedup", type=float, default=1.0,
+                     help="simulated seconds per wall second (simulator, 1)")
+    fly.add_argument("--timeout", type=float, metavar="S",
+                     help="give up (RTL) after S wall seconds")
+    fly.add_argument("--sim-arg", action="append", default=[], metavar="ARG",
+                     help="extra flag for the built-in simulator, repeatable "
+                     "(e.g. --sim-arg=--fault-arm-refuse)")
     tsp = sub.add_parser("tsp", help="solve a closed tour from node 0 with the onboard GA",
                          description="Solve a TSPLIB EUC_2D file (node 1 = base) or a JSON "
                          "list of [x, y] points (first = base); print the tour as JSON.")
@@ -110,6 +129,16 @@ def _tsp(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fly(args: argparse.Namespace) -> int:
+    from uavcov.onboard.fly import FlyOptions, run_fly
+
+    if args.id is None:
+        raise InputError("command line", "--id", "fly needs --id N (>= 1)")
+    return run_fly(FlyOptions(uav_id=args.id, plan=args.plan, mavlink=args.mavlink,
+                              speedup=args.speedup, timeout_s=args.timeout,
+                              sim_args=tuple(args.sim_arg)))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``uav-agent``; returns the exit status."""
     args = _parser().parse_args(argv)
@@ -118,6 +147,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _show(args)
         if args.command == "tsp":
             return _tsp(args)
+        if args.command == "fly":
+            return _fly(args)
     except InputError as exc:
         print(f"uav-agent: error: {exc}", file=sys.stderr)
         return 2

@@ -20,6 +20,7 @@ TIMEOUT_S = 60
 SCRIPTS = {
     "ground-station": "uavcov.ground.cli:main",
     "uav-agent": "uavcov.onboard.cli:main",
+    "uav-sim": "uavcov.onboard.sim.cli:main",
 }
 
 

@@ -1,0 +1,34 @@
+"""The autopilot port: :class:`Autopilot` (a handful of methods), its domain types, an
+in-memory :class:`FakeAutopilot`, and (in :mod:`.mavlink`, imported on demand because it
+loads pymavlink) the MAVLink adapter."""
+
+from .base import (
+    Autopilot,
+    AutopilotError,
+    FencePolygon,
+    ItemKind,
+    ItemReached,
+    LinkLost,
+    MissionCurrent,
+    MissionItem,
+    StatusText,
+    TelemetrySample,
+    VehicleEvent,
+)
+from .fake import FakeAutopilot, FakeFaults
+
+__all__ = [
+    "Autopilot",
+    "AutopilotError",
+    "FakeAutopilot",
+    "FakeFaults",
+    "FencePolygon",
+    "ItemKind",
+    "ItemReached",
+    "LinkLost",
+    "MissionCurrent",
+    "MissionItem",
+    "StatusText",
+    "TelemetrySample",
+    "VehicleEvent",
+]

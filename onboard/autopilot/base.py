@@ -1,0 +1,151 @@
+"""The autopilot port: a small interface the agent flies through, and its domain types.
+
+Everything here is MAVLink-free. Positions are WGS84 degrees, altitudes metres relative to
+home (MAVLink's ``MAV_FRAME_GLOBAL_RELATIVE_ALT``), times seconds of the vehicle's own
+clock (``time_boot_ms`` / 1000 for a MAVLink vehicle).
+
+Mission numbering follows ArduPilot: ``upload_mission(items)`` stores ``items[i]`` at
+mission sequence number ``i + 1``; seq 0 is home and is filled in by the adapter.
+:class:`ItemReached` and :class:`MissionCurrent` carry those sequence numbers.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+from uavcov.common.errors import UavcovError
+
+__all__ = [
+    "Autopilot",
+    "AutopilotError",
+    "FencePolygon",
+    "ItemKind",
+    "ItemReached",
+    "LinkLost",
+    "MissionCurrent",
+    "MissionItem",
+    "StatusText",
+    "TelemetrySample",
+    "VehicleEvent",
+]
+
+
+class AutopilotError(UavcovError):
+    """A step of a flight failed. ``step`` names it (``"arm"``, ``"mission upload"``, ...),
+    ``answer`` gives the vehicle's own words (COMMAND_ACK / MISSION_ACK result name, last
+    STATUSTEXT) or what was missing (``"no MISSION_REQUEST after 5 MISSION_COUNT"``)."""
+
+    def __init__(self, step: str, answer: str) -> None:
+        self.step = step
+        self.answer = answer
+        super().__init__(f"{step}: {answer}")
+
+
+class ItemKind(enum.Enum):
+    """What a mission item does (MAV_CMD_NAV_TAKEOFF / _WAYPOINT / _RETURN_TO_LAUNCH)."""
+
+    TAKEOFF = "takeoff"
+    WAYPOINT = "waypoint"
+    RETURN_TO_LAUNCH = "return_to_launch"
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One mission item. ``lat_deg``/``lon_deg`` are ignored for TAKEOFF and
+    RETURN_TO_LAUNCH; ``alt_m`` is relative to home (ignored for RETURN_TO_LAUNCH).
+    ``poi_id`` is the PoI a WAYPOINT measures, None for a detour point."""
+
+    kind: ItemKind
+    lat_deg: float = 0.0
+    lon_deg: float = 0.0
+    alt_m: float = 0.0
+    poi_id: int | None = None
+
+
+#: An exclusion zone: its ring of (lat_deg, lon_deg) vertices, not closed.
+FencePolygon = Sequence[tuple[float, float]]
+
+
+@dataclass(frozen=True)
+class TelemetrySample:
+    """The vehicle's state at ``time_s`` (vehicle clock, s). ``battery_pct`` is None
+    while unknown; ``landed`` is None when the vehicle does not report a landed state."""
+
+    time_s: float
+    lat_deg: float
+    lon_deg: float
+    rel_alt_m: float
+    vel_north_mps: float
+    vel_east_mps: float
+    vel_up_mps: float
+    mode: str
+    armed: bool
+    battery_pct: float | None
+    landed: bool | None
+
+
+@dataclass(frozen=True)
+class MissionCurrent:
+    """The mission item the vehicle is flying to (seq as in ``upload_mission``)."""
+
+    seq: int
+
+
+@dataclass(frozen=True)
+class ItemReached:
+    """The vehicle reached mission item ``seq``."""
+
+    seq: int
+
+
+@dataclass(frozen=True)
+class StatusText:
+    """A text message from the vehicle; ``severity`` is MAV_SEVERITY (0 emergency .. 7
+    debug)."""
+
+    severity: int
+    text: str
+
+
+@dataclass(frozen=True)
+class LinkLost:
+    """No heartbeat from the vehicle for ``silence_s`` wall seconds (reported once)."""
+
+    silence_s: float
+
+
+VehicleEvent = TelemetrySample | MissionCurrent | ItemReached | StatusText | LinkLost
+
+
+@runtime_checkable
+class Autopilot(Protocol):
+    """One vehicle. Every method raises :class:`AutopilotError` naming the failed step and
+    the vehicle's answer; timeouts are wall seconds. Use as a context manager (``close``)."""
+
+    def wait_ready(self, timeout_s: float) -> None:
+        """Return once the vehicle could arm (3D GPS fix, EKF position, prearm checks)."""
+
+    def upload_mission(self, items: Sequence[MissionItem]) -> None:
+        """Replace the mission by ``items`` (at seq 1..n) and verify it was stored."""
+
+    def upload_fence(self, polygons: Sequence[FencePolygon]) -> None:
+        """Replace the geofence by these exclusion polygons; raises if not accepted."""
+
+    def arm_and_takeoff(self, alt_m: float) -> None:
+        """GUIDED, arm, take off towards ``alt_m``; returns once the takeoff is accepted."""
+
+    def start_mission(self) -> None:
+        """Fly the uploaded mission (AUTO)."""
+
+    def return_to_launch(self) -> None:
+        """Fly home and land (RTL, LAND if RTL is refused)."""
+
+    def poll(self, timeout_s: float) -> list[VehicleEvent]:
+        """What the vehicle reported in the next ``timeout_s`` at most (returns early once
+        something arrived)."""
+
+    def close(self) -> None:
+        """Release the link."""

@@ -1,0 +1,526 @@
+"""The MAVLink adapter: an :class:`~uavcov.onboard.autopilot.base.Autopilot` over pymavlink.
+
+The only module of uavcov that imports pymavlink. It speaks standard MAVLink 2 common
+messages with ArduCopter's documented behaviour:
+
+* **Connection URLs**: ``udp:HOST:PORT`` sends to a vehicle listening there (pymavlink
+  ``udpout:``), ``udpin:HOST:PORT`` listens for a vehicle that sends to us (ArduPilot
+  SITL's ``--out``), ``tcp:HOST:PORT`` connects, ``serial:/dev/ttyUSB0:57600`` or a bare
+  device path opens a serial port.
+* **Mission upload** (``MISSION_COUNT`` -> the vehicle asks with ``MISSION_REQUEST`` or
+  ``MISSION_REQUEST_INT``, possibly twice for one seq -> ``MISSION_ITEM_INT`` -> the
+  vehicle's ``MISSION_ACK``): seq 0 is a home placeholder; ``MISSION_COUNT`` is resent when
+  the vehicle stays silent; a NACK names its ``MAV_MISSION_RESULT``. The upload is then
+  read back and compared, since uploads are not atomic.
+* **Commands** (``COMMAND_LONG`` -> ``COMMAND_ACK``) are resent with an incremented
+  ``confirmation`` when unanswered; a refusal names its ``MAV_RESULT`` and the vehicle's
+  last STATUSTEXT. A mode change is confirmed by the next HEARTBEATs, arming likewise.
+* **Link**: we send a GCS HEARTBEAT every second; a vehicle silent for ``heartbeat_s``
+  gives :class:`LinkLost` from ``poll`` and an ``AutopilotError("heartbeat", ...)`` from a
+  step in progress.
+
+Answers are sent as soon as a request is received (no sleeps), because ArduPilot's
+protocol timeouts run in simulated time: at a high speedup a slow client loses the upload.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from uavcov.common.errors import InputError
+
+from .base import (
+    AutopilotError,
+    FencePolygon,
+    ItemKind,
+    ItemReached,
+    LinkLost,
+    MissionCurrent,
+    MissionItem,
+    StatusText,
+    TelemetrySample,
+    VehicleEvent,
+)
+
+# pymavlink picks MAVLink 1 or 2 framing from this variable when it loads a dialect; the
+# mission_type field (fence uploads) only exists in MAVLink 2.
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
+
+__all__ = ["ARDUCOPTER_MODES", "MavlinkAutopilot", "MavlinkTimeouts", "pymavlink_device"]
+
+_ml: Any = mavutil.mavlink
+
+#: ArduCopter custom_mode numbers by name.
+ARDUCOPTER_MODES: dict[str, int] = {
+    "STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5,
+    "RTL": 6, "CIRCLE": 7, "LAND": 9, "DRIFT": 11, "SPORT": 13, "FLIP": 14,
+    "AUTOTUNE": 15, "POSHOLD": 16, "BRAKE": 17, "THROW": 18, "AVOID_ADSB": 19,
+    "GUIDED_NOGPS": 20, "SMART_RTL": 21,
+}
+_MODE_NAMES = {v: k for k, v in ARDUCOPTER_MODES.items()}
+
+_MISSION = _ml.MAV_MISSION_TYPE_MISSION
+_FENCE = _ml.MAV_MISSION_TYPE_FENCE
+_STREAMS_HZ = {  # message id -> rate requested with MAV_CMD_SET_MESSAGE_INTERVAL
+    _ml.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    _ml.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+    _ml.MAVLINK_MSG_ID_SYS_STATUS: 10.0,
+    _ml.MAVLINK_MSG_ID_MISSION_CURRENT: 10.0,
+    _ml.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 10.0,
+    _ml.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
+    _ml.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0,
+}
+_EKF_NEEDED = (_ml.EKF_ATTITUDE | _ml.EKF_VELOCITY_HORIZ | _ml.EKF_POS_HORIZ_ABS)
+
+
+def _enum_name(enum: str, value: int) -> str:
+    entry = _ml.enums.get(enum, {}).get(value)
+    return str(entry.name) if entry is not None else f"{enum} {value}"
+
+
+def pymavlink_device(url: str) -> tuple[str, int]:
+    """pymavlink's device string and baud rate for a connection URL (see the module doc);
+    raises InputError naming the URL when it is none of the accepted forms."""
+    def bad(why: str) -> InputError:
+        return InputError("command line", "--mavlink", f"{url!r}: {why}")
+
+    scheme, sep, rest = url.partition(":")
+    if scheme in ("udp", "udpout", "udpin", "tcp") and sep:
+        host, _, port = rest.rpartition(":")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise bad(f"expected {scheme}:HOST:PORT")
+        return f"{'udpout' if scheme == 'udp' else scheme}:{host}:{port}", 115200
+    if scheme == "serial" and sep:
+        path, _, baud = rest.rpartition(":")
+        if path and baud.isdigit():
+            return path, int(baud)
+        return rest, 115200
+    if url.startswith(("/dev/", "COM")):
+        path, _, baud = url.partition(",")
+        return path, int(baud) if baud.isdigit() else 115200
+    raise bad("expected udp:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or serial:PATH[:BAUD]")
+
+
+@dataclass(frozen=True)
+class MavlinkTimeouts:
+    """Wall-clock limits (s) of the protocol steps."""
+
+    connect_s: float = 10.0       # first HEARTBEAT
+    heartbeat_s: float = 3.0      # vehicle silence that counts as a lost link
+    request_s: float = 1.0        # waiting for the next MISSION_REQUEST / MISSION_ACK
+    mission_retries: int = 5      # MISSION_COUNT sends before giving up
+    command_s: float = 1.0        # waiting for a COMMAND_ACK
+    command_retries: int = 3
+    confirm_s: float = 3.0        # HEARTBEAT confirming a mode change or arming
+
+
+@dataclass
+class _State:
+    """What the vehicle last told us."""
+
+    last_heartbeat: float = 0.0
+    link_lost_reported: bool = False
+    mode: str = "UNKNOWN"
+    armed: bool = False
+    autopilot: int = 0
+    gps_fix: int = 0
+    ekf_flags: int | None = None
+    prearm_ok: bool | None = None
+    battery_pct: float | None = None
+    landed: bool | None = None
+    texts: list[tuple[float, int, str]] = field(default_factory=list)  # (wall s, sev, text)
+
+
+class MavlinkAutopilot:
+    """One vehicle over one MAVLink link. ``clock`` (wall seconds) is injectable for tests.
+
+    ``home`` (lat_deg, lon_deg) fills the mission's seq-0 placeholder; ArduPilot replaces
+    it by its own home anyway.
+    """
+
+    def __init__(self, url: str, home_lat_deg: float, home_lon_deg: float, *,
+                 timeouts: MavlinkTimeouts | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        device, baud = pymavlink_device(url)
+        self.url = url
+        self.home = (home_lat_deg, home_lon_deg)
+        self.t = timeouts or MavlinkTimeouts()
+        self._clock = clock
+        self._s = _State()
+        self._events: list[VehicleEvent] = []
+        self._last_gcs_heartbeat = -math.inf
+        try:
+            self._conn: Any = mavutil.mavlink_connection(
+                device, baud=baud, source_system=255, source_component=190,
+                autoreconnect=False)
+        except Exception as exc:  # noqa: BLE001 - pymavlink raises anything on a bad device
+            raise AutopilotError("connect", f"cannot open {url}: {exc}") from None
+        self._target = (1, 1)
+        try:
+            self._wait_first_heartbeat()
+            self._request_streams()
+        except BaseException:
+            self.close()
+            raise
+
+    # ----------------------------------------------------------------- the port
+
+    def wait_ready(self, timeout_s: float) -> None:
+        step = "wait ready"
+        deadline = self._clock() + timeout_s
+        while not self._ready():
+            if self._clock() > deadline:
+                s = self._s
+                ekf = "none" if s.ekf_flags is None else f"0x{s.ekf_flags:04x}"
+                raise AutopilotError(step, self._with_text(
+                    f"not ready after {timeout_s:.0f} s: GPS fix {s.gps_fix} (need 3), "
+                    f"EKF flags {ekf}, prearm {'ok' if s.prearm_ok else 'failing'}",
+                    since=-math.inf))
+            self._recv(step, deadline)
+
+    def upload_mission(self, items: Sequence[MissionItem]) -> None:
+        wire = [self._home_item(), *(self._wire_item(it) for it in items)]
+        self._upload("mission upload", _MISSION, wire, self.t.mission_retries)
+        self._verify("mission verify", _MISSION, wire, skip_home=True)
+
+    def upload_fence(self, polygons: Sequence[FencePolygon]) -> None:
+        wire: list[tuple[int, int, int, float, int, int, float]] = []
+        for ring in polygons:
+            for lat, lon in ring:
+                wire.append((_ml.MAV_FRAME_GLOBAL,
+                             _ml.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, 0, float(len(ring)),
+                             round(lat * 1e7), round(lon * 1e7), 0.0))
+        self._upload("fence upload", _FENCE, wire, retries=2)
+        self._verify("fence verify", _FENCE, wire, skip_home=False)
+
+    def arm_and_takeoff(self, alt_m: float) -> None:
+        self._set_mode("GUIDED")
+        self._command("arm", _ml.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        # straight after the ACK: ArduCopter disarms after 10 s on the ground
+        self._command("takeoff", _ml.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, alt_m)
+        self._confirm("arm", lambda: self._s.armed, "vehicle reports disarmed after ACK")
+
+    def start_mission(self) -> None:
+        self._set_mode("AUTO")
+
+    def return_to_launch(self) -> None:
+        now = self._clock()
+        if self._link_silent(now):  # the uplink may still work: ask once, blind
+            self._conn.mav.command_long_send(*self._target, _ml.MAV_CMD_DO_SET_MODE, 0,
+                                             _ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                             ARDUCOPTER_MODES["RTL"], 0, 0, 0, 0, 0)
+            raise AutopilotError("return to launch", "RTL sent unconfirmed: no HEARTBEAT for "
+                                 f"{now - self._s.last_heartbeat:.1f} s")
+        try:
+            self._set_mode("RTL")
+        except AutopilotError as first:
+            if first.step == "heartbeat":
+                raise
+            try:
+                self._set_mode("LAND")
+            except AutopilotError as second:
+                raise AutopilotError("return to launch", f"{first}; {second}") from None
+
+    def poll(self, timeout_s: float) -> list[VehicleEvent]:
+        deadline = self._clock() + timeout_s
+        while not self._events:
+            now = self._clock()
+            if self._link_silent(now):
+                if not self._s.link_lost_reported:
+                    self._s.link_lost_reported = True
+                    return [LinkLost(now - self._s.last_heartbeat)]
+                return []
+            if now >= deadline:
+                break
+            self._pump(min(deadline, now + 0.5) - now)
+        for _ in range(1000):  # take what else is already waiting, without blocking
+            if self._pump(0.0) is None:
+                break
+        events, self._events = self._events, []
+        return events
+
+    def close(self) -> None:
+        conn = getattr(self, "_conn", None)
+        if conn is not None:
+            self._conn = None
+            conn.close()
+
+    def __enter__(self) -> MavlinkAutopilot:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ----------------------------------------------------------------- link
+
+    def _wait_first_heartbeat(self) -> None:
+        deadline = self._clock() + self.t.connect_s
+        while True:
+            now = self._clock()
+            if now > deadline:
+                raise AutopilotError("connect", f"no HEARTBEAT from {self.url} in "
+                                                f"{self.t.connect_s:.0f} s")
+            self._send_gcs_heartbeat(now)
+            msg = self._conn.recv_match(type="HEARTBEAT", blocking=True,
+                                        timeout=min(0.5, deadline - now))
+            if msg is not None and msg.type != _ml.MAV_TYPE_GCS \
+                    and msg.autopilot != _ml.MAV_AUTOPILOT_INVALID:
+                self._target = (msg.get_srcSystem(), msg.get_srcComponent())
+                self._handle(msg)
+                return
+
+    def _request_streams(self) -> None:
+        for msg_id, hz in _STREAMS_HZ.items():
+            self._conn.mav.command_long_send(*self._target,
+                                             _ml.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                             msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
+
+    def _send_gcs_heartbeat(self, now: float) -> None:
+        if now - self._last_gcs_heartbeat >= 1.0:
+            self._last_gcs_heartbeat = now
+            self._conn.mav.heartbeat_send(_ml.MAV_TYPE_GCS, _ml.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    def _link_silent(self, now: float) -> bool:
+        return now - self._s.last_heartbeat > self.t.heartbeat_s
+
+    def _pump(self, timeout_s: float) -> Any:
+        """Receive one message from the vehicle (or None after ``timeout_s``) and record it."""
+        self._send_gcs_heartbeat(self._clock())
+        msg = self._conn.recv_match(blocking=True, timeout=max(timeout_s, 0.0))
+        if msg is None or msg.get_type() == "BAD_DATA":
+            return None
+        if msg.get_srcSystem() != self._target[0]:
+            return None
+        self._handle(msg)
+        return msg
+
+    def _recv(self, step: str, deadline: float) -> Any:
+        """One message before ``deadline`` (None on timeout); raises if the link is lost."""
+        now = self._clock()
+        if self._link_silent(now):
+            raise AutopilotError(step, f"no HEARTBEAT for {now - self._s.last_heartbeat:.1f} s")
+        return self._pump(min(deadline - now, 0.25))
+
+    def _handle(self, msg: Any) -> None:
+        s = self._s
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            if msg.get_srcComponent() != self._target[1]:
+                return
+            s.last_heartbeat = self._clock()
+            s.link_lost_reported = False
+            s.autopilot = msg.autopilot
+            s.armed = bool(msg.base_mode & _ml.MAV_MODE_FLAG_SAFETY_ARMED)
+            s.mode = _MODE_NAMES.get(msg.custom_mode, f"MODE_{msg.custom_mode}")
+        elif kind == "GLOBAL_POSITION_INT":
+            self._events.append(TelemetrySample(
+                time_s=msg.time_boot_ms / 1000.0, lat_deg=msg.lat / 1e7, lon_deg=msg.lon / 1e7,
+                rel_alt_m=msg.relative_alt / 1000.0, vel_north_mps=msg.vx / 100.0,
+                vel_east_mps=msg.vy / 100.0, vel_up_mps=-msg.vz / 100.0, mode=s.mode,
+                armed=s.armed, battery_pct=s.battery_pct, landed=s.landed))
+        elif kind == "SYS_STATUS":
+            if msg.battery_remaining >= 0:
+                s.battery_pct = float(msg.battery_remaining)
+            bit = _ml.MAV_SYS_STATUS_PREARM_CHECK
+            if msg.onboard_control_sensors_present & bit:
+                s.prearm_ok = bool(msg.onboard_control_sensors_health & bit)
+        elif kind == "GPS_RAW_INT":
+            s.gps_fix = msg.fix_type
+        elif kind == "EKF_STATUS_REPORT":
+            s.ekf_flags = msg.flags
+        elif kind == "EXTENDED_SYS_STATE":
+            if msg.landed_state != _ml.MAV_LANDED_STATE_UNDEFINED:
+                s.landed = msg.landed_state == _ml.MAV_LANDED_STATE_ON_GROUND
+        elif kind == "MISSION_CURRENT":
+            self._events.append(MissionCurrent(msg.seq))
+        elif kind == "MISSION_ITEM_REACHED":
+            self._events.append(ItemReached(msg.seq))
+        elif kind == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(
+                "utf-8", "replace")
+            text = text.rstrip("\x00").strip()
+            s.texts = [*s.texts[-19:], (self._clock(), msg.severity, text)]
+            self._events.append(StatusText(msg.severity, text))
+
+    def _with_text(self, answer: str, since: float) -> str:
+        """``answer`` plus the most severe recent STATUSTEXT received after ``since``."""
+        recent = [(sev, txt) for t, sev, txt in self._s.texts
+                  if t >= since - 0.5 and sev <= _ml.MAV_SEVERITY_WARNING]
+        if not recent:
+            return answer
+        _sev, txt = min(recent, key=lambda st: st[0])
+        return f"{answer}; vehicle said: '{txt}'"
+
+    # ----------------------------------------------------------------- readiness
+
+    def _ready(self) -> bool:
+        s = self._s
+        if s.gps_fix < 3 or s.prearm_ok is False:
+            return False
+        if s.ekf_flags is None:  # ArduPilot always reports its EKF; others may not
+            return s.autopilot != _ml.MAV_AUTOPILOT_ARDUPILOTMEGA and s.prearm_ok is True
+        return (s.ekf_flags & _EKF_NEEDED) == _EKF_NEEDED \
+            and not s.ekf_flags & _ml.EKF_CONST_POS_MODE
+
+    # ----------------------------------------------------------------- commands
+
+    def _command(self, step: str, command: int, *params: float) -> None:
+        """COMMAND_LONG until ACKed; raises naming the MAV_RESULT and the vehicle's words."""
+        p = [*params, *[0.0] * (7 - len(params))]
+        started = self._clock()
+        for confirmation in range(self.t.command_retries):
+            self._conn.mav.command_long_send(*self._target, command, confirmation, *p)
+            deadline = self._clock() + self.t.command_s
+            while self._clock() < deadline:
+                msg = self._recv(step, deadline)
+                if msg is None or msg.get_type() != "COMMAND_ACK" or msg.command != command:
+                    continue
+                if msg.result == _ml.MAV_RESULT_IN_PROGRESS:
+                    deadline = self._clock() + self.t.command_s
+                    continue
+                if msg.result == _ml.MAV_RESULT_ACCEPTED:
+                    return
+                # let a STATUSTEXT sent with the refusal arrive
+                self._drain_for(0.2, step)
+                raise AutopilotError(step, self._with_text(
+                    _enum_name("MAV_RESULT", msg.result), since=started))
+        raise AutopilotError(step, self._with_text(
+            f"no COMMAND_ACK for {_enum_name('MAV_CMD', command)} after "
+            f"{self.t.command_retries} tries", since=started))
+
+    def _drain_for(self, seconds: float, step: str) -> None:
+        deadline = self._clock() + seconds
+        while self._clock() < deadline:
+            self._recv(step, deadline)
+
+    def _confirm(self, step: str, done: Callable[[], bool], why: str) -> None:
+        started = self._clock()
+        deadline = started + self.t.confirm_s
+        while not done():
+            if self._clock() > deadline:
+                raise AutopilotError(step, self._with_text(why, since=started))
+            self._recv(step, deadline)
+
+    def _set_mode(self, mode: str) -> None:
+        step = f"set mode {mode}"
+        number = ARDUCOPTER_MODES[mode]
+        if self._s.mode == mode:
+            return
+        try:
+            self._command(step, _ml.MAV_CMD_DO_SET_MODE,
+                          _ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
+        except AutopilotError as exc:
+            if "MAV_RESULT_UNSUPPORTED" not in exc.answer:
+                raise
+            self._conn.mav.set_mode_send(self._target[0],
+                                         _ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
+        self._confirm(step, lambda: self._s.mode == mode,
+                      f"accepted, but the vehicle stays in {self._s.mode}")
+
+    # ----------------------------------------------------------------- missions
+
+    def _home_item(self) -> tuple[int, int, int, float, int, int, float]:
+        lat, lon = self.home
+        return (_ml.MAV_FRAME_GLOBAL, _ml.MAV_CMD_NAV_WAYPOINT, 0, 0.0,
+                round(lat * 1e7), round(lon * 1e7), 0.0)
+
+    def _wire_item(self, item: MissionItem) -> tuple[int, int, int, float, int, int, float]:
+        """(frame, command, hold_s, param1, x, y, z) of one item."""
+        rel = _ml.MAV_FRAME_GLOBAL_RELATIVE_ALT
+        if item.kind is ItemKind.TAKEOFF:
+            return (rel, _ml.MAV_CMD_NAV_TAKEOFF, 0, 0.0, 0, 0, item.alt_m)
+        if item.kind is ItemKind.RETURN_TO_LAUNCH:
+            return (rel, _ml.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0.0, 0, 0, 0.0)
+        return (rel, _ml.MAV_CMD_NAV_WAYPOINT, 0, 0.0, round(item.lat_deg * 1e7),
+                round(item.lon_deg * 1e7), item.alt_m)
+
+    def _send_item(self, seq: int, item: tuple[int, int, int, float, int, int, float],
+                   mission_type: int) -> None:
+        frame, command, _, param1, x, y, z = item
+        self._conn.mav.mission_item_int_send(*self._target, seq, frame, command, 0, 1,
+                                             param1, 0, 0, 0, x, y, z, mission_type)
+
+    def _upload(self, step: str, mission_type: int,
+                items: Sequence[tuple[int, int, int, float, int, int, float]],
+                retries: int) -> None:
+        """The upload half of the mission protocol (see the module docstring)."""
+        count = len(items)
+        started = self._clock()
+        highest = -1
+        for _attempt in range(retries):
+            self._conn.mav.mission_count_send(*self._target, count, mission_type)
+            highest = -1
+            deadline = self._clock() + self.t.request_s
+            while self._clock() < deadline:
+                msg = self._recv(step, deadline)
+                if msg is None or getattr(msg, "mission_type", 0) != mission_type:
+                    continue
+                kind = msg.get_type()
+                if kind in ("MISSION_REQUEST", "MISSION_REQUEST_INT"):
+                    if 0 <= msg.seq < count:  # a repeated seq is answered again
+                        self._send_item(msg.seq, items[msg.seq], mission_type)
+                        highest = max(highest, msg.seq)
+                        deadline = self._clock() + self.t.request_s
+                elif kind == "MISSION_ACK":
+                    if msg.type == _ml.MAV_MISSION_ACCEPTED:
+                        if highest == count - 1:
+                            return
+                        continue  # a late ACK of an earlier transaction
+                    self._drain_for(0.1, step)
+                    raise AutopilotError(step, self._with_text(
+                        _enum_name("MAV_MISSION_RESULT", msg.type), since=started))
+            # silence: restart the transaction by resending MISSION_COUNT
+        silence = (f"all {count} items sent, no MISSION_ACK" if highest == count - 1 else
+                   f"no MISSION_REQUEST for item {highest + 1} of {count}")
+        raise AutopilotError(step, self._with_text(
+            f"timeout: {silence} (MISSION_COUNT sent {retries} times)", since=started))
+
+    def _verify(self, step: str, mission_type: int,
+                items: Sequence[tuple[int, int, int, float, int, int, float]],
+                skip_home: bool) -> None:
+        """Read the stored mission back and compare it with ``items``."""
+        count = self._read_count(step, mission_type)
+        if count != len(items):
+            raise AutopilotError(step, f"vehicle holds {count} items, {len(items)} were sent")
+        for seq in range(1 if skip_home else 0, count):
+            got = self._read_item(step, mission_type, seq)
+            _frame, command, _hold, _param1, x, y, z = items[seq]
+            positioned = x != 0 or y != 0  # TAKEOFF / RTL positions are the vehicle's
+            if got.command != command or (positioned and (abs(got.x - x) > 1
+                                                          or abs(got.y - y) > 1)) \
+                    or abs(got.z - z) > 0.01:
+                raise AutopilotError(step, f"item {seq} reads back as command {got.command} "
+                                           f"at ({got.x}, {got.y}, {got.z:.2f}), sent "
+                                           f"{command} at ({x}, {y}, {z:.2f})")
+        self._conn.mav.mission_ack_send(*self._target, _ml.MAV_MISSION_ACCEPTED, mission_type)
+
+    def _read_count(self, step: str, mission_type: int) -> int:
+        for _ in range(self.t.mission_retries):
+            self._conn.mav.mission_request_list_send(*self._target, mission_type)
+            deadline = self._clock() + self.t.request_s
+            while self._clock() < deadline:
+                msg = self._recv(step, deadline)
+                if msg is not None and msg.get_type() == "MISSION_COUNT" \
+                        and getattr(msg, "mission_type", 0) == mission_type:
+                    return int(msg.count)
+        raise AutopilotError(step, "no MISSION_COUNT answers MISSION_REQUEST_LIST")
+
+    def _read_item(self, step: str, mission_type: int, seq: int) -> Any:
+        for _ in range(self.t.mission_retries):
+            self._conn.mav.mission_request_int_send(*self._target, seq, mission_type)
+            deadline = self._clock() + self.t.request_s
+            while self._clock() < deadline:
+                msg = self._recv(step, deadline)
+                if msg is None or getattr(msg, "mission_type", 0) != mission_type:
+                    continue
+                if msg.get_type() == "MISSION_ITEM_INT" and msg.seq == seq:
+                    return msg
+                if msg.get_type() == "MISSION_ACK" and msg.type != _ml.MAV_MISSION_ACCEPTED:
+                    raise AutopilotError(step, _enum_name("MAV_MISSION_RESULT", msg.type))
+        raise AutopilotError(step, f"no MISSION_ITEM_INT answers the request for item {seq}")

@@ -1,0 +1,444 @@
+"""Flying one UAV's tour: the mission built from a plan, and the decisions (pure).
+
+:func:`mission_from_plan` turns the UAV's entry of a ``plan.json`` (format version 1, see
+docs/plan-format.md) into autopilot mission items: TAKEOFF, the tour's waypoints (PoIs and
+detour points) in flight order, RETURN_TO_LAUNCH, at seq 1..n (seq 0 is home).
+
+:class:`FlightCore` decides what to do next from what the autopilot reported::
+
+    upload mission -> upload fence (if any; refused = warning) -> wait ready
+      -> arm and take off -> climb -> AUTO -> fly (PoIs visited in order)
+      -> RTL (the mission's last item) -> landed and disarmed: done
+
+A failure on the ground ends the flight; a failure in the air (climb or waypoint timeout,
+low battery, mode rejected or changed, a vehicle that never lands) sends the vehicle home
+(RTL) first and ends once it is landed and disarmed. A lost link ends it at once. Time is
+the caller's ``now_s`` (vehicle seconds: wall seconds x the simulator's speedup); the core
+reads no clock and does no I/O.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from uavcov.common.errors import InputError
+
+from .autopilot.base import (
+    AutopilotError,
+    ItemKind,
+    ItemReached,
+    LinkLost,
+    MissionCurrent,
+    MissionItem,
+    StatusText,
+    TelemetrySample,
+    VehicleEvent,
+)
+
+__all__ = ["Action", "FlightCore", "FlightLimits", "FlightMission", "Outcome",
+           "mission_from_plan"]
+
+_EARTH_RADIUS_M = 6_371_008.8
+
+
+def _distance_m(a: tuple[float, float], b: tuple[float, float]) -> float:
+    """Great-circle distance between two (lat_deg, lon_deg) points (haversine)."""
+    la1, lo1, la2, lo2 = map(math.radians, (*a, *b))
+    h = math.sin((la2 - la1) / 2) ** 2 + \
+        math.cos(la1) * math.cos(la2) * math.sin((lo2 - lo1) / 2) ** 2
+    return 2 * _EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(h)))
+
+
+@dataclass(frozen=True)
+class FlightMission:
+    """One UAV's mission: ``items[i]`` is flown as mission seq ``i + 1``; ``fence`` holds
+    the no-fly zones as open rings of (lat_deg, lon_deg)."""
+
+    uav_id: int
+    home_lat_deg: float
+    home_lon_deg: float
+    takeoff_alt_m: float
+    cruise_speed_mps: float
+    items: tuple[MissionItem, ...]
+    fence: tuple[tuple[tuple[float, float], ...], ...] = ()
+
+    @property
+    def poi_ids(self) -> tuple[int, ...]:
+        """The PoIs in tour order."""
+        return tuple(it.poi_id for it in self.items if it.poi_id is not None)
+
+    def poi_at(self, seq: int) -> int | None:
+        """The PoI measured at mission seq ``seq``, None for any other item."""
+        return self.items[seq - 1].poi_id if 1 <= seq <= len(self.items) else None
+
+    def leg_m(self, seq: int) -> float:
+        """Horizontal length of the leg that ends at mission seq ``seq`` (m)."""
+        prev = (self.home_lat_deg, self.home_lon_deg)
+        for it in self.items[:seq - 1]:
+            if it.kind is ItemKind.WAYPOINT:
+                prev = (it.lat_deg, it.lon_deg)
+        item = self.items[seq - 1]
+        if item.kind is not ItemKind.WAYPOINT:
+            return 0.0
+        return _distance_m(prev, (item.lat_deg, item.lon_deg))
+
+
+def _field(obj: Any, key: str, where: str, source: str, kind: type | tuple[type, ...]) -> Any:
+    if not isinstance(obj, dict) or key not in obj:
+        raise InputError(source, where, f"missing field {key!r}")
+    value = obj[key]
+    if not isinstance(value, kind) or isinstance(value, bool):
+        raise InputError(source, f"{where}.{key}", f"{value!r} has the wrong type")
+    return value
+
+
+def mission_from_plan(doc: Any, uav_id: int, source: str) -> FlightMission:
+    """The mission of UAV ``uav_id`` in a plan.json document; InputError names the field."""
+    num = (int, float)
+    if not isinstance(doc, dict) or doc.get("kind") != "uavcov.plan" or doc.get("version") != 1:
+        raise InputError(source, "version", "not a version-1 uavcov plan.json")
+    mission = _field(doc, "mission", "plan", source, dict)
+    base = _field(mission, "base", "mission", source, dict)
+    home = (float(_field(base, "lat_deg", "mission.base", source, num)),
+            float(_field(base, "lon_deg", "mission.base", source, num)))
+    uavs = _field(doc, "uavs", "plan", source, list)
+    index = next((i for i, u in enumerate(uavs) if isinstance(u, dict) and u.get("id") == uav_id),
+                 None)
+    if index is None:
+        ids = [u.get("id") for u in uavs if isinstance(u, dict)]
+        raise InputError(source, "uavs", f"no UAV with id {uav_id} (the plan has {ids})")
+    where = f"uavs[{index}]"
+    uav = uavs[index]
+    alt_m = float(_field(uav, "altitude_m", where, source, num))
+    speed = float(_field(uav, "speed_mps", where, source, num))
+    tour = _field(uav, "tour", where, source, dict)
+    waypoints = _field(tour, "waypoints", f"{where}.tour", source, list)
+    if not waypoints:
+        raise InputError(source, f"{where}.tour.waypoints", "the tour has no waypoints to fly")
+    items = [MissionItem(ItemKind.TAKEOFF, *home, alt_m=alt_m)]
+    for k, wp in enumerate(waypoints):
+        w = f"{where}.tour.waypoints[{k}]"
+        poi = wp.get("poi_id") if isinstance(wp, dict) else None
+        if poi is not None and (not isinstance(poi, int) or isinstance(poi, bool)):
+            raise InputError(source, f"{w}.poi_id", f"{poi!r} is not a PoI id")
+        lat = float(_field(wp, "lat_deg", w, source, num))
+        lon = float(_field(wp, "lon_deg", w, source, num))
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            raise InputError(source, w, f"({lat}, {lon}) is not a WGS84 position")
+        items.append(MissionItem(ItemKind.WAYPOINT, lat, lon,
+                                 float(_field(wp, "alt_m", w, source, num)), poi))
+    items.append(MissionItem(ItemKind.RETURN_TO_LAUNCH))
+    fence = []
+    for k, zone in enumerate(mission.get("no_fly") or []):
+        ring = _field(zone, "polygon_lonlat", f"mission.no_fly[{k}]", source, list)
+        pts = [(float(p[1]), float(p[0])) for p in ring]
+        if len(pts) > 1 and pts[0] == pts[-1]:
+            pts = pts[:-1]
+        if len(pts) >= 3:
+            fence.append(tuple(pts))
+    return FlightMission(uav_id, home[0], home[1], alt_m, speed, tuple(items), tuple(fence))
+
+
+class Action(enum.Enum):
+    """What the shell should do next."""
+
+    UPLOAD_MISSION = "upload mission"
+    UPLOAD_FENCE = "upload fence"
+    WAIT_READY = "wait ready"
+    ARM_AND_TAKEOFF = "arm and take off"
+    START_MISSION = "start mission"
+    POLL = "poll"
+    RETURN_TO_LAUNCH = "return to launch"
+    FINISH = "finish"
+
+
+class _Phase(enum.Enum):
+    UPLOAD = enum.auto()
+    FENCE = enum.auto()
+    READY = enum.auto()
+    ARM = enum.auto()
+    CLIMB = enum.auto()
+    START = enum.auto()
+    FLY = enum.auto()
+    HOMING = enum.auto()      # mission complete, its RTL item brings the vehicle home
+    SEND_RTL = enum.auto()    # a fault: command RTL
+    RETURNING = enum.auto()   # after a fault: wait for landed and disarmed
+    DONE = enum.auto()
+
+
+@dataclass(frozen=True)
+class FlightLimits:
+    """Vehicle-time limits (s) and thresholds of the in-flight checks.
+
+    The vehicle must get ``stall_progress_m`` closer to its next waypoint at least every
+    ``stall_s``; a leg to waypoint k may take ``leg_margin_s + leg_factor * leg_m /
+    cruise_speed`` in all; the
+    climb ``climb_margin_s + takeoff_alt_m / climb_rate_mps``; the way home after the last
+    PoI ``home_margin_s + leg_factor * distance / cruise_speed``.
+    """
+
+    stall_s: float = 30.0
+    stall_progress_m: float = 2.0
+    leg_margin_s: float = 60.0
+    leg_factor: float = 3.0
+    climb_margin_s: float = 30.0
+    climb_rate_mps: float = 0.5
+    home_margin_s: float = 180.0
+    low_battery_pct: float = 20.0
+    took_off_fraction: float = 0.9
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How the flight ended. ``ok`` only if every PoI was reached and the vehicle is landed
+    and disarmed; otherwise ``message`` names the step and the vehicle's answer."""
+
+    ok: bool
+    message: str
+    visited_poi_ids: tuple[int, ...]
+
+
+class FlightCore:
+    """The flight's state machine; see the module docstring. Each method returns the
+    progress lines to show (one short sentence each)."""
+
+    def __init__(self, mission: FlightMission, limits: FlightLimits | None = None) -> None:
+        self.mission = mission
+        self.limits = limits or FlightLimits()
+        self._phase = _Phase.UPLOAD
+        self._reached: set[int] = set()
+        self._visited: list[int] = []
+        self._last_current = 0
+        self._since_s: float | None = None   # start of the current timed wait
+        self._failure: str | None = None
+        self._last: TelemetrySample | None = None
+        self._last_text: str | None = None
+        self._seen_armed = False  # samples queued before a step completed are stale
+        self._seen_auto = False
+        self._stall: tuple[int, float, float] | None = None  # (seq, closest m, at s)
+        self.outcome: Outcome | None = None
+
+    # ----------------------------------------------------------------- queries
+
+    @property
+    def visited_poi_ids(self) -> tuple[int, ...]:
+        return tuple(self._visited)
+
+    def next_action(self) -> Action:
+        return {
+            _Phase.UPLOAD: Action.UPLOAD_MISSION, _Phase.FENCE: Action.UPLOAD_FENCE,
+            _Phase.READY: Action.WAIT_READY, _Phase.ARM: Action.ARM_AND_TAKEOFF,
+            _Phase.START: Action.START_MISSION, _Phase.SEND_RTL: Action.RETURN_TO_LAUNCH,
+            _Phase.DONE: Action.FINISH,
+        }.get(self._phase, Action.POLL)
+
+    # ----------------------------------------------------------------- inputs
+
+    def succeeded(self, action: Action, now_s: float) -> list[str]:
+        """``action`` (not POLL) completed."""
+        m = self.mission
+        if action is Action.UPLOAD_MISSION:
+            self._phase = _Phase.FENCE if m.fence else _Phase.READY
+            return [f"uploaded mission: {len(m.items)} items, {len(m.poi_ids)} PoIs "
+                    f"(verified by read-back)"]
+        if action is Action.UPLOAD_FENCE:
+            self._phase = _Phase.READY
+            return [f"uploaded fence: {len(m.fence)} exclusion zones"]
+        if action is Action.WAIT_READY:
+            self._phase = _Phase.ARM
+            return ["vehicle ready to arm"]
+        if action is Action.ARM_AND_TAKEOFF:
+            self._enter(_Phase.CLIMB, now_s)
+            return [f"armed, taking off to {m.takeoff_alt_m:g} m"]
+        if action is Action.START_MISSION:
+            self._enter(_Phase.FLY, now_s)
+            return ["mission started (AUTO)"]
+        if action is Action.RETURN_TO_LAUNCH:
+            self._enter(_Phase.RETURNING, now_s)
+            return ["RTL: returning to launch"]
+        return []
+
+    def failed(self, action: Action, error: AutopilotError, now_s: float) -> list[str]:
+        """``action`` raised ``error``."""
+        if action is Action.UPLOAD_FENCE:  # the vehicle may not do fences: fly without
+            self._phase = _Phase.READY
+            return [f"warning: fence not accepted ({error}); flying without it"]
+        if action is Action.ARM_AND_TAKEOFF and error.step != "takeoff":
+            return self._fail(str(error))
+        if action is Action.RETURN_TO_LAUNCH:
+            return self._fail(f"{self._failure}; {error}" if self._failure else str(error))
+        if action in (Action.UPLOAD_MISSION, Action.WAIT_READY):
+            return self._fail(str(error))
+        return self._fault(str(error), now_s)
+
+    def observe(self, events: Sequence[VehicleEvent], now_s: float) -> list[str]:
+        """What a POLL brought (possibly nothing), at ``now_s``."""
+        lines: list[str] = []
+        for ev in events:
+            if self._phase is _Phase.DONE:
+                break
+            if isinstance(ev, LinkLost):
+                lost = self._said(
+                    f"heartbeat: no HEARTBEAT from the vehicle for {ev.silence_s:.1f} s")
+                if self._phase in (_Phase.CLIMB, _Phase.START, _Phase.FLY):
+                    lines += self._fault(lost, now_s)  # try RTL: the uplink may work
+                else:
+                    lines += self._fail(f"{self._failure}; {lost}" if self._failure else lost)
+            elif isinstance(ev, StatusText):
+                if ev.severity <= 4:
+                    self._last_text = ev.text
+            elif isinstance(ev, ItemReached):
+                lines += self._reach(ev.seq, now_s)
+            elif isinstance(ev, MissionCurrent):
+                if self._phase is _Phase.FLY and ev.seq == self._last_current + 1:
+                    lines += self._reach(ev.seq - 1, now_s)
+                self._last_current = ev.seq
+            else:
+                lines += self._telemetry(ev, now_s)
+        if self._phase is not _Phase.DONE:
+            lines += self._check_timeouts(now_s)
+        return lines
+
+    # ----------------------------------------------------------------- internals
+
+    def _enter(self, phase: _Phase, now_s: float) -> None:
+        self._phase = phase
+        self._since_s = now_s
+
+    def _said(self, message: str) -> str:
+        return f"{message}; vehicle said: '{self._last_text}'" if self._last_text else message
+
+    def _fail(self, message: str) -> list[str]:
+        self._phase = _Phase.DONE
+        self.outcome = Outcome(False, message, self.visited_poi_ids)
+        return [f"flight failed: {message}"]
+
+    def _fault(self, message: str, now_s: float, command_rtl: bool = True) -> list[str]:
+        """A problem in the air: go home, then fail."""
+        self._failure = message
+        if command_rtl:
+            self._phase = _Phase.SEND_RTL
+        else:
+            self._enter(_Phase.RETURNING, now_s)
+        return [f"fault: {message}; sending the vehicle home" if command_rtl
+                else f"fault: {message}; the vehicle is going home by itself"]
+
+    def _reach(self, seq: int, now_s: float) -> list[str]:
+        if seq in self._reached or not 1 <= seq <= len(self.mission.items):
+            return []
+        self._reached.add(seq)
+        if self._phase is _Phase.FLY:
+            self._since_s = now_s  # progress: the next leg's clock starts
+        poi = self.mission.poi_at(seq)
+        if poi is None:
+            return []
+        self._visited.append(poi)
+        total = self.mission.poi_ids
+        lines = [f"PoI {len(self._visited)}/{len(total)} visited: id {poi} (mission item {seq})"]
+        if len(self._visited) == len(total) and self._phase is _Phase.FLY:
+            self._enter(_Phase.HOMING, now_s)
+            lines.append("every PoI visited; RTL")
+        return lines
+
+    def _landed(self, t: TelemetrySample) -> bool:
+        return not t.armed and (t.landed if t.landed is not None else t.rel_alt_m < 1.0)
+
+    def _telemetry(self, t: TelemetrySample, now_s: float) -> list[str]:
+        self._last = t
+        lim = self.limits
+        phase = self._phase
+        if phase in (_Phase.CLIMB, _Phase.START, _Phase.FLY):
+            self._seen_armed = self._seen_armed or t.armed
+        if phase is _Phase.FLY:
+            self._seen_auto = self._seen_auto or t.mode == "AUTO"
+        if phase is _Phase.CLIMB and t.rel_alt_m >= lim.took_off_fraction * \
+                self.mission.takeoff_alt_m:
+            self._phase = _Phase.START
+            return [f"took off: {t.rel_alt_m:.1f} m"]
+        if phase in (_Phase.HOMING, _Phase.RETURNING) and self._landed(t):
+            self._phase = _Phase.DONE
+            if self._failure is None and phase is _Phase.HOMING:
+                self.outcome = Outcome(True, "every PoI visited; landed and disarmed",
+                                       self.visited_poi_ids)
+                return ["landed and disarmed"]
+            self.outcome = Outcome(False, self._failure or "returned early",
+                                   self.visited_poi_ids)
+            return ["landed and disarmed", f"flight failed: {self.outcome.message}"]
+        if phase in (_Phase.CLIMB, _Phase.FLY) and self._seen_armed and not t.armed:
+            return self._fail(self._said(f"{'takeoff' if phase is _Phase.CLIMB else 'mission'}"
+                                         f": the vehicle disarmed in mode {t.mode}"))
+        if phase is _Phase.FLY:
+            if t.battery_pct is not None and t.battery_pct <= lim.low_battery_pct:
+                going_home = t.mode in ("RTL", "LAND", "SMART_RTL")
+                return self._fault(self._said(f"battery: {t.battery_pct:.0f}% remaining"),
+                                   now_s, command_rtl=not going_home)
+            if self._seen_auto and t.mode != "AUTO":
+                going_home = t.mode in ("RTL", "LAND", "SMART_RTL")
+                return self._fault(self._said(f"mode: the vehicle left AUTO for {t.mode}"),
+                                   now_s, command_rtl=not going_home)
+            return self._check_stall(t, now_s)
+        return []
+
+    def _next_seq(self) -> int:
+        n = len(self.mission.items)
+        return next((s for s in range(1, n + 1) if s not in self._reached), n)
+
+    def _check_stall(self, t: TelemetrySample, now_s: float) -> list[str]:
+        """A vehicle that stops getting closer to its next waypoint is stuck."""
+        seq = self._next_seq()
+        item = self.mission.items[seq - 1]
+        if item.kind is not ItemKind.WAYPOINT:
+            self._stall = None
+            return []
+        d = _distance_m((t.lat_deg, t.lon_deg), (item.lat_deg, item.lon_deg))
+        if self._stall is None or self._stall[0] != seq or \
+                d < self._stall[1] - self.limits.stall_progress_m:
+            self._stall = (seq, d, now_s)
+            return []
+        if now_s - self._stall[2] > self.limits.stall_s:
+            poi = self.mission.poi_at(seq)
+            what = f"PoI {poi}" if poi is not None else "a detour point"
+            return self._fault(self._said(
+                f"waypoint: mission item {seq} ({what}) not reached: no progress for "
+                f"{now_s - self._stall[2]:.0f} s, {d:.0f} m short"), now_s)
+        return []
+
+    def _check_timeouts(self, now_s: float) -> list[str]:
+        if self._since_s is None:
+            return []
+        m, lim = self.mission, self.limits
+        waited = now_s - self._since_s
+        if self._phase is _Phase.CLIMB:
+            limit = lim.climb_margin_s + m.takeoff_alt_m / lim.climb_rate_mps
+            if waited > limit:
+                alt = self._last.rel_alt_m if self._last else 0.0
+                return self._fault(self._said(
+                    f"takeoff: at {alt:.1f} of {m.takeoff_alt_m:g} m after {waited:.0f} s"),
+                    now_s)
+        elif self._phase is _Phase.FLY:
+            nxt = self._next_seq()
+            limit = lim.leg_margin_s + lim.leg_factor * m.leg_m(nxt) / m.cruise_speed_mps
+            if waited > limit:
+                poi = m.poi_at(nxt)
+                what = f"PoI {poi}" if poi is not None else "a detour point"
+                return self._fault(self._said(
+                    f"waypoint: mission item {nxt} ({what}) not reached after {waited:.0f} s"),
+                    now_s)
+        elif self._phase in (_Phase.HOMING, _Phase.RETURNING):
+            here = (self._last.lat_deg, self._last.lon_deg) if self._last else \
+                (m.home_lat_deg, m.home_lon_deg)
+            home = _distance_m(here, (m.home_lat_deg, m.home_lon_deg))
+            limit = lim.home_margin_s + lim.leg_factor * home / m.cruise_speed_mps
+            if waited > limit:
+                if self._phase is _Phase.HOMING:
+                    return self._fault(self._said(
+                        f"landing: not landed and disarmed {waited:.0f} s after the last PoI"),
+                        now_s)
+                return self._fail(f"{self._failure}; landing: not landed and disarmed "
+                                  f"{waited:.0f} s after RTL" if self._failure else
+                                  f"landing: not landed {waited:.0f} s after RTL")
+        return []

@@ -1,0 +1,209 @@
+"""``uav-agent --id N fly DIR/plan.json``: fly one UAV's tour, alone (the I/O shell).
+
+Without ``--mavlink`` it starts the built-in simulator (``python -m uavcov.onboard.sim``)
+as a child process on a free loopback UDP port, with its home at the plan's base, waits
+for its ``{"ready": true, ...}`` line and connects to it; with ``--mavlink URL`` it flies
+the autopilot there (``tcp:127.0.0.1:5760`` for ArduPilot SITL). The decisions are
+:class:`~uavcov.onboard.flight.FlightCore`'s; this module only runs the autopilot calls it
+asks for and prints their progress, one line each, on stdout.
+
+Exit status: 0 when every PoI of the tour was reached and the vehicle is landed and
+disarmed, 1 on a flight failure (the last line names the step and the vehicle's answer),
+2 on bad input.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import select
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
+
+from uavcov.common.errors import InputError
+
+from .autopilot.base import Autopilot, AutopilotError
+from .flight import Action, FlightCore, FlightLimits, FlightMission, Outcome, mission_from_plan
+
+__all__ = ["FlyOptions", "fly", "run_fly", "simulator"]
+
+#: wall seconds the simulator may take to print its ready line
+SIM_START_S = 20.0
+
+
+@dataclass(frozen=True)
+class FlyOptions:
+    """``plan``: plan.json; ``mavlink``: autopilot URL, None = start the simulator;
+    ``speedup``: vehicle seconds per wall second; ``timeout_s``: wall limit of the whole
+    flight (None: the flight's own limits only); ``sim_args``: extra simulator flags."""
+
+    uav_id: int
+    plan: Path
+    mavlink: str | None = None
+    speedup: float = 1.0
+    timeout_s: float | None = None
+    sim_args: tuple[str, ...] = ()
+
+
+def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
+        emit: Callable[[str], None], *, ready_timeout_s: float = 60.0,
+        poll_s: float = 0.2, deadline: Callable[[], bool] = lambda: False) -> Outcome:
+    """Run ``core``'s actions on ``autopilot`` until it has an outcome. ``clock`` gives the
+    vehicle time (s) the core reasons in; ``deadline()`` True aborts (RTL, then fail), so
+    does Ctrl-C."""
+    try:
+        return _fly_loop(core, autopilot, clock, emit, ready_timeout_s, poll_s, deadline)
+    except KeyboardInterrupt:
+        with contextlib.suppress(AutopilotError):
+            autopilot.return_to_launch()
+        emit("flight failed: interrupted (RTL sent)")
+        return Outcome(False, "interrupted (RTL sent)", core.visited_poi_ids)
+
+
+def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
+              emit: Callable[[str], None], ready_timeout_s: float, poll_s: float,
+              deadline: Callable[[], bool]) -> Outcome:
+    mission = core.mission
+    while core.outcome is None:
+        action = core.next_action()
+        if deadline():
+            with contextlib.suppress(AutopilotError):
+                autopilot.return_to_launch()
+            emit("flight failed: timeout: the flight did not end in time (RTL sent)")
+            return Outcome(False, "timeout: the flight did not end in time (RTL sent)",
+                           core.visited_poi_ids)
+        try:
+            if action is Action.POLL:
+                for line in core.observe(autopilot.poll(poll_s), clock()):
+                    emit(line)
+                continue
+            if action is Action.UPLOAD_MISSION:
+                autopilot.upload_mission(mission.items)
+            elif action is Action.UPLOAD_FENCE:
+                autopilot.upload_fence(mission.fence)
+            elif action is Action.WAIT_READY:
+                autopilot.wait_ready(ready_timeout_s)
+            elif action is Action.ARM_AND_TAKEOFF:
+                autopilot.arm_and_takeoff(mission.takeoff_alt_m)
+            elif action is Action.START_MISSION:
+                autopilot.start_mission()
+            elif action is Action.RETURN_TO_LAUNCH:
+                autopilot.return_to_launch()
+            lines = core.succeeded(action, clock())
+        except AutopilotError as exc:
+            lines = core.failed(action, exc, clock())
+        for line in lines:
+            emit(line)
+    return core.outcome
+
+
+def _read_ready_line(proc: subprocess.Popen[bytes], timeout_s: float) -> dict[str, object]:
+    """The simulator's first stdout line, parsed; AutopilotError if it exits or is silent."""
+    assert proc.stdout is not None
+    fd = proc.stdout.fileno()
+    buf = b""
+    deadline = time.monotonic() + timeout_s
+    while b"\n" not in buf:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise AutopilotError("start simulator", f"no ready line in {timeout_s:.0f} s")
+        readable, _, _ = select.select([fd], [], [], left)
+        if readable:
+            chunk = os.read(fd, 4096)
+            if not chunk:
+                raise AutopilotError("start simulator",
+                                     f"it exited with status {proc.wait()} before it was ready")
+            buf += chunk
+    try:
+        doc = json.loads(buf.split(b"\n", 1)[0])
+    except json.JSONDecodeError as exc:
+        raise AutopilotError("start simulator", f"bad ready line: {exc}") from None
+    if not isinstance(doc, dict) or doc.get("ready") is not True or "listen" not in doc:
+        raise AutopilotError("start simulator", f"unexpected ready line {doc!r}")
+    return doc
+
+
+@contextlib.contextmanager
+def simulator(mission: FlightMission, speedup: float,
+              extra_args: tuple[str, ...] = ()) -> Iterator[str]:
+    """Run the built-in simulator at the mission's home; yields its URL; always stops it."""
+    cmd = [sys.executable, "-m", "uavcov.onboard.sim", "--listen", "udp:127.0.0.1:0",
+           "--speedup", repr(speedup),
+           "--home", f"{mission.home_lat_deg},{mission.home_lon_deg},0",
+           "--log-level", "warning", *extra_args]
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
+    try:
+        ready = _read_ready_line(proc, SIM_START_S)
+        yield str(ready["listen"])
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        if proc.stdout is not None:
+            proc.stdout.close()
+
+
+def run_fly(opts: FlyOptions, out: TextIO = sys.stdout, err: TextIO = sys.stderr,
+            limits: FlightLimits | None = None) -> int:
+    """The ``fly`` command: 0 all PoIs visited and landed/disarmed, 1 failure (progress
+    on ``out``, the failure also as one ``uav-agent: flight failed: ...`` line on ``err``).
+    Raises InputError (exit 2) for a bad plan, option or URL."""
+    if opts.uav_id < 1:
+        raise InputError("command line", "--id", f"{opts.uav_id} is not a UAV id (>= 1)")
+    if not opts.speedup > 0:
+        raise InputError("command line", "--speedup", f"{opts.speedup} must be positive")
+    if opts.timeout_s is not None and not opts.timeout_s > 0:
+        raise InputError("command line", "--timeout", f"{opts.timeout_s} must be positive")
+    try:
+        doc = json.loads(opts.plan.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(str(opts.plan), "file", f"cannot read plan: {exc}") from None
+    mission = mission_from_plan(doc, opts.uav_id, str(opts.plan))
+    from .autopilot.mavlink import MavlinkAutopilot, pymavlink_device
+
+    if opts.mavlink is not None:
+        pymavlink_device(opts.mavlink)  # a bad URL is bad input (exit 2)
+
+    def emit(line: str) -> None:
+        print(f"uav {opts.uav_id}: {line}", file=out, flush=True)
+
+    started = time.monotonic()
+
+    def clock() -> float:
+        return (time.monotonic() - started) * opts.speedup
+
+    def deadline() -> bool:
+        return opts.timeout_s is not None and time.monotonic() - started > opts.timeout_s
+
+    emit(f"flying {len(mission.poi_ids)} PoIs ({len(mission.items)} mission items) "
+         f"from {mission.home_lat_deg:.6f}, {mission.home_lon_deg:.6f}")
+    try:
+        with contextlib.ExitStack() as stack:
+            url = opts.mavlink
+            if url is None:
+                url = stack.enter_context(simulator(mission, opts.speedup, opts.sim_args))
+                emit(f"simulator ready at {url} (speedup {opts.speedup:g})")
+            ap = stack.enter_context(MavlinkAutopilot(url, mission.home_lat_deg,
+                                                      mission.home_lon_deg))
+            emit(f"connected to {url}")
+            outcome = fly(FlightCore(mission, limits), ap, clock, emit,
+                          ready_timeout_s=max(10.0, 120.0 / opts.speedup), deadline=deadline)
+    except AutopilotError as exc:
+        emit(f"flight failed: {exc}")
+        outcome = Outcome(False, str(exc), ())
+    if outcome.ok:
+        emit(f"done: {len(outcome.visited_poi_ids)}/{len(mission.poi_ids)} PoIs visited, "
+             f"landed and disarmed")
+        return 0
+    print(f"uav-agent: flight failed: {outcome.message}", file=err, flush=True)
+    return 1

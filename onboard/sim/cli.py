@@ -1,0 +1,268 @@
+"""``uav-sim``: the built-in ArduCopter-like quadcopter on a MAVLink 2 port (composition root).
+
+    uav-sim --listen udp:127.0.0.1:14550 [--home LAT,LON,ALT] [--speedup X] [--seed N] ...
+
+``udp:`` binds and talks to whoever sent last (connect with pymavlink ``udpout:``), ``tcp:``
+serves one client (pymavlink ``tcp:``) and starts the simulated clock when it connects,
+``udpout:HOST:PORT`` sends to a ground station bound there (pymavlink ``udpin:``/``udp:``).
+
+Once the socket is bound it prints one JSON line ``{"ready": true, "listen": URL, ...}`` on
+stdout (``URL`` has the real port when ``:0`` was asked for) and logs to stderr. Every flag
+can also come from ``--config FILE.toml`` under the same name (``speed_mps = 12`` or
+``speed-mps = 12``; ``home = [lat, lon, alt]``, ``wind = [e, n]``); flags win over the file.
+
+Exit status: 0 on SIGINT/SIGTERM, 2 on bad arguments or config, 1 on failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import signal
+import socket
+import sys
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uavcov.common.errors import InputError, UavcovError
+from uavcov.common.logs import configure_logging
+from uavcov.onboard.sim.mavlink_server import ServerOptions, SimServer, open_link
+from uavcov.onboard.sim.model import Faults, Mode, SimConfig, Vehicle
+
+__all__ = ["build", "main"]
+
+log = logging.getLogger("uavcov.onboard.sim")
+
+#: Config/flag name -> (parser for a TOML value, default). Flags take the same names.
+_DEFAULTS = SimConfig()
+_KEYS: dict[str, Any] = {
+    "listen": "udp:127.0.0.1:14550",
+    "home": f"{_DEFAULTS.home_lat_deg},{_DEFAULTS.home_lon_deg},{_DEFAULTS.home_alt_m}",
+    "speedup": 1.0,
+    "speed_mps": _DEFAULTS.speed_mps,
+    "gps_noise_m": _DEFAULTS.gps_noise_m,
+    "wind": "0,0",
+    "battery_s": _DEFAULTS.battery_s,
+    "ready_after_s": _DEFAULTS.ready_after_s,
+    "rtl_alt_m": _DEFAULTS.rtl_alt_m,
+    "seed": 0,
+    "sysid": 1,
+    "request_int": False,
+    "duplicate_requests": False,
+    "fault_heartbeat_stop_at": None,
+    "fault_upload_timeout": False,
+    "fault_arm_refuse": False,
+    "fault_mode_reject": None,
+    "fault_stuck_waypoint": None,
+    "fault_low_battery_at": None,
+    "log_format": "text",
+    "log_level": "info",
+}
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="uav-sim", description="A simulated ArduCopter quadcopter speaking MAVLink 2.")
+    a = p.add_argument
+    a("--config", type=Path, help="TOML file with any of the options below (flags win)")
+    a("--listen", help="udp:HOST:PORT (bind; answers whoever sends first, for pymavlink "
+      "udpout: clients), tcp:HOST:PORT (one client) or udpout:HOST:PORT (send to a ground "
+      "station listening there, like SITL --out); port 0 picks a free port "
+      "(default udp:127.0.0.1:14550)")
+    a("--home", help="home LAT,LON,ALT (deg, deg, m AMSL)")
+    a("--speedup", type=float, help="simulated seconds per wall second (1)")
+    a("--speed-mps", type=float, help="horizontal speed limit, m/s (10)")
+    a("--gps-noise-m", type=float, help="GPS position noise, 1 sigma, m (0.5)")
+    a("--wind", help="constant wind E,N in m/s (0,0)")
+    a("--battery-s", type=float, help="flight time on a full battery, simulated s (1500)")
+    a("--ready-after-s", type=float, help="GPS fix + EKF ready after boot, simulated s (5)")
+    a("--rtl-alt-m", type=float, help="RTL altitude above home, m (15)")
+    a("--seed", type=int, help="random seed for the GPS noise (0)")
+    a("--sysid", type=int, help="MAVLink system id (1)")
+    a("--request-int", action="store_const", const=True,
+      help="ask for upload items with MISSION_REQUEST_INT (default MISSION_REQUEST, as ArduCopter)")
+    a("--duplicate-requests", action="store_const", const=True,
+      help="request every upload item twice")
+    a("--fault-heartbeat-stop-at", type=float, metavar="S",
+      help="stop sending HEARTBEAT at S simulated seconds")
+    a("--fault-upload-timeout", action="store_const", const=True,
+      help="never acknowledge a mission upload")
+    a("--fault-arm-refuse", action="store_const", const=True, help="refuse every arming")
+    a("--fault-mode-reject", metavar="MODE", help="refuse changes to MODE (e.g. AUTO)")
+    a("--fault-stuck-waypoint", type=int, metavar="SEQ",
+      help="never reach mission item SEQ (hover short of it)")
+    a("--fault-low-battery-at", type=float, metavar="S",
+      help="battery drops to 10%% at S simulated seconds")
+    a("--log-format", choices=("text", "json"), help="stderr log format (text)")
+    a("--log-level", help="log level (info)")
+    return p
+
+
+def _load_config(path: Path) -> dict[str, Any]:
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(str(path), "file", f"cannot read config: {exc}") from None
+    out: dict[str, Any] = {}
+    for key, value in doc.items():
+        name = key.replace("-", "_")
+        if name not in _KEYS:
+            raise InputError(str(path), key, f"unknown key (known: {', '.join(sorted(_KEYS))})")
+        is_list = name in ("home", "wind") and isinstance(value, list)
+        out[name] = ",".join(str(x) for x in value) if is_list else value
+        _check_type(str(path), key, out[name], _KEYS[name])
+    return out
+
+
+def _check_type(source: str, key: str, value: Any, default: Any) -> None:
+    """A config value has the type of the option's default (any number for a float)."""
+    if isinstance(default, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(default, float):
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+    elif default is None:  # fault times and names
+        ok = isinstance(value, int | float | str) and not isinstance(value, bool)
+    elif isinstance(default, int):
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, str)
+    if not ok:
+        raise InputError(source, key, f"{value!r} is not a {type(default).__name__}"
+                         if default is not None else f"{value!r} is not a number or name")
+
+
+def _floats(source: str, name: str, text: Any, n: int) -> tuple[float, ...]:
+    try:
+        values = tuple(float(x) for x in str(text).split(","))
+    except ValueError:
+        values = ()
+    if len(values) != n:
+        raise InputError(source, name, f"{text!r} is not {n} comma-separated numbers")
+    return values
+
+
+def _settings(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    merged = dict(_KEYS)
+    source = "command line"
+    if args.config is not None:
+        merged.update(_load_config(args.config))
+        source = str(args.config)
+    for name in _KEYS:
+        value = getattr(args, name, None)
+        if value is not None:
+            merged[name] = value
+    return merged, source
+
+
+def build(settings: dict[str, Any], source: str = "command line") -> tuple[Vehicle, SimServer]:
+    """The vehicle and its server from merged settings (the names of ``_KEYS``)."""
+    try:
+        return _build(settings, source)
+    except (TypeError, ValueError) as exc:
+        raise InputError(source, "config", f"bad value: {exc}") from None
+
+
+def _build(settings: dict[str, Any], source: str) -> tuple[Vehicle, SimServer]:
+    s = settings
+    lat, lon, alt = _floats(source, "home", s["home"], 3)
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        raise InputError(source, "home", f"{s['home']!r} is not a WGS84 position")
+    wind_e, wind_n = _floats(source, "wind", s["wind"], 2)
+    for name in ("speedup", "speed_mps", "battery_s"):
+        if not float(s[name]) > 0:
+            raise InputError(source, name, f"{s[name]} must be positive")
+    for name in ("gps_noise_m", "ready_after_s", "rtl_alt_m"):
+        if not float(s[name]) >= 0:
+            raise InputError(source, name, f"{s[name]} must not be negative")
+    if not 1 <= int(s["sysid"]) <= 255:
+        raise InputError(source, "sysid", f"{s['sysid']} is not a MAVLink system id (1..255)")
+    reject = s["fault_mode_reject"]
+    mode_reject: Mode | None = None
+    if reject is not None:
+        try:
+            mode_reject = Mode(int(reject)) if str(reject).isdigit() else Mode[str(reject).upper()]
+        except (KeyError, ValueError):
+            raise InputError(source, "fault_mode_reject",
+                             f"{reject!r} is not one of {[m.name for m in Mode]}") from None
+    faults = Faults(
+        heartbeat_stop_at_s=_opt_float(s["fault_heartbeat_stop_at"]),
+        upload_timeout=bool(s["fault_upload_timeout"]),
+        arm_refuse=bool(s["fault_arm_refuse"]),
+        mode_reject=mode_reject,
+        stuck_waypoint_seq=None if s["fault_stuck_waypoint"] is None
+        else int(s["fault_stuck_waypoint"]),
+        low_battery_at_s=_opt_float(s["fault_low_battery_at"]),
+    )
+    config = SimConfig(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt,
+                       speed_mps=float(s["speed_mps"]), gps_noise_m=float(s["gps_noise_m"]),
+                       wind_en_mps=(wind_e, wind_n), battery_s=float(s["battery_s"]),
+                       ready_after_s=float(s["ready_after_s"]), rtl_alt_m=float(s["rtl_alt_m"]),
+                       faults=faults)
+    vehicle = Vehicle(config, np.random.default_rng(int(s["seed"])))
+    return vehicle, _server(vehicle, s, source, faults)
+
+
+def _server(vehicle: Vehicle, s: dict[str, Any], source: str, faults: Faults) -> SimServer:
+    try:
+        link = open_link(str(s["listen"]))
+    except ValueError as exc:
+        raise InputError(source, "listen", str(exc)) from None
+    except OSError as exc:
+        raise InputError(source, "listen", f"cannot bind {s['listen']}: {exc}") from None
+    options = ServerOptions(sysid=int(s["sysid"]), speedup=float(s["speedup"]),
+                            request_int=bool(s["request_int"]),
+                            duplicate_requests=bool(s["duplicate_requests"]),
+                            heartbeat_stop_at_s=faults.heartbeat_stop_at_s,
+                            upload_timeout=faults.upload_timeout)
+    return SimServer(vehicle, link, options)
+
+
+def _opt_float(value: Any) -> float | None:
+    return None if value is None else float(value)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        settings, source = _settings(args)
+        configure_logging(settings["log_format"], str(settings["log_level"]))
+        vehicle, server = build(settings, source)
+    except InputError as exc:
+        print(f"uav-sim: error: {exc}", file=sys.stderr)
+        return 2
+    link = server.link
+    host, port = link.address[0], link.address[1]  # type: ignore[attr-defined]
+    scheme = str(settings["listen"]).partition(":")[0]
+    listen = f"{scheme}:{host}:{port}"
+    wake_r, wake_w = socket.socketpair()
+    wake_w.setblocking(False)
+    previous = {sig: signal.signal(sig, lambda *_: None) for sig in (signal.SIGINT,
+                                                                     signal.SIGTERM)}
+    old_fd = signal.set_wakeup_fd(wake_w.fileno(), warn_on_full_buffer=False)
+    log.info("uav-sim listening", extra={"listen": listen, "seed": settings["seed"],
+                                         "speedup": settings["speedup"],
+                                         "sysid": settings["sysid"]})
+    print(json.dumps({"ready": True, "listen": listen, "sysid": int(settings["sysid"]),
+                      "speedup": float(settings["speedup"])}), flush=True)
+    try:
+        server.run(wakeup=wake_r)
+    except (UavcovError, OSError) as exc:
+        log.error("uav-sim failed: %s", exc)
+        return 1
+    finally:
+        signal.set_wakeup_fd(old_fd)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        link.close()
+        wake_r.close()
+        wake_w.close()
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+    log.info("uav-sim stopped", extra={"sim_s": round(vehicle.time_s, 1)})
+    return 0

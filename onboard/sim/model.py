@@ -1,0 +1,674 @@
+"""The simulated quadcopter: a kinematic model and ArduCopter's vehicle state machine.
+
+Pure: no clock, no socket, no logging. Time enters only through :meth:`Vehicle.step`
+(``dt_s`` of simulated time), randomness only through the injected
+``numpy.random.Generator`` (GPS noise). Positions are kept in the local ENU frame of the
+home point (``east_m``, ``north_m``, ``up_m`` above home); WGS84 appears only where mission
+items come in and telemetry goes out, through :class:`uavcov.common.geometry.EnuFrame`.
+
+What the vehicle does mirrors ArduCopter (V4.x) where a ground station can see it:
+
+* custom modes STABILIZE 0, AUTO 3, GUIDED 4, RTL 6, LAND 9; GUIDED is accepted at boot;
+* arming is refused until the vehicle is *ready* (GPS 3D fix and EKF good), which happens
+  ``ready_after_s`` after boot; armed on the ground without a takeoff it disarms itself
+  after ``auto_disarm_s``; it disarms itself after landing in LAND, RTL or AUTO;
+* mission item 0 is home; MISSION_ITEM_REACHED / MISSION_CURRENT count from 1; AUTO is
+  refused while landed unless the first item after home is a NAV_TAKEOFF;
+* RTL climbs to ``rtl_alt_m`` (or keeps a higher altitude), flies home, lands, disarms.
+
+Everything the ground station should hear about is queued as a :class:`Event`
+(``drain_events``); the I/O shell turns them into STATUSTEXT / MISSION_ITEM_REACHED.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from enum import IntEnum
+
+import numpy as np
+
+from uavcov.common.geometry import EnuFrame
+
+__all__ = [
+    "CMD_NAV_FENCE_CIRCLE_EXCLUSION",
+    "CMD_NAV_FENCE_CIRCLE_INCLUSION",
+    "CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION",
+    "CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION",
+    "CMD_NAV_FENCE_RETURN_POINT",
+    "CMD_NAV_LAND",
+    "CMD_NAV_RETURN_TO_LAUNCH",
+    "CMD_NAV_TAKEOFF",
+    "CMD_NAV_WAYPOINT",
+    "Event",
+    "Faults",
+    "LandedState",
+    "MissionItem",
+    "Mode",
+    "Refusal",
+    "Severity",
+    "SimConfig",
+    "Telemetry",
+    "Vehicle",
+]
+
+CMD_NAV_WAYPOINT = 16
+CMD_NAV_RETURN_TO_LAUNCH = 20
+CMD_NAV_LAND = 21
+CMD_NAV_TAKEOFF = 22
+CMD_NAV_FENCE_RETURN_POINT = 5000
+CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
+CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002
+CMD_NAV_FENCE_CIRCLE_INCLUSION = 5003
+CMD_NAV_FENCE_CIRCLE_EXCLUSION = 5004
+
+#: MAV_FRAME values whose altitude is above home, and those whose altitude is AMSL.
+FRAMES_RELATIVE = frozenset({3, 6})  # GLOBAL_RELATIVE_ALT, GLOBAL_RELATIVE_ALT_INT
+FRAMES_ABSOLUTE = frozenset({0, 5})  # GLOBAL, GLOBAL_INT
+
+_LANDED_ALT_M = 0.05
+_TAKEOFF_TOLERANCE_M = 0.5
+
+
+class Mode(IntEnum):
+    """ArduCopter ``custom_mode`` numbers (the ones this simulator flies)."""
+
+    STABILIZE = 0
+    AUTO = 3
+    GUIDED = 4
+    RTL = 6
+    LAND = 9
+
+
+class LandedState(IntEnum):
+    """MAV_LANDED_STATE."""
+
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class Severity(IntEnum):
+    """MAV_SEVERITY (the ones used)."""
+
+    CRITICAL = 2
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Injected faults. Times are simulated seconds since boot; ``None`` = off."""
+
+    heartbeat_stop_at_s: float | None = None
+    upload_timeout: bool = False
+    arm_refuse: bool = False
+    mode_reject: Mode | None = None
+    stuck_waypoint_seq: int | None = None
+    low_battery_at_s: float | None = None
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The simulated vehicle's parameters (speeds in m/s, times in simulated seconds)."""
+
+    home_lat_deg: float = 47.397742
+    home_lon_deg: float = 8.545594
+    home_alt_m: float = 488.0
+    speed_mps: float = 10.0
+    accel_mps2: float = 2.5
+    climb_mps: float = 2.5
+    descent_mps: float = 1.5
+    land_speed_mps: float = 0.5
+    land_final_alt_m: float = 10.0
+    gps_noise_m: float = 0.5
+    wind_en_mps: tuple[float, float] = (0.0, 0.0)
+    battery_s: float = 1500.0
+    ready_after_s: float = 5.0
+    auto_disarm_s: float = 10.0
+    rtl_alt_m: float = 15.0
+    acceptance_radius_m: float = 2.0
+    low_battery_pct: float = 20.0
+    faults: Faults = field(default_factory=Faults)
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One mission item as stored (``x_lat_deg``/``y_lon_deg`` in degrees, ``z_m`` per frame)."""
+
+    seq: int
+    frame: int
+    command: int
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x_lat_deg: float = 0.0
+    y_lon_deg: float = 0.0
+    z_m: float = 0.0
+    autocontinue: int = 1
+    mission_type: int = 0
+
+
+@dataclass(frozen=True)
+class Refusal:
+    """Why a command was refused: the MAV_RESULT code and the STATUSTEXT the vehicle says."""
+
+    result: int
+    text: str
+
+
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something the vehicle tells the ground station.
+
+    ``kind`` is ``"text"`` (``severity``, ``text``) or ``"reached"`` (``seq``).
+    """
+
+    kind: str
+    text: str = ""
+    severity: Severity = Severity.INFO
+    seq: int = 0
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """A snapshot for the wire: position as the GPS/EKF reports it (noisy)."""
+
+    time_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    relative_alt_m: float
+    east_m: float
+    north_m: float
+    up_m: float
+    vel_en_mps: tuple[float, float]
+    climb_mps: float
+    heading_deg: float
+    roll_rad: float
+    pitch_rad: float
+
+
+class Vehicle:
+    """One simulated ArduCopter. Drive it with :meth:`step`; command it with the methods."""
+
+    def __init__(self, config: SimConfig, rng: np.random.Generator) -> None:
+        self.config = config
+        self.rng = rng
+        self.frame = EnuFrame(config.home_lat_deg, config.home_lon_deg, config.home_alt_m)
+        self.time_s = 0.0
+        self.mode = Mode.STABILIZE
+        self.armed = False
+        self.landed = True
+        self.landed_state = LandedState.ON_GROUND
+        self.pos_m = np.zeros(3)  # east, north, up (above home)
+        self.vel_h_mps = np.zeros(2)  # ground velocity east, north
+        self.climb_rate_mps = 0.0
+        self.heading_deg = 0.0
+        self.battery_frac = 1.0
+        self.mission: list[MissionItem] = [self._home_item()]
+        self.fence: list[MissionItem] = []
+        self.mission_current = 0
+        self._events: list[Event] = []
+        self._armed_at_s = 0.0
+        self._took_off = False
+        self._target: np.ndarray | None = None  # where it flies to (e, n, up)
+        self._goal = np.zeros(3)  # the current waypoint (differs from _target if stuck)
+        self._climb_first = False
+        self._phase = ""  # RTL: climb / return / land; AUTO nav: takeoff / goto / land
+        self._hold_until_s: float | None = None
+        self._low_battery_warned = False
+        self._low_battery_fault_done = False
+        self._was_ready = False
+
+    # ---- status ---------------------------------------------------------------------------
+
+    @property
+    def ready(self) -> bool:
+        """GPS 3D fix and EKF healthy (the prearm checks pass)."""
+        return self.time_s >= self.config.ready_after_s
+
+    @property
+    def battery_pct(self) -> float:
+        return 100.0 * self.battery_frac
+
+    @property
+    def battery_voltage_v(self) -> float:
+        """A 4S LiPo: 16.8 V full, 14.0 V empty."""
+        return 14.0 + 2.8 * self.battery_frac
+
+    def drain_events(self) -> list[Event]:
+        """The events since the last call, oldest first."""
+        events, self._events = self._events, []
+        return events
+
+    def telemetry(self) -> Telemetry:
+        """Where the vehicle reports itself, with GPS noise drawn from the injected rng."""
+        sigma = self.config.gps_noise_m if self.ready else 5.0 * self.config.gps_noise_m
+        noise = self.rng.normal(0.0, sigma, 3) if sigma > 0 else np.zeros(3)
+        noise[2] *= 0.5
+        e, n, u = (self.pos_m + noise).tolist()
+        lat, lon, _ = self.frame.to_geodetic([[e, n, 0.0]])[0].tolist()
+        speed = float(np.hypot(*self.vel_h_mps))
+        pitch = -math.atan2(speed, 9.81 * 3.0) if speed > 0.1 else 0.0
+        return Telemetry(
+            time_s=self.time_s, lat_deg=lat, lon_deg=lon,
+            alt_amsl_m=self.config.home_alt_m + u, relative_alt_m=u,
+            east_m=e, north_m=n, up_m=u,
+            vel_en_mps=(float(self.vel_h_mps[0]), float(self.vel_h_mps[1])),
+            climb_mps=self.climb_rate_mps, heading_deg=self.heading_deg,
+            roll_rad=0.0, pitch_rad=pitch,
+        )
+
+    def position_enu_m(self) -> tuple[float, float, float]:
+        """The true position (no noise): east, north, up above home."""
+        e, n, u = self.pos_m.tolist()
+        return (e, n, u)
+
+    # ---- mission storage ------------------------------------------------------------------
+
+    def _home_item(self) -> MissionItem:
+        c = self.config
+        return MissionItem(seq=0, frame=0, command=CMD_NAV_WAYPOINT, x_lat_deg=c.home_lat_deg,
+                           y_lon_deg=c.home_lon_deg, z_m=c.home_alt_m)
+
+    def set_mission(self, items: list[MissionItem]) -> None:
+        """Store an uploaded mission; item 0 is overwritten with home (as ArduPilot does)."""
+        rest = [replace(it, seq=i) for i, it in enumerate(items)][1:]
+        self.mission = [self._home_item(), *rest]
+        self.mission_current = 0
+        if self.mode == Mode.AUTO and not self.landed:
+            self._start_mission_item(1)
+
+    def set_fence(self, items: list[MissionItem]) -> None:
+        self.fence = list(items)
+
+    def clear_mission(self) -> None:
+        self.set_mission([])
+
+    def set_current(self, seq: int) -> bool:
+        """MISSION_SET_CURRENT: jump to item ``seq`` (1..n-1)."""
+        if not 0 < seq < len(self.mission):
+            return False
+        if self.mode == Mode.AUTO and not self.landed:
+            self._start_mission_item(seq)
+        else:
+            self.mission_current = seq
+        return True
+
+    def _starts_with_takeoff(self) -> bool:
+        return len(self.mission) > 1 and self.mission[1].command == CMD_NAV_TAKEOFF
+
+    # ---- commands -------------------------------------------------------------------------
+
+    def _say(self, text: str, severity: Severity = Severity.INFO) -> None:
+        self._events.append(Event(kind="text", text=text, severity=severity))
+
+    def _refuse(self, result: int, text: str, severity: Severity = Severity.CRITICAL) -> Refusal:
+        self._say(text, severity)
+        return Refusal(result, text)
+
+    def arm(self, force: bool = False) -> Refusal | None:
+        """MAV_CMD_COMPONENT_ARM_DISARM param1=1. ``None`` = armed (or already armed)."""
+        if self.armed:
+            return None
+        if self.config.faults.arm_refuse and not force:
+            return self._refuse(MAV_RESULT_FAILED,
+                                "PreArm: Battery below arming voltage (injected)")
+        if not self.ready and not force:
+            return self._refuse(MAV_RESULT_FAILED, "PreArm: GPS not ready: need 3D fix")
+        if self.mode not in (Mode.STABILIZE, Mode.GUIDED) and not force:
+            return self._refuse(MAV_RESULT_FAILED, f"Arm: Mode not armable ({self.mode.name})")
+        self.armed = True
+        self._armed_at_s = self.time_s
+        self._took_off = not self.landed
+        self._say("Arming motors")
+        return None
+
+    def disarm(self, force: bool = False) -> Refusal | None:
+        """param1=0. Refused in the air unless forced (param2 = 21196)."""
+        if not self.armed:
+            return None
+        if not self.landed and not force:
+            return self._refuse(MAV_RESULT_FAILED, "Disarm: vehicle is flying")
+        self._disarm("Disarming motors")
+        return None
+
+    def _disarm(self, text: str) -> None:
+        self.armed = False
+        self._say(text)
+        if not self.landed:  # forced disarm in the air: it falls; keep it simple and land it
+            self.pos_m[2] = 0.0
+            self.landed = True
+        self.landed_state = LandedState.ON_GROUND
+        self.vel_h_mps[:] = 0.0
+        self.climb_rate_mps = 0.0
+        self._target = None
+        self._phase = ""
+
+    def set_mode(self, mode: int) -> Refusal | None:
+        """SET_MODE / MAV_CMD_DO_SET_MODE with a custom mode number."""
+        try:
+            new = Mode(mode)
+        except ValueError:
+            return self._refuse(MAV_RESULT_UNSUPPORTED, f"Unknown flight mode {mode}",
+                                Severity.WARNING)
+        if self.config.faults.mode_reject == new:
+            return self._refuse(MAV_RESULT_FAILED,
+                                f"Flight mode change to {new.name} failed (injected)")
+        if new == Mode.AUTO:
+            if len(self.mission) <= 1:
+                return self._refuse(MAV_RESULT_FAILED, "Mode change to AUTO failed: no mission")
+            if self.landed and not self._starts_with_takeoff():
+                return self._refuse(MAV_RESULT_FAILED, "Auto: Missing Takeoff Cmd")
+        if new == self.mode:
+            return None
+        self.mode = new
+        self._enter_mode()
+        return None
+
+    def takeoff(self, alt_m: float) -> Refusal | None:
+        """MAV_CMD_NAV_TAKEOFF as a command: GUIDED, armed, landed."""
+        if self.mode != Mode.GUIDED:
+            return self._refuse(MAV_RESULT_FAILED, "Takeoff: mode must be GUIDED",
+                                Severity.WARNING)
+        if not self.armed:
+            return self._refuse(MAV_RESULT_FAILED, "Takeoff: not armed", Severity.WARNING)
+        if not self.landed:
+            return self._refuse(MAV_RESULT_FAILED, "Takeoff: already flying", Severity.WARNING)
+        if not alt_m > 0:
+            return self._refuse(MAV_RESULT_DENIED, f"Takeoff: bad altitude {alt_m}",
+                                Severity.WARNING)
+        self._begin_takeoff(alt_m)
+        return None
+
+    def start_mission(self) -> Refusal | None:
+        """MAV_CMD_MISSION_START: switch to AUTO and run from item 1."""
+        if len(self.mission) <= 1:
+            return self._refuse(MAV_RESULT_FAILED, "Mission start failed: no mission")
+        if not self.armed:
+            return self._refuse(MAV_RESULT_FAILED, "Mission start failed: not armed")
+        refusal = self.set_mode(Mode.AUTO)
+        if refusal is not None:
+            return refusal
+        self._start_mission_item(1)
+        return None
+
+    # ---- mode logic -----------------------------------------------------------------------
+
+    def _enter_mode(self) -> None:
+        self._say(f"Mode {self.mode.name}")
+        self._phase = ""
+        self._hold_until_s = None
+        here = self.pos_m.copy()
+        if self.mode in (Mode.GUIDED, Mode.STABILIZE):
+            self._target = here if not self.landed else None
+        elif self.mode == Mode.LAND:
+            self._phase = "land"
+            self._target = np.array([here[0], here[1], 0.0])
+        elif self.mode == Mode.RTL:
+            self._phase = "climb"
+            self._target = None
+        elif self.mode == Mode.AUTO and self.armed:
+            self._start_mission_item(max(1, self.mission_current) if not self.landed else 1)
+
+    def _begin_takeoff(self, alt_m: float) -> None:
+        self.landed = False
+        self._took_off = True
+        self.landed_state = LandedState.TAKEOFF
+        self._phase = "takeoff"
+        self._target = np.array([self.pos_m[0], self.pos_m[1], alt_m])
+
+    def _start_mission_item(self, seq: int) -> None:
+        """Begin executing mission item ``seq`` (skipping items that are not navigation)."""
+        while seq < len(self.mission):
+            item = self.mission[seq]
+            if item.command in (CMD_NAV_WAYPOINT, CMD_NAV_TAKEOFF, CMD_NAV_LAND,
+                                CMD_NAV_RETURN_TO_LAUNCH):
+                break
+            seq += 1  # DO_* items: nothing to simulate
+        self.mission_current = min(seq, len(self.mission) - 1)
+        self._hold_until_s = None
+        if seq >= len(self.mission):
+            self._phase = "done"
+            self._target = self.pos_m.copy()
+            self._say("Mission complete")
+            return
+        item = self.mission[seq]
+        if item.command == CMD_NAV_TAKEOFF:
+            alt = self._item_alt_m(item)
+            if self.landed:
+                self._begin_takeoff(alt)
+            else:
+                self._phase = "takeoff"
+                self._target = np.array([self.pos_m[0], self.pos_m[1],
+                                         max(alt, float(self.pos_m[2]))])
+        elif item.command == CMD_NAV_WAYPOINT:
+            self._phase = "goto"
+            self._goal = self._item_target(item)
+            self._target = self._stuck_short(item, self._goal.copy())
+        elif item.command == CMD_NAV_LAND:
+            self._phase = "land_goto"
+            if item.x_lat_deg == 0 and item.y_lon_deg == 0:
+                self._target = self.pos_m.copy()
+            else:
+                self._target = self._item_target(item)
+            self._target[2] = self.pos_m[2]
+        else:  # RETURN_TO_LAUNCH inside AUTO
+            self._phase = "climb"
+            self._target = None
+
+    def _item_alt_m(self, item: MissionItem) -> float:
+        if item.frame in FRAMES_ABSOLUTE:
+            return item.z_m - self.config.home_alt_m
+        return item.z_m
+
+    def _item_target(self, item: MissionItem) -> np.ndarray:
+        e, n, _ = self.frame.to_enu(item.x_lat_deg, item.y_lon_deg,
+                                    self.config.home_alt_m)[0].tolist()
+        return np.array([e, n, self._item_alt_m(item)])
+
+    def _stuck_short(self, item: MissionItem, target: np.ndarray) -> np.ndarray:
+        """The fault ``stuck_waypoint_seq``: where the vehicle flies instead of ``target``."""
+        stuck = self.config.faults.stuck_waypoint_seq
+        if stuck is not None and item.seq == stuck:
+            # Stop short of it, forever: hover 3 acceptance radii + 10 m before the point.
+            leg = target[:2] - self.pos_m[:2]
+            dist = float(np.hypot(*leg))
+            short = 3.0 * self._radius(item) + 10.0
+            target[:2] = self.pos_m[:2] if dist <= short else target[:2] - leg / dist * short
+        return target
+
+    def _radius(self, item: MissionItem) -> float:
+        if item.command == CMD_NAV_WAYPOINT and item.param2 > 0:
+            return item.param2
+        return self.config.acceptance_radius_m
+
+    # ---- simulation -----------------------------------------------------------------------
+
+    def step(self, dt_s: float) -> None:
+        """Advance the simulation by ``dt_s`` simulated seconds (sub-stepped at 0.05 s)."""
+        while dt_s > 1e-9:
+            h = min(dt_s, 0.05)
+            self._step(h)
+            dt_s -= h
+
+    def _step(self, dt: float) -> None:
+        self.time_s += dt
+        c = self.config
+        if self.ready and not self._was_ready:
+            self._was_ready = True
+            self._say("EKF3 IMU0 is using GPS")
+            self._say("GPS 1: detected u-blox, 3D fix")
+        self._battery(dt)
+        if not self.armed:
+            return
+        if self.landed and not self._took_off:
+            if self.time_s - self._armed_at_s >= c.auto_disarm_s:
+                self._disarm("Disarming motors: auto-disarm (no takeoff)")
+            return
+        if self.landed:
+            if self.mode in (Mode.RTL, Mode.LAND):  # nothing to land: disarm at once
+                self._disarm("Disarming motors: landed")
+            return
+        self._fly(dt)
+
+    def _battery(self, dt: float) -> None:
+        c = self.config
+        if self.armed:
+            rate = 1.0 / c.battery_s if not self.landed else 0.1 / c.battery_s
+            self.battery_frac = max(0.0, self.battery_frac - rate * dt)
+        at = c.faults.low_battery_at_s
+        if at is not None and self.time_s >= at and not self._low_battery_fault_done:
+            self._low_battery_fault_done = True
+            self.battery_frac = min(self.battery_frac, 0.10)
+            self._low_battery_warned = False
+        if self.battery_pct < c.low_battery_pct and not self._low_battery_warned:
+            self._low_battery_warned = True
+            self._say(f"Battery 1 is low {self.battery_voltage_v:.2f}V "
+                      f"({self.battery_pct:.0f}% remaining)", Severity.CRITICAL)
+
+    def _fly(self, dt: float) -> None:
+        if self.mode == Mode.RTL or (self.mode == Mode.AUTO and self._phase in
+                                     ("climb", "return", "land")):
+            self._rtl(dt)
+        elif self.mode == Mode.LAND:
+            self._descend(dt)
+        elif self.mode == Mode.AUTO:
+            self._auto(dt)
+        else:  # GUIDED / STABILIZE: go to the target (takeoff altitude or hold)
+            if self._target is None:
+                self._target = self.pos_m.copy()
+            self._move_towards(self._target, dt)
+            if self._phase == "takeoff" and self._target[2] - self.pos_m[2] < _TAKEOFF_TOLERANCE_M:
+                self._phase = ""
+                self.landed_state = LandedState.IN_AIR
+
+    def _auto(self, dt: float) -> None:
+        seq = self.mission_current
+        if self._phase == "done" or self._target is None or seq >= len(self.mission):
+            self._move_towards(self.pos_m.copy() if self._target is None else self._target, dt)
+            return
+        item = self.mission[seq]
+        if self._phase == "land_goto":
+            self._move_towards(self._target, dt)
+            if float(np.hypot(*(self._target[:2] - self.pos_m[:2]))) < self._radius(item):
+                self._phase = "land_descend"
+            return
+        if self._phase == "land_descend":
+            if self._descend(dt):
+                self._reached(seq)
+            return
+        self._move_towards(self._target, dt)
+        if self._phase == "takeoff":
+            if self._target[2] - self.pos_m[2] < _TAKEOFF_TOLERANCE_M:
+                self.landed_state = LandedState.IN_AIR
+                self._reached(seq)
+                self._start_mission_item(seq + 1)
+            return
+        dist = float(np.linalg.norm(self._goal - self.pos_m))
+        if self._hold_until_s is None and dist < self._radius(item):
+            self._hold_until_s = self.time_s + max(0.0, item.param1)
+            self._reached(seq)
+        if self._hold_until_s is not None and self.time_s >= self._hold_until_s:
+            self._start_mission_item(seq + 1)
+
+    def _reached(self, seq: int) -> None:
+        self._events.append(Event(kind="reached", seq=seq))
+        if seq < len(self.mission) and self.mission[seq].command != CMD_NAV_TAKEOFF:
+            self._say(f"Reached command #{seq}")
+
+    def _rtl(self, dt: float) -> None:
+        c = self.config
+        if self._phase in ("", "climb"):
+            self._phase = "climb"
+            alt = max(c.rtl_alt_m, float(self.pos_m[2]))
+            self._target = np.array([self.pos_m[0], self.pos_m[1], alt])
+            self._move_towards(self._target, dt)
+            if alt - self.pos_m[2] < _TAKEOFF_TOLERANCE_M:
+                self._phase = "return"
+                self._target = np.array([0.0, 0.0, alt])
+            return
+        if self._phase == "return":
+            assert self._target is not None
+            self._move_towards(self._target, dt)
+            if float(np.hypot(*self.pos_m[:2])) < c.acceptance_radius_m and \
+                    float(np.hypot(*self.vel_h_mps)) < 0.5:
+                self._phase = "land"
+            return
+        if self._descend(dt) and self.mode == Mode.AUTO:
+            self._reached(self.mission_current)
+
+    def _descend(self, dt: float) -> bool:
+        """Land where the vehicle is; True on touchdown (then it disarms)."""
+        c = self.config
+        self.landed_state = LandedState.LANDING
+        self._brake(dt)
+        rate = c.descent_mps if self.pos_m[2] > c.land_final_alt_m else c.land_speed_mps
+        self.climb_rate_mps = -rate
+        self.pos_m[2] = max(0.0, self.pos_m[2] - rate * dt)
+        if self.pos_m[2] > _LANDED_ALT_M:
+            return False
+        self.pos_m[2] = 0.0
+        self.landed = True
+        self._took_off = False
+        self.landed_state = LandedState.ON_GROUND
+        self._say("Land complete")
+        self._disarm("Disarming motors: landed")
+        return True
+
+    def _brake(self, dt: float) -> None:
+        speed = float(np.hypot(*self.vel_h_mps))
+        if speed > 0:
+            new = max(0.0, speed - self.config.accel_mps2 * dt)
+            self.vel_h_mps *= new / speed
+            self.pos_m[:2] += self.vel_h_mps * dt
+
+    def _move_towards(self, target: np.ndarray, dt: float) -> None:
+        """Limited-acceleration horizontal approach and limited-rate climb towards ``target``."""
+        c = self.config
+        delta = target[:2] - self.pos_m[:2]
+        dist = float(np.hypot(*delta))
+        wind = np.asarray(c.wind_en_mps, dtype=float)
+        if dist < 1e-6:
+            desired = np.zeros(2)
+        else:
+            # Fast as allowed, slowing down to stop at the target.
+            v_max = min(c.speed_mps, math.sqrt(2.0 * c.accel_mps2 * dist), dist / dt)
+            desired = delta / dist * v_max
+        dv = desired - self.vel_h_mps
+        dv_norm = float(np.hypot(*dv))
+        if dv_norm > c.accel_mps2 * dt:
+            dv *= c.accel_mps2 * dt / dv_norm
+        ground = self.vel_h_mps + dv
+        # The airframe holds the ground velocity against the wind while it has the airspeed.
+        air = ground - wind
+        air_norm = float(np.hypot(*air))
+        limit = c.speed_mps * 1.2
+        if air_norm > limit:
+            ground = air * (limit / air_norm) + wind
+        step = ground * dt
+        step_norm = float(np.hypot(*step))
+        if step_norm > dist > 0:  # never overshoot the target in one step
+            step *= dist / step_norm
+            ground = step / dt
+        self.vel_h_mps = ground
+        self.pos_m[:2] += step
+        if float(np.hypot(*self.vel_h_mps)) > 0.3:
+            self.heading_deg = math.degrees(math.atan2(self.vel_h_mps[0],
+                                                       self.vel_h_mps[1])) % 360.0
+        dz = float(target[2] - self.pos_m[2])
+        rate = c.climb_mps if dz > 0 else c.descent_mps
+        dz = max(-rate * dt, min(rate * dt, dz))
+        self.climb_rate_mps = dz / dt
+        self.pos_m[2] += dz

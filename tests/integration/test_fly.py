@@ -1,0 +1,190 @@
+"""End to end: ``uav-agent --id 1 fly`` flies a ``ground-station plan`` tour on the built-in
+simulator, both real processes talking MAVLink 2 over loopback UDP (speedup 50).
+
+The plan (one UAV, 20 PoIs, the paper's GA) is made once per module. Faults are injected
+with ``--sim-arg`` (the simulator ``fly`` starts) or into a simulator the test starts
+itself and hands over with ``--mavlink``. Every run has a wall timeout.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("uavcov.onboard.sim.cli", reason="needs the built-in simulator")
+
+SPEEDUP = "50"
+RUN_TIMEOUT_S = 120
+MISSION_TOML = """\
+version = 1
+name = "fly-20"
+seed = 3
+
+[frame]
+coordinates = "local"
+origin_lat_deg = 45.0
+origin_lon_deg = 7.6
+
+[region]
+outer = [[0.0, 0.0], [600.0, 0.0], [600.0, 500.0], [0.0, 500.0]]
+
+[[no_fly]]
+name = "mast"
+polygon = [[250.0, 200.0], [330.0, 200.0], [330.0, 280.0], [250.0, 280.0]]
+
+[base]
+position = [-50.0, -50.0]
+
+[sensor]
+footprint = "circle:70"
+
+[meshing]
+pois = 20
+max_iterations = 30
+
+[routing]
+ga = "paper"
+
+[[uav]]
+id = 1
+speed_mps = 10.0
+endurance_s = 1500.0
+altitude_m = 40.0
+"""
+VISITED = re.compile(r"PoI (\d+)/(\d+) visited: id (\d+)")
+
+
+def run(module: str, *args: object, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", module, *map(str, args)], cwd=cwd,
+                          capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=False)
+
+
+def fly(plan: Path, *args: object) -> subprocess.CompletedProcess[str]:
+    return run("uavcov.onboard", "--id", 1, "fly", plan, "--speedup", SPEEDUP,
+               "--timeout", 90, *args, cwd=plan.parent)
+
+
+def explain(r: subprocess.CompletedProcess[str]) -> str:
+    return f"exit {r.returncode}\nstdout:\n{r.stdout}\nstderr:\n{r.stderr}"
+
+
+@pytest.fixture(scope="module")
+def plan(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("fly")
+    (folder / "mission.toml").write_text(MISSION_TOML, encoding="utf-8")
+    r = run("uavcov.ground", "plan", "mission.toml", "--out", "out", cwd=folder)
+    assert r.returncode == 0, explain(r)
+    return folder / "out" / "plan.json"
+
+
+def tour(plan: Path) -> list[int]:
+    doc: dict[str, Any] = json.loads(plan.read_text(encoding="utf-8"))
+    return [int(i) for i in doc["uavs"][0]["tour"]["poi_ids"]]
+
+
+def failure_line(r: subprocess.CompletedProcess[str]) -> str:
+    assert r.returncode == 1, explain(r)
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("uav-agent: flight failed: ")]
+    assert len(lines) == 1, explain(r)
+    return lines[0].removeprefix("uav-agent: flight failed: ")
+
+
+def sims_running(tag: str) -> list[str]:
+    """Command lines of live simulator processes whose arguments contain ``tag``."""
+    found = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            args = cmdline.read_bytes().split(b"\0")
+        except OSError:
+            continue
+        text = " ".join(a.decode(errors="replace") for a in args)
+        if "uavcov.onboard.sim" in text and tag in text:
+            found.append(text)
+    return found
+
+
+def test_flies_every_poi_in_tour_order_and_ends_landed_and_disarmed(plan: Path) -> None:
+    r = fly(plan)
+    assert r.returncode == 0, explain(r)
+    visits = [(int(k), int(n), int(pid)) for k, n, pid in VISITED.findall(r.stdout)]
+    expected = tour(plan)
+    assert len(expected) == 20
+    assert [pid for _, _, pid in visits] == expected
+    assert [k for k, _, _ in visits] == list(range(1, 21))
+    lines = r.stdout.splitlines()
+    for step in ("uploaded mission", "uploaded fence", "armed", "took off", "RTL",
+                 "landed and disarmed"):
+        assert any(step in ln for ln in lines), f"no {step!r} line\n{r.stdout}"
+    assert lines[-1] == "uav 1: done: 20/20 PoIs visited, landed and disarmed"
+
+
+def test_the_simulator_it_started_is_stopped(plan: Path) -> None:
+    speedup = "49.9871"  # tags this run's simulator command line
+    r = run("uavcov.onboard", "--id", 1, "fly", plan, "--speedup", speedup,
+            "--sim-arg=--fault-arm-refuse", cwd=plan.parent)
+    assert r.returncode == 1, explain(r)
+    assert sims_running(speedup) == []
+
+
+@pytest.mark.parametrize(("sim_args", "step", "words"), [
+    (["--fault-upload-timeout"], "mission upload: ", "no MISSION_ACK"),
+    (["--fault-arm-refuse"], "arm: ", "MAV_RESULT_FAILED; vehicle said: 'PreArm"),
+    (["--fault-mode-reject=GUIDED"], "set mode GUIDED: ", "MAV_RESULT_FAILED"),
+])
+def test_a_fault_on_the_ground_exits_1_naming_the_step_and_the_answer(
+        plan: Path, sim_args: list[str], step: str, words: str) -> None:
+    r = fly(plan, *(f"--sim-arg={a}" for a in sim_args))
+    message = failure_line(r)
+    assert message.startswith(step), message
+    assert words in message, message
+    assert "armed," not in r.stdout  # never took off
+
+
+@pytest.mark.parametrize(("sim_args", "step"), [
+    (["--fault-mode-reject=AUTO"], "set mode AUTO: MAV_RESULT_FAILED"),
+    (["--fault-stuck-waypoint=5"], "waypoint: mission item 5 "),
+    (["--fault-low-battery-at=150"], "battery: 10% remaining"),
+])
+def test_a_fault_in_the_air_sends_the_vehicle_home_then_exits_1(
+        plan: Path, sim_args: list[str], step: str) -> None:
+    r = fly(plan, *(f"--sim-arg={a}" for a in sim_args))
+    assert failure_line(r).startswith(step), explain(r)
+    assert "landed and disarmed" in r.stdout, explain(r)
+
+
+def test_a_stopped_heartbeat_is_detected_and_exits_1(plan: Path) -> None:
+    r = fly(plan, "--sim-arg=--fault-heartbeat-stop-at=120")
+    assert failure_line(r).startswith("heartbeat: no HEARTBEAT from the vehicle for 3"), \
+        explain(r)
+
+
+def test_flies_an_autopilot_given_by_url(plan: Path) -> None:
+    from uavcov.onboard.flight import mission_from_plan
+    from uavcov.onboard.fly import simulator
+
+    mission = mission_from_plan(json.loads(plan.read_text()), 1, str(plan))
+    with simulator(mission, float(SPEEDUP), ("--request-int", "--duplicate-requests")) as url:
+        r = fly(plan, "--mavlink", url)
+    assert r.returncode == 0, explain(r)
+    assert [int(pid) for _, _, pid in VISITED.findall(r.stdout)] == tour(plan)
+
+
+@pytest.mark.parametrize(("args", "words"), [
+    (["--id", 9, "fly", "plan.json"], "no UAV with id 9"),
+    (["--id", 1, "fly", "missing.json"], "cannot read plan"),
+    (["--id", 1, "fly", "plan.json", "--mavlink", "udp:nowhere"], "--mavlink"),
+    (["--id", 1, "fly", "plan.json", "--speedup", 0], "--speedup"),
+])
+def test_bad_input_exits_2_with_one_line(plan: Path, args: list[object], words: str) -> None:
+    r = run("uavcov.onboard", *args, cwd=plan.parent)
+    assert r.returncode == 2, explain(r)
+    assert r.stdout == ""
+    assert r.stderr.startswith("uav-agent: error: "), r.stderr
+    assert words in r.stderr, r.stderr
+    assert len(r.stderr.splitlines()) == 1

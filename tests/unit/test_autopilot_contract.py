@@ -1,0 +1,231 @@
+"""The Autopilot contract: what every implementation of the port must do.
+
+Run against the in-memory FakeAutopilot and, when the built-in simulator is present,
+against the MAVLink adapter flying the simulator as a real subprocess over loopback UDP
+(speedup 50). Faults are named like the simulator's ``--fault-*`` flags.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import math
+import time
+from collections.abc import Callable, Iterator
+
+import pytest
+
+from uavcov.onboard.autopilot import (
+    Autopilot,
+    AutopilotError,
+    FakeAutopilot,
+    FakeFaults,
+    ItemKind,
+    ItemReached,
+    LinkLost,
+    MissionItem,
+    TelemetrySample,
+    VehicleEvent,
+)
+
+HOME = (45.0, 7.6)
+ALT_M = 30.0
+HAS_SIM = importlib.util.find_spec("uavcov.onboard.sim.cli") is not None
+WALL_LIMIT_S = 30.0
+
+
+def offset(north_m: float, east_m: float) -> tuple[float, float]:
+    return (HOME[0] + north_m / 111_195.0,
+            HOME[1] + east_m / (111_195.0 * math.cos(math.radians(HOME[0]))))
+
+
+MISSION = (
+    MissionItem(ItemKind.TAKEOFF, *HOME, alt_m=ALT_M),
+    MissionItem(ItemKind.WAYPOINT, *offset(120, 0), alt_m=ALT_M, poi_id=5),
+    MissionItem(ItemKind.WAYPOINT, *offset(120, 120), alt_m=ALT_M, poi_id=None),
+    MissionItem(ItemKind.WAYPOINT, *offset(0, 120), alt_m=ALT_M, poi_id=2),
+    MissionItem(ItemKind.RETURN_TO_LAUNCH),
+)
+FENCE = ((offset(50, 50), offset(50, 80), offset(80, 80), offset(80, 50)),)
+
+#: fault name -> (FakeFaults fields, simulator flags)
+FAULTS: dict[str, tuple[dict[str, object], list[str]]] = {
+    "none": ({}, []),
+    "arm-refuse": ({"arm_refuse": "PreArm: injected"}, ["--fault-arm-refuse"]),
+    "upload-timeout": ({"upload_timeout": True}, ["--fault-upload-timeout"]),
+    "mode-reject-auto": ({"mode_reject": frozenset({"AUTO"})}, ["--fault-mode-reject", "AUTO"]),
+    "heartbeat-stop": ({"heartbeat_stop_at_s": 30.0}, ["--fault-heartbeat-stop-at", "30"]),
+}
+
+Factory = Callable[[str], Autopilot]
+
+
+@contextlib.contextmanager
+def _fake_factory() -> Iterator[Factory]:
+    def make(fault: str) -> Autopilot:
+        return FakeAutopilot(*HOME, faults=FakeFaults(**FAULTS[fault][0]))  # type: ignore[arg-type]
+    yield make
+
+
+@contextlib.contextmanager
+def _mavlink_factory() -> Iterator[Factory]:
+    from uavcov.onboard.autopilot.mavlink import MavlinkAutopilot
+    from uavcov.onboard.flight import FlightMission
+    from uavcov.onboard.fly import simulator
+
+    home = FlightMission(1, *HOME, ALT_M, 10.0, MISSION)
+    with contextlib.ExitStack() as stack:
+        def make(fault: str) -> Autopilot:
+            url = stack.enter_context(simulator(home, 50.0, tuple(FAULTS[fault][1])))
+            return stack.enter_context(MavlinkAutopilot(url, *HOME))
+        yield make
+
+
+@pytest.fixture(params=[
+    "fake",
+    pytest.param("mavlink-sim", marks=pytest.mark.skipif(
+        not HAS_SIM, reason="needs the built-in simulator (uavcov.onboard.sim)")),
+])
+def make_autopilot(request: pytest.FixtureRequest) -> Iterator[Factory]:
+    factory = _fake_factory() if request.param == "fake" else _mavlink_factory()
+    with factory as make:
+        yield make
+
+
+def poll_until(ap: Autopilot, done: Callable[[TelemetrySample], bool],
+               seen: list[VehicleEvent]) -> TelemetrySample:
+    """Poll until a sample satisfies ``done``; every event is appended to ``seen``."""
+    deadline = time.monotonic() + WALL_LIMIT_S
+    for _ in range(2000):
+        events = ap.poll(0.2)
+        seen += events
+        for ev in events:
+            if isinstance(ev, TelemetrySample) and done(ev):
+                return ev
+        assert time.monotonic() < deadline, "the vehicle did not get there in time"
+    raise AssertionError("the vehicle did not get there in 2000 polls")
+
+
+def airborne(ap: Autopilot, seen: list[VehicleEvent]) -> None:
+    ap.wait_ready(10.0)
+    ap.upload_mission(MISSION)
+    ap.arm_and_takeoff(ALT_M)
+    poll_until(ap, lambda t: t.armed and t.rel_alt_m >= 0.9 * ALT_M, seen)
+
+
+def landed(t: TelemetrySample) -> bool:
+    return not t.armed and t.landed is not False and t.rel_alt_m < 1.0
+
+
+def test_implements_the_autopilot_protocol(make_autopilot: Factory) -> None:
+    assert isinstance(make_autopilot("none"), Autopilot)
+
+
+def test_flies_the_mission_reaching_every_item_in_order_then_lands_disarmed(
+        make_autopilot: Factory) -> None:
+    ap = make_autopilot("none")
+    seen: list[VehicleEvent] = []
+    airborne(ap, seen)
+    ap.start_mission()
+    last = poll_until(ap, lambda t: t.time_s > 0 and landed(t) and any(
+        isinstance(e, ItemReached) and e.seq == 4 for e in seen), seen)
+    reached = list(dict.fromkeys(e.seq for e in seen if isinstance(e, ItemReached)))
+    assert reached[:4] == [1, 2, 3, 4]
+    assert not last.armed
+    here = offset(0, 0)
+    assert abs(last.lat_deg - here[0]) < 1e-4
+    assert abs(last.lon_deg - here[1]) < 1e-4
+
+
+def test_telemetry_times_never_go_backwards(make_autopilot: Factory) -> None:
+    ap = make_autopilot("none")
+    seen: list[VehicleEvent] = []
+    airborne(ap, seen)
+    times = [e.time_s for e in seen if isinstance(e, TelemetrySample)]
+    assert times
+    assert times == sorted(times)
+
+
+def test_return_to_launch_lands_and_disarms(make_autopilot: Factory) -> None:
+    ap = make_autopilot("none")
+    seen: list[VehicleEvent] = []
+    airborne(ap, seen)
+    ap.return_to_launch()
+    assert landed(poll_until(ap, landed, seen))
+
+
+def test_the_fence_is_accepted(make_autopilot: Factory) -> None:
+    ap = make_autopilot("none")
+    ap.upload_fence(FENCE)
+
+
+def test_an_arm_refusal_names_the_arm_step_and_the_vehicle_answer(
+        make_autopilot: Factory) -> None:
+    ap = make_autopilot("arm-refuse")
+    ap.wait_ready(10.0)
+    ap.upload_mission(MISSION)
+    with pytest.raises(AutopilotError) as err:
+        ap.arm_and_takeoff(ALT_M)
+    assert err.value.step == "arm"
+    assert "MAV_RESULT_" in err.value.answer
+    assert "vehicle said: 'PreArm" in err.value.answer
+
+
+def test_an_upload_the_vehicle_never_acknowledges_names_the_upload_step(
+        make_autopilot: Factory) -> None:
+    ap = make_autopilot("upload-timeout")
+    with pytest.raises(AutopilotError) as err:
+        ap.upload_mission(MISSION)
+    assert err.value.step == "mission upload"
+    assert "MISSION_" in err.value.answer
+
+
+def test_a_rejected_mode_names_the_mode(make_autopilot: Factory) -> None:
+    ap = make_autopilot("mode-reject-auto")
+    seen: list[VehicleEvent] = []
+    airborne(ap, seen)
+    with pytest.raises(AutopilotError) as err:
+        ap.start_mission()
+    assert err.value.step == "set mode AUTO"
+    assert err.value.answer.startswith("MAV_RESULT_")
+    ap.return_to_launch()  # still obeys RTL
+    poll_until(ap, landed, seen)
+
+
+def test_a_stopped_heartbeat_is_reported_once_within_seconds(make_autopilot: Factory) -> None:
+    ap = make_autopilot("heartbeat-stop")
+    ap.wait_ready(10.0)
+    started = time.monotonic()
+    lost: list[LinkLost] = []
+    while not lost:
+        assert time.monotonic() - started < 10.0, "the lost link was not noticed"
+        lost = [e for e in ap.poll(0.2) if isinstance(e, LinkLost)]
+    assert lost[0].silence_s >= 3.0
+    assert not any(isinstance(e, LinkLost) for e in ap.poll(0.2))
+    with pytest.raises(AutopilotError):
+        ap.arm_and_takeoff(ALT_M)
+
+
+# ------------------------------------------------------------------ the MAVLink adapter only
+
+
+@pytest.mark.parametrize(("url", "device"), [
+    ("udp:127.0.0.1:14550", ("udpout:127.0.0.1:14550", 115200)),
+    ("udpin:0.0.0.0:14550", ("udpin:0.0.0.0:14550", 115200)),
+    ("tcp:127.0.0.1:5760", ("tcp:127.0.0.1:5760", 115200)),
+    ("serial:/dev/ttyUSB0:57600", ("/dev/ttyUSB0", 57600)),
+    ("/dev/ttyACM0", ("/dev/ttyACM0", 115200)),
+])
+def test_connection_urls_map_to_pymavlink_devices(url: str, device: tuple[str, int]) -> None:
+    from uavcov.onboard.autopilot.mavlink import pymavlink_device
+
+    assert pymavlink_device(url) == device
+
+
+@pytest.mark.parametrize("url", ["udp:nowhere", "http://x", "tcp:host:99999", ""])
+def test_a_bad_connection_url_is_an_input_error_naming_the_flag(url: str) -> None:
+    from uavcov.common.errors import InputError
+    from uavcov.onboard.autopilot.mavlink import pymavlink_device
+
+    with pytest.raises(InputError, match="--mavlink"):
+        pymavlink_device(url)

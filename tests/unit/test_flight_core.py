@@ -1,0 +1,324 @@
+"""The flight's pure core: the mission built from a plan.json, and the decisions taken from
+the autopilot's events (no autopilot, no clock: events and times are made up here)."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import pytest
+
+from uavcov.common.errors import InputError
+from uavcov.onboard.autopilot import (
+    AutopilotError,
+    ItemKind,
+    ItemReached,
+    LinkLost,
+    MissionCurrent,
+    StatusText,
+    TelemetrySample,
+)
+from uavcov.onboard.flight import Action, FlightCore, FlightMission, mission_from_plan
+
+HOME = (45.0, 7.6)
+
+
+def plan_doc(n_pois: int = 4, detour_after: int | None = 1) -> dict[str, Any]:
+    """A minimal version-1 plan.json with one UAV (id 1) whose tour has ``n_pois`` PoIs
+    (ids in reverse order) and a detour point after the ``detour_after``-th."""
+    wps: list[dict[str, Any]] = []
+    for k in range(n_pois):
+        wps.append({"lat_deg": 45.001 + 0.001 * k, "lon_deg": 7.601, "alt_m": 40.0,
+                    "poi_id": n_pois - 1 - k})
+        if detour_after is not None and k == detour_after - 1:
+            wps.append({"lat_deg": 45.0015, "lon_deg": 7.602, "alt_m": 40.0, "poi_id": None})
+    return {
+        "version": 1, "kind": "uavcov.plan",
+        "mission": {"base": {"x_m": 0.0, "y_m": 0.0, "lat_deg": HOME[0], "lon_deg": HOME[1]},
+                    "no_fly": [{"name": "tower", "polygon_lonlat": [
+                        [7.603, 45.002], [7.604, 45.002], [7.604, 45.003], [7.603, 45.002]]}]},
+        "uavs": [{"id": 1, "speed_mps": 10.0, "altitude_m": 40.0,
+                  "tour": {"poi_ids": [w["poi_id"] for w in wps if w["poi_id"] is not None],
+                           "waypoints": wps}}],
+    }
+
+
+def sample(t_s: float, *, alt_m: float = 40.0, mode: str = "AUTO", armed: bool = True,
+           battery_pct: float | None = 80.0, landed: bool | None = False,
+           lat_lon: tuple[float, float] = HOME) -> TelemetrySample:
+    return TelemetrySample(t_s, lat_lon[0], lat_lon[1], alt_m, 0.0, 0.0, 0.0, mode, armed,
+                           battery_pct, landed)
+
+
+def core_flying(mission: FlightMission | None = None) -> FlightCore:
+    """A core that has uploaded, armed, climbed and started AUTO at t = 10 s."""
+    core = FlightCore(mission or mission_from_plan(plan_doc(), 1, "plan.json"))
+    for action in (Action.UPLOAD_MISSION, Action.UPLOAD_FENCE, Action.WAIT_READY,
+                   Action.ARM_AND_TAKEOFF):
+        assert core.next_action() is action
+        core.succeeded(action, 0.0)
+    assert core.next_action() is Action.POLL
+    core.observe([sample(5.0, mode="GUIDED")], 5.0)
+    assert core.next_action() is Action.START_MISSION
+    core.succeeded(Action.START_MISSION, 10.0)
+    core.observe([sample(10.0)], 10.0)
+    return core
+
+
+# ------------------------------------------------------------------ mission_from_plan
+
+
+def test_mission_is_takeoff_then_the_tour_in_order_then_rtl() -> None:
+    m = mission_from_plan(plan_doc(), 1, "plan.json")
+    kinds = [it.kind for it in m.items]
+    assert kinds[0] is ItemKind.TAKEOFF
+    assert kinds[-1] is ItemKind.RETURN_TO_LAUNCH
+    assert kinds[1:-1] == [ItemKind.WAYPOINT] * 5
+    assert m.poi_ids == (3, 2, 1, 0)
+    assert m.takeoff_alt_m == 40.0
+    assert (m.home_lat_deg, m.home_lon_deg) == HOME
+
+
+def test_mission_seqs_map_back_to_poi_ids_skipping_takeoff_and_detours() -> None:
+    m = mission_from_plan(plan_doc(), 1, "plan.json")
+    # seq 0 home, 1 takeoff, 2 PoI 3, 3 detour, 4.. PoIs 2, 1, 0, then RTL
+    assert [m.poi_at(s) for s in range(8)] == [None, None, 3, None, 2, 1, 0, None]
+
+
+def test_fence_rings_are_open_lat_lon() -> None:
+    m = mission_from_plan(plan_doc(), 1, "plan.json")
+    assert m.fence == (((45.002, 7.603), (45.002, 7.604), (45.003, 7.604)),)
+
+
+@pytest.mark.parametrize(("path", "field"), [
+    (("uavs", 0, "tour"), "tour"),
+    (("uavs", 0, "tour", "waypoints", 0, "lat_deg"), "lat_deg"),
+    (("mission", "base"), "base"),
+])
+def test_a_missing_plan_field_is_an_input_error_naming_it(path: tuple[Any, ...],
+                                                          field: str) -> None:
+    doc = copy.deepcopy(plan_doc())
+    parent: Any = doc
+    for key in path[:-1]:
+        parent = parent[key]
+    del parent[path[-1]]
+    with pytest.raises(InputError, match=field) as err:
+        mission_from_plan(doc, 1, "p.json")
+    assert err.value.source == "p.json"
+
+
+def test_unknown_uav_and_wrong_version_are_input_errors() -> None:
+    with pytest.raises(InputError, match="no UAV with id 7"):
+        mission_from_plan(plan_doc(), 7, "p.json")
+    with pytest.raises(InputError, match="version"):
+        mission_from_plan({**plan_doc(), "version": 2}, 1, "p.json")
+
+
+# ------------------------------------------------------------------ the state machine
+
+
+def test_happy_flight_visits_every_poi_in_order_and_ends_landed() -> None:
+    core = core_flying()
+    lines: list[str] = []
+    for seq in range(1, 8):
+        lines += core.observe([ItemReached(seq), MissionCurrent(seq + 1)], 10.0 + seq)
+    assert core.visited_poi_ids == (3, 2, 1, 0)
+    assert core.outcome is None  # still in the air
+    core.observe([sample(30.0, alt_m=0.0, armed=False, landed=True)], 30.0)
+    assert core.outcome is not None
+    assert core.outcome.ok
+    assert core.next_action() is Action.FINISH
+    assert [ln for ln in lines if "visited:" in ln][-1].startswith("PoI 4/4 visited: id 0")
+
+
+def test_mission_current_advancing_by_one_implies_the_previous_item_reached() -> None:
+    core = core_flying()
+    for c in range(2, 7):  # 2 -> 3 reaches seq 2 (PoI 3) ... 5 -> 6 reaches seq 5 (PoI 1)
+        core.observe([MissionCurrent(c)], 11.0)
+    assert core.visited_poi_ids == (3, 2, 1)
+
+
+def test_stale_mission_current_jump_is_not_a_visit() -> None:
+    core = core_flying()
+    core.observe([MissionCurrent(6)], 11.0)
+    assert core.visited_poi_ids == ()
+
+
+def test_duplicate_reached_messages_count_once() -> None:
+    core = core_flying()
+    core.observe([ItemReached(2), ItemReached(2)], 11.0)
+    assert core.visited_poi_ids == (3,)
+
+
+def test_arm_refusal_fails_without_rtl() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "p.json"))
+    for action in (Action.UPLOAD_MISSION, Action.UPLOAD_FENCE, Action.WAIT_READY):
+        core.succeeded(action, 0.0)
+    core.failed(Action.ARM_AND_TAKEOFF, AutopilotError("arm", "MAV_RESULT_FAILED"), 1.0)
+    assert core.next_action() is Action.FINISH
+    assert core.outcome is not None
+    assert not core.outcome.ok
+    assert core.outcome.message == "arm: MAV_RESULT_FAILED"
+
+
+def test_upload_failure_fails_at_once() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "p.json"))
+    core.failed(Action.UPLOAD_MISSION, AutopilotError("mission upload", "timeout"), 0.0)
+    assert core.outcome is not None
+    assert core.outcome.message.startswith("mission upload")
+
+
+def test_a_refused_fence_is_only_a_warning() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "p.json"))
+    core.succeeded(Action.UPLOAD_MISSION, 0.0)
+    lines = core.failed(Action.UPLOAD_FENCE,
+                        AutopilotError("fence upload", "MAV_MISSION_UNSUPPORTED"), 0.0)
+    assert "warning" in lines[0]
+    assert core.next_action() is Action.WAIT_READY
+
+
+def test_rejected_auto_sends_the_vehicle_home_then_fails_once_landed() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "p.json"))
+    for action in (Action.UPLOAD_MISSION, Action.UPLOAD_FENCE, Action.WAIT_READY,
+                   Action.ARM_AND_TAKEOFF):
+        core.succeeded(action, 0.0)
+    core.observe([sample(5.0, mode="GUIDED")], 5.0)
+    core.failed(Action.START_MISSION, AutopilotError("set mode AUTO", "MAV_RESULT_FAILED"), 6)
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+    core.succeeded(Action.RETURN_TO_LAUNCH, 6.0)
+    assert core.next_action() is Action.POLL
+    assert core.outcome is None
+    core.observe([sample(60.0, alt_m=0.0, mode="RTL", armed=False, landed=True)], 60.0)
+    assert core.outcome is not None
+    assert not core.outcome.ok
+    assert core.outcome.message.startswith("set mode AUTO: MAV_RESULT_FAILED")
+
+
+def test_a_waypoint_never_reached_times_out_in_vehicle_time_and_goes_home() -> None:
+    core = core_flying()
+    core.observe([ItemReached(1)], 11.0)
+    core.observe([sample(60.0)], 60.0)
+    assert core.next_action() is Action.POLL
+    core.observe([StatusText(4, "stuck")], 10_000.0)
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+    core.succeeded(Action.RETURN_TO_LAUNCH, 10_000.0)
+    core.observe([sample(10_100.0, alt_m=0.0, mode="RTL", armed=False, landed=True)], 10_100)
+    assert core.outcome is not None
+    assert core.outcome.message.startswith("waypoint: mission item 2 (PoI 3) not reached")
+    assert "'stuck'" in core.outcome.message
+
+
+def test_low_battery_sends_the_vehicle_home_naming_the_vehicle_words() -> None:
+    core = core_flying()
+    core.observe([StatusText(2, "Battery 1 is low"), sample(20.0, battery_pct=10.0)], 20.0)
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+    core.succeeded(Action.RETURN_TO_LAUNCH, 20.0)
+    core.observe([sample(90.0, alt_m=0.0, mode="RTL", armed=False, landed=True)], 90.0)
+    assert core.outcome is not None
+    assert core.outcome.message == "battery: 10% remaining; vehicle said: 'Battery 1 is low'"
+
+
+def test_a_vehicle_that_goes_home_by_itself_is_not_commanded() -> None:
+    core = core_flying()
+    core.observe([sample(20.0, mode="RTL")], 20.0)
+    assert core.next_action() is Action.POLL
+    assert core.outcome is None
+    core.observe([sample(90.0, alt_m=0.0, mode="RTL", armed=False, landed=True)], 90.0)
+    assert core.outcome is not None
+    assert "left AUTO for RTL" in core.outcome.message
+
+
+def test_samples_queued_before_arming_do_not_count_as_a_disarm() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "p.json"))
+    for action in (Action.UPLOAD_MISSION, Action.UPLOAD_FENCE, Action.WAIT_READY,
+                   Action.ARM_AND_TAKEOFF):
+        core.succeeded(action, 0.0)
+    core.observe([sample(0.5, alt_m=0.0, mode="STABILIZE", armed=False, landed=True)], 1.0)
+    assert core.outcome is None
+    core.observe([sample(1.0, alt_m=1.0, mode="GUIDED")], 1.0)
+    core.observe([sample(2.0, alt_m=0.0, mode="GUIDED", armed=False, landed=True)], 2.0)
+    assert core.outcome is not None
+    assert "disarmed" in core.outcome.message
+
+
+def test_a_lost_link_in_the_air_tries_rtl_then_fails() -> None:
+    core = core_flying()
+    core.observe([LinkLost(3.2)], 30.0)
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+    core.failed(Action.RETURN_TO_LAUNCH, AutopilotError("return to launch", "unconfirmed"), 31)
+    assert core.outcome is not None
+    assert core.outcome.message.startswith("heartbeat: no HEARTBEAT from the vehicle for 3.2 s")
+
+
+def test_a_vehicle_that_never_lands_after_the_mission_is_a_failure() -> None:
+    core = core_flying()
+    for seq in range(1, 8):
+        core.observe([ItemReached(seq)], 11.0)
+    core.observe([sample(20.0)], 1e6)
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+    core.succeeded(Action.RETURN_TO_LAUNCH, 1e6)
+    core.observe([sample(2e6)], 2e6)
+    assert core.outcome is not None
+    assert not core.outcome.ok
+    assert "landing" in core.outcome.message
+
+
+def test_a_vehicle_that_stops_getting_closer_is_stuck_well_before_the_leg_timeout() -> None:
+    core = core_flying()
+    core.observe([ItemReached(1)], 11.0)
+    short = (45.0009, 7.601)  # about 11 m short of PoI 3's waypoint, hovering
+    for t in range(12, 40):
+        core.observe([sample(float(t), lat_lon=short)], float(t))
+        assert core.next_action() is Action.POLL
+    core.observe([sample(45.0, lat_lon=short)], 45.0)
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+    core.succeeded(Action.RETURN_TO_LAUNCH, 45.0)
+    core.observe([sample(99.0, alt_m=0.0, mode="RTL", armed=False, landed=True)], 99.0)
+    assert core.outcome is not None
+    assert core.outcome.message.startswith(
+        "waypoint: mission item 2 (PoI 3) not reached: no progress for 33 s, 11 m short")
+
+
+def test_a_vehicle_getting_closer_is_not_stuck() -> None:
+    core = core_flying()
+    core.observe([ItemReached(1)], 11.0)
+    for t in range(12, 100):
+        here = (45.0 + 0.00001 * (t - 12), 7.601)  # 1.1 m/s towards PoI 3
+        core.observe([sample(float(t), lat_lon=here)], float(t))
+    assert core.next_action() is Action.POLL
+
+
+# ------------------------------------------------------------------ core + shell loop on the fake
+
+
+def fly_on_fake(**faults: Any) -> tuple[Any, list[str]]:
+    from uavcov.onboard.autopilot import FakeAutopilot, FakeFaults
+    from uavcov.onboard.fly import fly
+
+    mission = mission_from_plan(plan_doc(), 1, "p.json")
+    fake = FakeAutopilot(*HOME, faults=FakeFaults(**faults))
+    lines: list[str] = []
+    outcome = fly(FlightCore(mission), fake, lambda: fake.time_s, lines.append)
+    return outcome, lines
+
+
+def test_the_loop_flies_the_fake_to_a_clean_landing() -> None:
+    outcome, lines = fly_on_fake()
+    assert outcome.ok, lines
+    assert outcome.visited_poi_ids == (3, 2, 1, 0)
+    assert lines[-1] == "landed and disarmed"
+
+
+def test_the_loop_reports_the_step_that_failed_on_the_fake() -> None:
+    outcome, _ = fly_on_fake(arm_refuse="PreArm: Throttle below failsafe")
+    assert not outcome.ok
+    assert outcome.message == "arm: MAV_RESULT_FAILED; vehicle said: " \
+                              "'PreArm: Throttle below failsafe'"
+
+
+def test_the_loop_brings_a_stuck_fake_home() -> None:
+    outcome, lines = fly_on_fake(stuck_waypoint_seq=4)
+    assert not outcome.ok
+    assert outcome.message.startswith("waypoint: mission item 4")
+    assert outcome.visited_poi_ids == (3,)
+    assert "RTL: returning to launch" in lines

@@ -1,0 +1,287 @@
+"""The simulator's pure vehicle model: flight physics and ArduCopter's state machine.
+
+No sockets, no clock: each test builds a ``Vehicle`` with a seeded generator and steps it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from uavcov.common.geometry import EnuFrame
+from uavcov.onboard.sim.model import (
+    CMD_NAV_RETURN_TO_LAUNCH,
+    CMD_NAV_TAKEOFF,
+    CMD_NAV_WAYPOINT,
+    Faults,
+    LandedState,
+    MissionItem,
+    Mode,
+    SimConfig,
+    Vehicle,
+)
+
+HOME = (47.397742, 8.545594, 488.0)
+REL = 3  # MAV_FRAME_GLOBAL_RELATIVE_ALT
+WAYPOINTS_ENU_M = [(60.0, 0.0), (60.0, 80.0), (-40.0, 80.0), (-40.0, -30.0)]
+
+
+def make(**kw: object) -> Vehicle:
+    cfg = SimConfig(home_lat_deg=HOME[0], home_lon_deg=HOME[1], home_alt_m=HOME[2],
+                    gps_noise_m=0.0, **kw)  # type: ignore[arg-type]
+    return Vehicle(cfg, np.random.default_rng(1))
+
+
+def mission(points_enu_m: list[tuple[float, float]], alt_m: float = 20.0,
+            takeoff: bool = True, rtl: bool = True) -> list[MissionItem]:
+    frame = EnuFrame(*HOME)
+    items = [MissionItem(seq=0, frame=0, command=CMD_NAV_WAYPOINT)]  # placeholder for home
+    if takeoff:
+        items.append(MissionItem(seq=len(items), frame=REL, command=CMD_NAV_TAKEOFF, z_m=alt_m))
+    for e, n in points_enu_m:
+        lat, lon, _ = frame.to_geodetic([[e, n, 0.0]])[0].tolist()
+        items.append(MissionItem(seq=len(items), frame=REL, command=CMD_NAV_WAYPOINT,
+                                 x_lat_deg=lat, y_lon_deg=lon, z_m=alt_m))
+    if rtl:
+        items.append(MissionItem(seq=len(items), frame=REL, command=CMD_NAV_RETURN_TO_LAUNCH))
+    return items
+
+
+def run(v: Vehicle, seconds: float, until: object = None, dt: float = 0.1,
+        said: list[str] | None = None) -> list[int]:
+    """Step the vehicle; return the reached seqs. Stops early when ``until(v)`` is true."""
+    reached: list[int] = []
+    for _ in range(round(seconds / dt)):
+        v.step(dt)
+        events = v.drain_events()
+        reached += [e.seq for e in events if e.kind == "reached"]
+        if said is not None:
+            said += [e.text for e in events if e.kind == "text"]
+        if callable(until) and until(v):
+            break
+    return reached
+
+
+def ready_and_armed_in_guided(v: Vehicle) -> None:
+    run(v, v.config.ready_after_s + 0.5)
+    assert v.set_mode(Mode.GUIDED) is None
+    assert v.arm() is None
+
+
+def test_arming_is_refused_until_gps_and_ekf_are_ready() -> None:
+    v = make(ready_after_s=5.0)
+    v.set_mode(Mode.GUIDED)
+    refusal = v.arm()
+    assert refusal is not None
+    assert "PreArm" in refusal.text
+    assert not v.armed
+    run(v, 5.5)
+    assert v.ready
+    assert v.arm() is None
+    assert v.armed
+
+
+def test_guided_mode_is_accepted_at_boot_before_ready() -> None:
+    v = make()
+    assert v.set_mode(Mode.GUIDED) is None
+    assert v.mode == Mode.GUIDED
+    assert not v.ready
+
+
+def test_armed_on_the_ground_without_takeoff_disarms_after_10_s() -> None:
+    v = make()
+    ready_and_armed_in_guided(v)
+    said: list[str] = []
+    run(v, 9.5, said=said)
+    assert v.armed
+    run(v, 1.0, said=said)
+    assert not v.armed
+    assert any("auto-disarm" in t for t in said)
+
+
+def test_guided_takeoff_climbs_to_the_takeoff_altitude_at_the_climb_rate() -> None:
+    v = make(climb_mps=2.5)
+    ready_and_armed_in_guided(v)
+    assert v.takeoff(20.0) is None
+    run(v, 4.0)
+    assert v.position_enu_m()[2] == pytest.approx(10.0, abs=0.6)  # climb rate limited
+    run(v, 20.0)
+    assert v.position_enu_m()[2] == pytest.approx(20.0, abs=0.5)
+    assert v.landed_state == LandedState.IN_AIR
+    run(v, 15.0)
+    assert v.armed  # flying: no auto-disarm
+
+
+def test_takeoff_is_refused_unless_armed_in_guided() -> None:
+    v = make()
+    run(v, 6.0)
+    assert v.takeoff(10.0) is not None
+    v.set_mode(Mode.GUIDED)
+    assert v.takeoff(10.0) is not None  # not armed
+
+
+def test_auto_is_refused_on_the_ground_without_a_takeoff_item() -> None:
+    v = make()
+    v.set_mission(mission(WAYPOINTS_ENU_M, takeoff=False))
+    ready_and_armed_in_guided(v)
+    refusal = v.set_mode(Mode.AUTO)
+    assert refusal is not None
+    assert "Takeoff" in refusal.text
+    assert v.mode == Mode.GUIDED
+
+
+def test_auto_is_refused_without_a_mission() -> None:
+    v = make()
+    ready_and_armed_in_guided(v)
+    assert v.set_mode(Mode.AUTO) is not None
+
+
+def test_item_zero_is_overwritten_with_home() -> None:
+    v = make()
+    items = mission(WAYPOINTS_ENU_M)
+    v.set_mission(items)
+    assert v.mission[0].x_lat_deg == pytest.approx(HOME[0])
+    assert v.mission[0].y_lon_deg == pytest.approx(HOME[1])
+    assert len(v.mission) == len(items)
+
+
+def test_auto_mission_flies_waypoints_in_order_then_rtl_lands_and_disarms_at_home() -> None:
+    v = make()
+    items = mission(WAYPOINTS_ENU_M)
+    v.set_mission(items)
+    ready_and_armed_in_guided(v)
+    assert v.set_mode(Mode.AUTO) is None
+    reached = run(v, 600.0, until=lambda veh: not veh.armed)
+    assert reached == list(range(1, len(items)))  # counting from 1, in order, each once
+    assert not v.armed
+    assert v.landed
+    assert v.landed_state == LandedState.ON_GROUND
+    e, n, u = v.position_enu_m()
+    assert math.hypot(e, n) < 3.0
+    assert u == 0.0
+
+
+def test_horizontal_speed_never_exceeds_the_limit_without_wind() -> None:
+    v = make(speed_mps=8.0)
+    v.set_mission(mission([(400.0, 0.0)]))
+    ready_and_armed_in_guided(v)
+    v.set_mode(Mode.AUTO)
+    top = 0.0
+    for _ in range(600):
+        v.step(0.1)
+        top = max(top, float(np.hypot(*v.vel_h_mps)))
+    assert 7.5 < top <= 8.0 + 1e-9
+
+
+def test_waypoint_is_reached_within_its_acceptance_radius() -> None:
+    v = make(acceptance_radius_m=2.0)
+    frame = EnuFrame(*HOME)
+    v.set_mission(mission([(100.0, 50.0)]))
+    ready_and_armed_in_guided(v)
+    v.set_mode(Mode.AUTO)
+    for _ in range(2000):
+        v.step(0.1)
+        if any(e.kind == "reached" and e.seq == 2 for e in v.drain_events()):
+            break
+    e, n, _ = v.position_enu_m()
+    target = frame.to_enu(v.mission[2].x_lat_deg, v.mission[2].y_lon_deg, HOME[2])[0]
+    assert math.hypot(e - target[0], n - target[1]) <= 2.0
+
+
+def test_rtl_climbs_to_rtl_altitude_flies_home_lands_and_disarms() -> None:
+    v = make(rtl_alt_m=30.0)
+    ready_and_armed_in_guided(v)
+    v.takeoff(10.0)
+    run(v, 10.0)
+    v.pos_m[:2] = [150.0, -80.0]  # somewhere away from home
+    assert v.set_mode(Mode.RTL) is None
+    top = 0.0
+    for _ in range(3000):
+        v.step(0.1)
+        top = max(top, v.position_enu_m()[2])
+        if not v.armed:
+            break
+    assert top == pytest.approx(30.0, abs=0.6)
+    assert not v.armed
+    assert v.landed
+    assert math.hypot(*v.position_enu_m()[:2]) < 3.0
+
+
+def test_land_mode_descends_where_it_is_and_disarms() -> None:
+    v = make()
+    ready_and_armed_in_guided(v)
+    v.takeoff(10.0)
+    run(v, 10.0)
+    v.set_mode(Mode.LAND)
+    run(v, 60.0, until=lambda veh: not veh.armed)
+    assert not v.armed
+    assert v.landed_state == LandedState.ON_GROUND
+
+
+def test_battery_drains_with_flight_time() -> None:
+    v = make(battery_s=100.0)
+    ready_and_armed_in_guided(v)
+    v.takeoff(50.0)
+    run(v, 10.0)
+    assert v.battery_pct == pytest.approx(90.0, abs=1.0)
+    run(v, 10.0)
+    assert v.battery_pct == pytest.approx(80.0, abs=1.0)
+
+
+def test_battery_does_not_drain_while_disarmed() -> None:
+    v = make(battery_s=100.0)
+    run(v, 50.0)
+    assert v.battery_pct == 100.0
+
+
+def test_gps_noise_comes_from_the_injected_generator() -> None:
+    cfg = SimConfig(gps_noise_m=2.0, ready_after_s=0.0)
+    a = Vehicle(cfg, np.random.default_rng(7))
+    b = Vehicle(cfg, np.random.default_rng(7))
+    a.step(0.1)
+    b.step(0.1)
+    ta, tb = a.telemetry(), b.telemetry()
+    assert (ta.east_m, ta.north_m) == (tb.east_m, tb.north_m)
+    samples = np.array([[t.east_m, t.north_m] for t in (a.telemetry() for _ in range(500))])
+    assert 1.6 < samples.std() < 2.4
+
+
+def test_wind_does_not_stop_the_mission() -> None:
+    v = make(wind_en_mps=(3.0, -2.0))
+    items = mission(WAYPOINTS_ENU_M)
+    v.set_mission(items)
+    ready_and_armed_in_guided(v)
+    v.set_mode(Mode.AUTO)
+    assert run(v, 900.0, until=lambda veh: not veh.armed) == list(range(1, len(items)))
+
+
+def test_fault_stuck_waypoint_is_never_reached() -> None:
+    v = make(faults=Faults(stuck_waypoint_seq=3))
+    v.set_mission(mission(WAYPOINTS_ENU_M))
+    ready_and_armed_in_guided(v)
+    v.set_mode(Mode.AUTO)
+    assert run(v, 300.0) == [1, 2]
+    assert v.mission_current == 3
+
+
+def test_fault_low_battery_drops_to_10_percent_and_warns() -> None:
+    v = make(faults=Faults(low_battery_at_s=8.0))
+    said: list[str] = []
+    run(v, 7.9, said=said)
+    assert v.battery_pct > 90
+    assert not any("Battery" in t for t in said)
+    run(v, 0.3, said=said)
+    assert v.battery_pct == pytest.approx(10.0)
+    assert any("Battery" in t and "low" in t for t in said)
+
+
+def test_fault_arm_refuse_and_mode_reject() -> None:
+    v = make(faults=Faults(arm_refuse=True, mode_reject=Mode.AUTO))
+    run(v, 6.0)
+    assert v.arm() is not None
+    v.set_mission(mission(WAYPOINTS_ENU_M))
+    refusal = v.set_mode(Mode.AUTO)
+    assert refusal is not None
+    assert "AUTO" in refusal.text
