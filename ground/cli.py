@@ -58,10 +58,17 @@ def _parser() -> argparse.ArgumentParser:
                       help="mission TOML file (see docs/mission-file.md); or use --area")
     _add_plan_flags(plan)
 
-    demo = sub.add_parser("demo", help="plan the paper's scenario 2 (4 UAVs, 80 PoIs)")
+    demo = sub.add_parser("demo", help="plan the paper's scenario 2 (4 UAVs, 80 PoIs) and fly "
+                          "it on built-in simulated quadcopters",
+                          description="Plan the paper's scenario 2, then fly every UAV's tour "
+                          "with its own uav-agent process and simulated quadcopter (MAVLink "
+                          "over loopback UDP), all at once.")
     demo.add_argument("--out", type=Path, default=Path("uavcov-demo"),
                       help="output folder (default: ./uavcov-demo)")
     demo.add_argument("--no-figure", action="store_true", help="skip plan.png")
+    demo.add_argument("--no-fly", action="store_true", help="plan only, fly nothing")
+    demo.add_argument("--speedup", type=float, default=50.0,
+                      help="simulated seconds per wall second (50)")
     return p
 
 
@@ -210,6 +217,25 @@ def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> in
     return 0
 
 
+def _fly_demo(plan_json: Path, speedup: float) -> int:
+    """Fly every UAV of the written plan locally; 0 only if every PoI was reached."""
+    from .local_flight import fly_plan_locally
+
+    if not speedup > 0:
+        raise InputError("command line", "--speedup", f"{speedup} must be positive")
+    print(f"flying {plan_json} on simulated quadcopters at {speedup:g}x ...", flush=True)
+    flights = fly_plan_locally(plan_json, speedup=speedup, timeout_s=600.0)
+    for f in flights:
+        outcome = "all PoIs reached, landed, disarmed" if f.exit_status == 0 else (
+            f"FAILED (exit {f.exit_status}), see {f.log}")
+        print(f"  UAV {f.uav}: {f.pois} PoIs, {f.seconds:.1f} s wall: {outcome}")
+    done = all(f.exit_status == 0 for f in flights)
+    total = sum(f.pois for f in flights)
+    print(f"mission {'complete' if done else 'INCOMPLETE'}: "
+          f"{sum(f.pois for f in flights if f.exit_status == 0)} of {total} PoIs covered")
+    return 0 if done else 1
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ground-station``; returns the exit status."""
     args = _parser().parse_args(argv)
@@ -222,7 +248,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run_plan(lambda: _mission_from_args(args), args.out,
                              figure=not args.no_figure)
         if args.command == "demo":
-            return _run_plan(_demo_mission, args.out, figure=not args.no_figure)
+            status = _run_plan(_demo_mission, args.out, figure=not args.no_figure)
+            if status != 0 or args.no_fly:
+                return status
+            return _fly_demo(args.out / "plan.json", args.speedup)
     except (InputError, InfeasibleMissionError) as exc:
         print(f"ground-station: error: {exc}", file=sys.stderr)
         return 2

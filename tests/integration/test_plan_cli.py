@@ -447,7 +447,7 @@ def test_flags_form_names_the_uavs_1_to_n(flags_plan: Path) -> None:
 
 def test_demo_writes_the_plan_and_prints_a_summary_of_it(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    result = ground_station("demo", "--out", out, cwd=tmp_path)
+    result = ground_station("demo", "--no-fly", "--out", out, cwd=tmp_path)
 
     assert_ok(result)
     assert tree(out) == expected_files(load_json(out / "plan.json"))
@@ -458,6 +458,22 @@ def test_demo_writes_the_plan_and_prints_a_summary_of_it(tmp_path: Path) -> None
     for uav in doc["uavs"]:
         assert any(line.strip().startswith(f"UAV {uav['id']}: {uav['poi_count']} PoIs")
                    for line in lines), result.stdout
+
+
+def test_demo_flies_every_uav_on_its_own_simulator_and_covers_every_poi(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    result = subprocess.run(
+        [sys.executable, "-m", "uavcov.ground", "demo", "--no-figure", "--out", str(out),
+         "--speedup", "60"], capture_output=True, text=True, timeout=300, check=False,
+        cwd=tmp_path)
+    assert result.returncode == 0, result.stdout + result.stderr
+    doc = load_json(out / "plan.json")
+    total = len(doc["pois"])
+    assert f"mission complete: {total} of {total} PoIs covered" in result.stdout
+    for uav in doc["uavs"]:
+        assert (f"UAV {uav['id']}: {uav['poi_count']} PoIs" in result.stdout)
+        log = (out / f"uav-{uav['id']}.flight.log").read_text()
+        assert log.strip(), f"UAV {uav['id']} wrote no flight log"
 
 
 # --------------------------------------------------------------------------- uav-agent
