@@ -5,8 +5,9 @@
   first is the base) with the onboard GA and prints one JSON object
   ``{"order", "length", "seconds", "generations"}``;
 * ``uav-agent --id N show DIR/plan.json`` prints the share of a plan given to UAV N;
-* ``uav-agent --id N fly DIR/plan.json [--mavlink URL] [--speedup X] [--timeout S]`` flies
-  UAV N's tour on the built-in simulator (or the autopilot at URL), see
+* ``uav-agent --id N fly DIR/plan.json [--mavlink URL] [--speedup X] [--timeout S]
+  [--telemetry FILE]`` flies UAV N's tour on the built-in simulator (or the autopilot at
+  URL), optionally writing its filtered telemetry as JSON Lines, see
   :mod:`uavcov.onboard.fly`.
 
 Exit status: 0 ok, 1 flight failure (``fly``), 2 bad input.
@@ -49,6 +50,9 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--sim-arg", action="append", default=[], metavar="ARG",
                      help="extra flag for the built-in simulator, repeatable "
                      "(e.g. --sim-arg=--fault-arm-refuse)")
+    fly.add_argument("--telemetry", type=Path, metavar="FILE",
+                     help="write the filtered telemetry to FILE, one JSON object per "
+                     "position sample (JSON Lines)")
     tsp = sub.add_parser("tsp", help="solve a closed tour from node 0 with the onboard GA",
                          description="Solve a TSPLIB EUC_2D file (node 1 = base) or a JSON "
                          "list of [x, y] points (first = base); print the tour as JSON.")
@@ -136,7 +140,7 @@ def _fly(args: argparse.Namespace) -> int:
         raise InputError("command line", "--id", "fly needs --id N (>= 1)")
     return run_fly(FlyOptions(uav_id=args.id, plan=args.plan, mavlink=args.mavlink,
                               speedup=args.speedup, timeout_s=args.timeout,
-                              sim_args=tuple(args.sim_arg)))
+                              sim_args=tuple(args.sim_arg), telemetry=args.telemetry))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -275,8 +275,11 @@ class FlightCore:
             return self._fail(str(error))
         return self._fault(str(error), now_s)
 
-    def observe(self, events: Sequence[VehicleEvent], now_s: float) -> list[str]:
-        """What a POLL brought (possibly nothing), at ``now_s``."""
+    def observe(self, events: Sequence[VehicleEvent], now_s: float, *,
+                check_timeouts: bool = True) -> list[str]:
+        """What a POLL brought (possibly nothing), at ``now_s``. A caller feeding a POLL's
+        events one at a time passes ``check_timeouts=False`` and ends with
+        ``observe([], now_s)``, which is the same as observing them all at once."""
         lines: list[str] = []
         for ev in events:
             if self._phase is _Phase.DONE:
@@ -299,7 +302,7 @@ class FlightCore:
                 self._last_current = ev.seq
             else:
                 lines += self._telemetry(ev, now_s)
-        if self._phase is not _Phase.DONE:
+        if check_timeouts and self._phase is not _Phase.DONE:
             lines += self._check_timeouts(now_s)
         return lines
 

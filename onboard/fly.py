@@ -7,6 +7,10 @@ the autopilot there (``tcp:127.0.0.1:5760`` for ArduPilot SITL). The decisions a
 :class:`~uavcov.onboard.flight.FlightCore`'s; this module only runs the autopilot calls it
 asks for and prints their progress, one line each, on stdout.
 
+With ``--telemetry FILE`` it writes one JSON line per accepted position sample: the
+:class:`~uavcov.onboard.telemetry.TelemetryRecord` (``to_dict()``), filtered in the local
+ENU frame of the plan's base with :data:`TELEMETRY_FILTER`.
+
 Exit status: 0 when every PoI of the tour was reached and the vehicle is landed and
 disarmed, 1 on a flight failure (the last line names the step and the vehicle's answer),
 2 on bad input.
@@ -27,21 +31,30 @@ from pathlib import Path
 from typing import TextIO
 
 from uavcov.common.errors import InputError
+from uavcov.common.geometry import EnuFrame
 
-from .autopilot.base import Autopilot, AutopilotError
+from .autopilot.base import Autopilot, AutopilotError, VehicleEvent
+from .estimation import FilterSettings
 from .flight import Action, FlightCore, FlightLimits, FlightMission, Outcome, mission_from_plan
+from .telemetry import TelemetryRecord, TelemetryTracker
 
-__all__ = ["FlyOptions", "fly", "run_fly", "simulator"]
+__all__ = ["TELEMETRY_FILTER", "FlyOptions", "fly", "run_fly", "simulator"]
 
 #: wall seconds the simulator may take to print its ready line
 SIM_START_S = 20.0
+
+#: Filter tuning of the published telemetry: position fixes of 0.5 m 1-sigma per axis (the
+#: built-in simulator's GPS noise; an autopilot's GLOBAL_POSITION_INT is its own EKF
+#: output, no noisier), velocity 0.5 m/s, manoeuvres of 2 m/s^2.
+TELEMETRY_FILTER = FilterSettings(accel_std_mps2=2.0, pos_std_m=0.5, vel_std_mps=0.5)
 
 
 @dataclass(frozen=True)
 class FlyOptions:
     """``plan``: plan.json; ``mavlink``: autopilot URL, None = start the simulator;
     ``speedup``: vehicle seconds per wall second; ``timeout_s``: wall limit of the whole
-    flight (None: the flight's own limits only); ``sim_args``: extra simulator flags."""
+    flight (None: the flight's own limits only); ``sim_args``: extra simulator flags;
+    ``telemetry``: JSON Lines file for the filtered telemetry records, None = none."""
 
     uav_id: int
     plan: Path
@@ -49,16 +62,22 @@ class FlyOptions:
     speedup: float = 1.0
     timeout_s: float | None = None
     sim_args: tuple[str, ...] = ()
+    telemetry: Path | None = None
 
 
 def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
         emit: Callable[[str], None], *, ready_timeout_s: float = 60.0,
-        poll_s: float = 0.2, deadline: Callable[[], bool] = lambda: False) -> Outcome:
+        poll_s: float = 0.2, deadline: Callable[[], bool] = lambda: False,
+        tracker: TelemetryTracker | None = None,
+        publish: Callable[[TelemetryRecord], None] = lambda _record: None) -> Outcome:
     """Run ``core``'s actions on ``autopilot`` until it has an outcome. ``clock`` gives the
     vehicle time (s) the core reasons in; ``deadline()`` True aborts (RTL, then fail), so
-    does Ctrl-C."""
+    does Ctrl-C. With a ``tracker``, every vehicle event also goes to it (after the core,
+    so a record's ``visited`` includes that event) and each record it makes to
+    ``publish``."""
     try:
-        return _fly_loop(core, autopilot, clock, emit, ready_timeout_s, poll_s, deadline)
+        return _fly_loop(core, autopilot, clock, emit, ready_timeout_s, poll_s, deadline,
+                         tracker, publish)
     except KeyboardInterrupt:
         with contextlib.suppress(AutopilotError):
             autopilot.return_to_launch()
@@ -68,7 +87,8 @@ def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
 
 def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
               emit: Callable[[str], None], ready_timeout_s: float, poll_s: float,
-              deadline: Callable[[], bool]) -> Outcome:
+              deadline: Callable[[], bool], tracker: TelemetryTracker | None,
+              publish: Callable[[TelemetryRecord], None]) -> Outcome:
     mission = core.mission
     while core.outcome is None:
         action = core.next_action()
@@ -80,7 +100,7 @@ def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float]
                            core.visited_poi_ids)
         try:
             if action is Action.POLL:
-                for line in core.observe(autopilot.poll(poll_s), clock()):
+                for line in _observe(core, autopilot.poll(poll_s), clock(), tracker, publish):
                     emit(line)
                 continue
             if action is Action.UPLOAD_MISSION:
@@ -101,6 +121,23 @@ def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float]
         for line in lines:
             emit(line)
     return core.outcome
+
+
+def _observe(core: FlightCore, events: list[VehicleEvent], now_s: float,
+             tracker: TelemetryTracker | None,
+             publish: Callable[[TelemetryRecord], None]) -> list[str]:
+    """``core.observe(events, now_s)``, feeding ``tracker`` event by event on the way."""
+    if tracker is None:
+        return core.observe(events, now_s)
+    lines: list[str] = []
+    for ev in events:
+        if core.outcome is not None:
+            break
+        lines += core.observe([ev], now_s, check_timeouts=False)
+        record = tracker.observe(ev, core.visited_poi_ids)
+        if record is not None:
+            publish(record)
+    return lines + core.observe([], now_s)
 
 
 def _read_ready_line(proc: subprocess.Popen[bytes], timeout_s: float) -> dict[str, object]:
@@ -153,6 +190,24 @@ def simulator(mission: FlightMission, speedup: float,
             proc.stdout.close()
 
 
+def _publisher(stack: contextlib.ExitStack,
+               path: Path | None) -> Callable[[TelemetryRecord], None] | None:
+    """Writes each record as one JSON line to ``path`` (closed with ``stack``); None for
+    no ``path``. InputError if the file cannot be created."""
+    if path is None:
+        return None
+    try:
+        out = stack.enter_context(path.open("w", encoding="utf-8", buffering=1))
+    except OSError as exc:
+        raise InputError("command line", "--telemetry", f"cannot write {path}: {exc}") \
+            from None
+
+    def publish(record: TelemetryRecord) -> None:
+        out.write(json.dumps(record.to_dict()) + "\n")
+
+    return publish
+
+
 def run_fly(opts: FlyOptions, out: TextIO = sys.stdout, err: TextIO = sys.stderr,
             limits: FlightLimits | None = None) -> int:
     """The ``fly`` command: 0 all PoIs visited and landed/disarmed, 1 failure (progress
@@ -169,10 +224,27 @@ def run_fly(opts: FlyOptions, out: TextIO = sys.stdout, err: TextIO = sys.stderr
     except (OSError, json.JSONDecodeError) as exc:
         raise InputError(str(opts.plan), "file", f"cannot read plan: {exc}") from None
     mission = mission_from_plan(doc, opts.uav_id, str(opts.plan))
-    from .autopilot.mavlink import MavlinkAutopilot, pymavlink_device
+    from .autopilot.mavlink import pymavlink_device
 
     if opts.mavlink is not None:
         pymavlink_device(opts.mavlink)  # a bad URL is bad input (exit 2)
+
+    with contextlib.ExitStack() as files:
+        publish = _publisher(files, opts.telemetry)  # before any output: exit 2 is silent
+        tracker: TelemetryTracker | None = None
+        if publish is not None:
+            name = doc["mission"].get("name")
+            tracker = TelemetryTracker(EnuFrame(mission.home_lat_deg, mission.home_lon_deg),
+                                       TELEMETRY_FILTER, uav=opts.uav_id,
+                                       mission=name if isinstance(name, str) else "")
+        return _run(opts, mission, limits, out, err, tracker,
+                    publish or (lambda _record: None))
+
+
+def _run(opts: FlyOptions, mission: FlightMission, limits: FlightLimits | None, out: TextIO,
+         err: TextIO, tracker: TelemetryTracker | None,
+         publish: Callable[[TelemetryRecord], None]) -> int:
+    from .autopilot.mavlink import MavlinkAutopilot
 
     def emit(line: str) -> None:
         print(f"uav {opts.uav_id}: {line}", file=out, flush=True)
@@ -197,7 +269,8 @@ def run_fly(opts: FlyOptions, out: TextIO = sys.stdout, err: TextIO = sys.stderr
                                                       mission.home_lon_deg))
             emit(f"connected to {url}")
             outcome = fly(FlightCore(mission, limits), ap, clock, emit,
-                          ready_timeout_s=max(10.0, 120.0 / opts.speedup), deadline=deadline)
+                          ready_timeout_s=max(10.0, 120.0 / opts.speedup), deadline=deadline,
+                          tracker=tracker, publish=publish)
     except AutopilotError as exc:
         emit(f"flight failed: {exc}")
         outcome = Outcome(False, str(exc), ())

@@ -25,8 +25,10 @@ protocol timeouts run in simulated time: at a high speedup a slow client loses t
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import socket
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -77,6 +79,21 @@ _STREAMS_HZ = {  # message id -> rate requested with MAV_CMD_SET_MESSAGE_INTERVA
     _ml.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0,
 }
 _EKF_NEEDED = (_ml.EKF_ATTITUDE | _ml.EKF_VELOCITY_HORIZ | _ml.EKF_POS_HORIZ_ABS)
+
+
+#: UDP receive buffer asked for (bytes; Linux caps it at net.core.rmem_max). At speedup 50
+#: a vehicle sends ~2000 datagrams per wall second, and the default buffer (~200 small
+#: datagrams) overflows -- losing position samples -- whenever the agent is descheduled
+#: for a few tens of milliseconds.
+_UDP_RCVBUF_BYTES = 4 * 1024 * 1024
+
+
+def _enlarge_receive_buffer(conn: Any) -> None:
+    """Ask for a larger receive buffer on a UDP link (TCP and serial need none)."""
+    sock = getattr(conn, "port", None)
+    if isinstance(sock, socket.socket) and sock.type == socket.SOCK_DGRAM:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _UDP_RCVBUF_BYTES)
 
 
 def _enum_name(enum: str, value: int) -> str:
@@ -161,6 +178,7 @@ class MavlinkAutopilot:
                 autoreconnect=False)
         except Exception as exc:  # noqa: BLE001 - pymavlink raises anything on a bad device
             raise AutopilotError("connect", f"cannot open {url}: {exc}") from None
+        _enlarge_receive_buffer(self._conn)
         self._target = (1, 1)
         try:
             self._wait_first_heartbeat()

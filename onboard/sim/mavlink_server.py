@@ -64,6 +64,8 @@ _UNSUPPORTED: int = mavlink.MAV_RESULT_UNSUPPORTED
 #: ``UPLOAD_TIMEOUT_S`` without an item (both simulated seconds).
 REREQUEST_S = 1.0
 UPLOAD_TIMEOUT_S = 8.0
+#: A stream message up to this late (simulated s) is still sent, stamped with its due time.
+CATCH_UP_S = 5.0
 FORCE_ARM_MAGIC = 2989  # ArduPilot's param2 values that skip the checks
 FORCE_DISARM_MAGIC = 21196
 
@@ -367,6 +369,7 @@ class SimServer:
     def tick(self) -> float:
         """Advance the model to now, send what is due; the wall seconds until the next event."""
         now = self.sim_now_s()
+        self._catch_up(now)
         dt = now - self.vehicle.time_s
         if dt > 0:
             self.vehicle.step(dt)
@@ -378,6 +381,22 @@ class SimServer:
             nxt = min(nxt, self.upload.last_request_s + REREQUEST_S)
         nxt = min(nxt, now + 1.0)
         return max(0.0, (nxt - self.sim_now_s()) / self.options.speedup)
+
+    def _catch_up(self, now: float) -> None:
+        """Send the stream messages that fell due before ``now`` at their own simulated
+        times (the model stepped there first): a late wake-up (at 50x a few wall ms are a
+        whole 10 Hz interval) then delays them in wall time without losing any. Messages
+        more than ``CATCH_UP_S`` late (a stalled process) are left to :meth:`_streams`,
+        which drops them rather than sending a burst."""
+        v = self.vehicle
+        while self.next_due_s:
+            due = min(self.next_due_s.values())
+            if due >= now or due < now - CATCH_UP_S:
+                return
+            if due > v.time_s:
+                v.step(due - v.time_s)
+            self._flush_events()
+            self._streams(due)
 
     # ---- outgoing -------------------------------------------------------------------------
 

@@ -8,7 +8,9 @@ itself and hands over with ``--mavlink``. Every run has a wall timeout.
 
 from __future__ import annotations
 
+import itertools
 import json
+import math
 import re
 import subprocess
 import sys
@@ -180,6 +182,7 @@ def test_flies_an_autopilot_given_by_url(plan: Path) -> None:
     (["--id", 1, "fly", "missing.json"], "cannot read plan"),
     (["--id", 1, "fly", "plan.json", "--mavlink", "udp:nowhere"], "--mavlink"),
     (["--id", 1, "fly", "plan.json", "--speedup", 0], "--speedup"),
+    (["--id", 1, "fly", "plan.json", "--telemetry", "no/such/dir/t.jsonl"], "--telemetry"),
 ])
 def test_bad_input_exits_2_with_one_line(plan: Path, args: list[object], words: str) -> None:
     r = run("uavcov.onboard", *args, cwd=plan.parent)
@@ -188,3 +191,56 @@ def test_bad_input_exits_2_with_one_line(plan: Path, args: list[object], words: 
     assert r.stderr.startswith("uav-agent: error: "), r.stderr
     assert words in r.stderr, r.stderr
     assert len(r.stderr.splitlines()) == 1
+
+
+TELEMETRY_FIELDS = {"uav", "mission", "t_s", "lat_deg", "lon_deg", "alt_m", "vel_enu_mps",
+                    "pos_std_m", "vel_std_mps", "mode", "armed", "battery_pct", "current_seq",
+                    "visited"}
+SIM_GPS_NOISE_M = 0.5  # the simulator's default 1-sigma GPS noise per horizontal axis
+
+
+def test_telemetry_is_filtered_published_at_10_hz_and_follows_the_flight(plan: Path) -> None:
+    out = plan.parent / "telemetry.jsonl"
+    r = fly(plan, "--telemetry", out)
+    assert r.returncode == 0, explain(r)
+    records = [json.loads(line) for line in out.read_text(encoding="utf-8").splitlines()]
+    assert len(records) > 100
+    for rec in records:
+        assert set(rec) == TELEMETRY_FIELDS, rec
+        assert rec["uav"] == 1
+        assert rec["mission"] == "fly-20"
+        assert len(rec["vel_enu_mps"]) == 3
+    t = [rec["t_s"] for rec in records]
+    assert all(b > a for a, b in itertools.pairwise(t)), "timestamps not increasing"
+
+    flying = [rec["t_s"] for rec in records if rec["armed"] and rec["alt_m"] > 1.0]
+    airborne = [x for x in t if flying[0] <= x <= flying[-1]]  # take-off to touch-down
+    span_s = airborne[-1] - airborne[0]
+    assert span_s > 60
+    rate_hz = len(airborne) / span_s
+    gaps = sorted((b - a, a) for a, b in itertools.pairwise(airborne))
+    assert rate_hz >= 10.0, f"{rate_hz:.2f} Hz; longest gaps (s, after t_s) {gaps[-5:]}"
+    assert gaps[int(0.99 * len(gaps))][0] <= 0.15, gaps[-20:]
+
+    expected = tour(plan)
+    visited = [tuple(rec["visited"]) for rec in records]
+    for before, after in itertools.pairwise(visited):
+        assert after[:len(before)] == before, (before, after)
+    assert all(list(v) == expected[:len(v)] for v in visited)
+    assert list(visited[-1]) == expected
+    seqs = [rec["current_seq"] for rec in records]
+    assert max(seqs) >= len(expected)
+
+    last = records[-1]
+    assert last["armed"] is False, last
+    assert last["alt_m"] < 1.0, last
+    assert any(rec["mode"] == "AUTO" and rec["armed"] for rec in records)
+    assert all(0 <= rec["battery_pct"] <= 100 for rec in records
+               if rec["battery_pct"] is not None)
+
+    settled = [rec for rec in records if rec["t_s"] > t[0] + 3.0]
+    assert settled
+    for rec in settled:
+        assert math.isfinite(rec["pos_std_m"]), rec
+        assert rec["pos_std_m"] < SIM_GPS_NOISE_M, rec
+        assert math.isfinite(rec["vel_std_mps"]), rec

@@ -8,7 +8,9 @@ and optionally velocity noise (0.3 m/s per axis).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
+import json
 import math
 import time
 from dataclasses import dataclass
@@ -18,6 +20,8 @@ import pytest
 from filterpy.common import Q_discrete_white_noise
 from numpy.typing import NDArray
 
+from uavcov.common.geometry import EnuFrame
+from uavcov.onboard.autopilot.base import MissionCurrent, StatusText, TelemetrySample
 from uavcov.onboard.estimation import (
     INITIAL_VEL_STD_MPS,
     FilteredState,
@@ -25,6 +29,7 @@ from uavcov.onboard.estimation import (
     FilterSettings,
     PositionFilter,
 )
+from uavcov.onboard.telemetry import TelemetryRecord, TelemetryTracker
 
 FloatArray = NDArray[np.float64]
 
@@ -321,3 +326,74 @@ def test_one_update_takes_under_0_2_ms() -> None:
         best_s = min(best_s, (time.perf_counter() - start) / len(samples))
     print(f"PositionFilter.update (position + velocity): {best_s * 1e6:.1f} us per step")
     assert best_s < UPDATE_BUDGET_S, f"{best_s * 1e6:.1f} us per update"
+
+
+# ---------------------------------------------------------------- TelemetryTracker
+
+
+def tracker_samples(track: Track, frame: EnuFrame) -> tuple[list[TelemetrySample], FloatArray]:
+    """The track's noisy fixes as autopilot samples (WGS84, altitude above home), and the
+    true positions as (lat_deg, lon_deg, alt_m) rows."""
+    meas = frame.to_geodetic(track.meas_pos_enu_m)
+    truth = frame.to_geodetic(track.pos_enu_m)
+    samples = [
+        TelemetrySample(time_s=float(t), lat_deg=float(lat), lon_deg=float(lon),
+                        rel_alt_m=float(alt), vel_north_mps=float(v[1]),
+                        vel_east_mps=float(v[0]), vel_up_mps=float(v[2]), mode="AUTO",
+                        armed=True, battery_pct=80.0, landed=False)
+        for t, (lat, lon, alt), v in zip(track.t_s, meas, track.meas_vel_enu_mps, strict=True)
+    ]
+    return samples, truth
+
+
+def horizontal_rmse_m(frame: EnuFrame, lat_lon: FloatArray, truth: FloatArray) -> float:
+    """RMS horizontal distance (m) between (lat, lon) rows, after the warm-up samples."""
+    d = (frame.to_enu(lat_lon[:, 0], lat_lon[:, 1]) - frame.to_enu(truth[:, 0], truth[:, 1]))
+    d = d[WARM_UP_SAMPLES:, :2]
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+
+@pytest.mark.parametrize("fuse_velocity", [False, True])
+def test_tracker_filtered_lat_lon_is_much_closer_to_truth_than_raw(fuse_velocity: bool) -> None:
+    frame = EnuFrame(45.0, 7.6)
+    samples, truth = tracker_samples(simulate_track(np.random.default_rng(11)), frame)
+    tracker = TelemetryTracker(frame, FilterSettings(pos_std_m=POS_NOISE_M), uav=3,
+                               mission="noisy", fuse_velocity=fuse_velocity)
+    records = [tracker.update(s, ()) for s in samples]
+    assert all(rec is not None for rec in records)
+    got = np.array([(rec.lat_deg, rec.lon_deg) for rec in records if rec is not None])
+    raw = horizontal_rmse_m(frame, np.array([(s.lat_deg, s.lon_deg) for s in samples]), truth)
+    filtered = horizontal_rmse_m(frame, got, truth)
+    assert raw == pytest.approx(POS_NOISE_M * math.sqrt(2), rel=0.1)
+    assert filtered < 0.6 * raw, f"filtered {filtered:.2f} m vs raw {raw:.2f} m"
+    alt_err = np.array([rec.alt_m for rec in records if rec is not None]) - truth[:, 2]
+    assert float(np.sqrt(np.mean(alt_err[WARM_UP_SAMPLES:] ** 2))) < 0.6 * POS_NOISE_M
+    stds = [rec.pos_std_m for rec in records if rec is not None][WARM_UP_SAMPLES:]
+    assert all(math.isfinite(s) and 0 < s < POS_NOISE_M for s in stds)
+
+
+def test_tracker_records_carry_the_flight_status_and_skip_stale_samples() -> None:
+    frame = EnuFrame(45.0, 7.6)
+    samples, _ = tracker_samples(simulate_track(np.random.default_rng(12), duration_s=5.0),
+                                 frame)
+    tracker = TelemetryTracker(frame, uav=2, mission="m")
+    assert tracker.observe(StatusText(6, "hello"), ()) is None
+    assert tracker.observe(MissionCurrent(4), ()) is None
+    first = tracker.observe(samples[0], [7])
+    assert first is not None
+    assert (first.uav, first.mission, first.t_s) == (2, "m", samples[0].time_s)
+    assert (first.mode, first.armed, first.battery_pct) == ("AUTO", True, 80.0)
+    assert (first.current_seq, first.visited) == (4, (7,))
+    assert (first.lat_deg, first.lon_deg) == pytest.approx(
+        (samples[0].lat_deg, samples[0].lon_deg), abs=1e-9)  # initialised from the fix
+    second = tracker.update(samples[1], [7, 9])
+    assert second is not None
+    assert second.t_s > first.t_s
+    assert second.visited == (7, 9)
+    assert tracker.update(samples[1], [7, 9]) is None  # duplicate
+    assert tracker.update(samples[0], [7, 9]) is None  # out of order
+    assert tracker.last == second
+    doc = json.loads(json.dumps(second.to_dict()))
+    assert list(doc) == [f.name for f in dataclasses.fields(TelemetryRecord)]
+    assert doc["vel_enu_mps"] == list(second.vel_enu_mps)
+    assert doc["visited"] == [7, 9]
