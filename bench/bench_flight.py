@@ -45,6 +45,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from uavcov.onboard.fly import stop_process
+
 CPU_BUDGET_PCT = 15.0
 WALL_BUDGET_S = 10.0
 SPEEDUP = 50.0
@@ -303,14 +305,7 @@ def sim_position_stream(vehicle_s: float = 5.0, speedup: float = 1.0) -> dict[st
     finally:
         if conn is not None:
             conn.close()
-        proc.terminate()
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        if proc.stdout is not None:
-            proc.stdout.close()
+        stop_process(proc)
     # the first message may come before the interval took effect: skip it
     stamps = stamps[1:]
     span = stamps[-1] - stamps[0] if len(stamps) > 1 else 0.0

@@ -38,7 +38,7 @@ from .estimation import FilterSettings
 from .flight import Action, FlightCore, FlightLimits, FlightMission, Outcome, mission_from_plan
 from .telemetry import TelemetryRecord, TelemetryTracker
 
-__all__ = ["TELEMETRY_FILTER", "FlyOptions", "fly", "run_fly", "simulator"]
+__all__ = ["TELEMETRY_FILTER", "FlyOptions", "fly", "run_fly", "simulator", "stop_process"]
 
 #: wall seconds the simulator may take to print its ready line
 SIM_START_S = 20.0
@@ -179,15 +179,20 @@ def simulator(mission: FlightMission, speedup: float,
         ready = _read_ready_line(proc, SIM_START_S)
         yield str(ready["listen"])
     finally:
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        if proc.stdout is not None:
-            proc.stdout.close()
+        stop_process(proc)
+
+
+def stop_process(proc: subprocess.Popen[bytes], grace_s: float = 5.0) -> None:
+    """Terminate a child process (kill it after ``grace_s``) and close its stdout pipe."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    if proc.stdout is not None:
+        proc.stdout.close()
 
 
 def _publisher(stack: contextlib.ExitStack,

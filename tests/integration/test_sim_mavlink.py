@@ -79,20 +79,10 @@ class Gcs:
     def recv(self, types: str | list[str], timeout_s: float = 5.0,
              cond: Callable[[Any], bool] | None = None) -> Any:
         """The next message of ``types`` satisfying ``cond``; fails after ``timeout_s``."""
-        wanted = [types] if isinstance(types, str) else list(types)
-        deadline = time.monotonic() + timeout_s
-        while (left := deadline - time.monotonic()) > 0:
-            msg = self.conn.recv_match(type=[*wanted, "STATUSTEXT"], blocking=True,
-                                       timeout=min(left, 0.5))
-            if msg is None:
-                continue
-            if msg.get_type() == "STATUSTEXT":
-                self.texts.append(msg.text)
-                if "STATUSTEXT" not in wanted:
-                    continue
-            if cond is None or cond(msg):
-                return msg
-        pytest.fail(f"no {wanted} within {timeout_s} s (statustexts: {self.texts[-5:]})")
+        msg = self.maybe_recv(types, timeout_s, cond)
+        if msg is None:
+            pytest.fail(f"no {types} within {timeout_s} s (statustexts: {self.texts[-5:]})")
+        return msg
 
     def maybe_recv(self, types: str | list[str], timeout_s: float,
                    cond: Callable[[Any], bool] | None = None) -> Any:
