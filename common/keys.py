@@ -1,0 +1,108 @@
+"""Every Zenoh key expression uavcov uses, built in one place (see docs/protocol.md).
+
+Under a namespace (default ``uavcov``, ``--namespace``)::
+
+    <ns>/uav/<id>/assignment   ground -> agent (also a queryable, for late joiners)
+    <ns>/uav/<id>/tour         agent -> ground
+    <ns>/uav/<id>/telemetry    agent -> ground, >= 10 Hz
+    <ns>/uav/<id>/progress     agent -> ground: visited PoIs and state changes
+    <ns>/ground/mission        ground: the mission summary (also a queryable)
+    <ns>/alive/uav/<id>        liveliness token of agent <id>
+    <ns>/alive/ground          liveliness token of the ground station
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Literal
+
+__all__ = ["DEFAULT_NAMESPACE", "UAV_TOPICS", "KeySpace", "UavTopic"]
+
+DEFAULT_NAMESPACE = "uavcov"
+
+UavTopic = Literal["assignment", "tour", "telemetry", "progress"]
+UAV_TOPICS: tuple[UavTopic, ...] = ("assignment", "tour", "telemetry", "progress")
+
+_CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+@dataclass(frozen=True)
+class KeySpace:
+    """The key expressions of one uavcov deployment, under ``namespace``.
+
+    ``namespace`` is one or more ``/``-separated chunks of letters, digits, ``_ . -``
+    (no wildcards); ValueError names the bad chunk.
+    """
+
+    namespace: str = DEFAULT_NAMESPACE
+
+    def __post_init__(self) -> None:
+        chunks = self.namespace.split("/")
+        for chunk in chunks:
+            if not _CHUNK.match(chunk):
+                raise ValueError(f"namespace {self.namespace!r}: chunk {chunk!r} must be "
+                                 "letters, digits, '_', '.' or '-' (no wildcards)")
+
+    # ---- one UAV ----------------------------------------------------------------------
+
+    def uav(self, uav_id: int, topic: UavTopic) -> str:
+        """``<ns>/uav/<id>/<topic>``."""
+        if uav_id < 1:
+            raise ValueError(f"UAV id {uav_id} must be >= 1")
+        return f"{self.namespace}/uav/{uav_id}/{topic}"
+
+    def assignment(self, uav_id: int) -> str:
+        return self.uav(uav_id, "assignment")
+
+    def tour(self, uav_id: int) -> str:
+        return self.uav(uav_id, "tour")
+
+    def telemetry(self, uav_id: int) -> str:
+        return self.uav(uav_id, "telemetry")
+
+    def progress(self, uav_id: int) -> str:
+        return self.uav(uav_id, "progress")
+
+    def alive_uav(self, uav_id: int) -> str:
+        """The liveliness token of agent ``uav_id``."""
+        if uav_id < 1:
+            raise ValueError(f"UAV id {uav_id} must be >= 1")
+        return f"{self.namespace}/alive/uav/{uav_id}"
+
+    # ---- the ground -------------------------------------------------------------------
+
+    def mission(self) -> str:
+        """The mission summary (``<ns>/ground/mission``)."""
+        return f"{self.namespace}/ground/mission"
+
+    def alive_ground(self) -> str:
+        """The ground station's liveliness token."""
+        return f"{self.namespace}/alive/ground"
+
+    # ---- wildcards and parsing --------------------------------------------------------
+
+    def every_uav(self, topic: UavTopic) -> str:
+        """``<ns>/uav/*/<topic>``: that topic of every UAV."""
+        return f"{self.namespace}/uav/*/{topic}"
+
+    def every_alive_uav(self) -> str:
+        """``<ns>/alive/uav/*``: every agent's liveliness token."""
+        return f"{self.namespace}/alive/uav/*"
+
+    def parse_uav(self, key: str) -> tuple[int, str] | None:
+        """``(uav_id, topic)`` of a ``<ns>/uav/<id>/<topic>`` or ``<ns>/alive/uav/<id>``
+        key (topic ``"alive"`` for the latter); None for any other key."""
+        prefix = self.namespace + "/"
+        if not key.startswith(prefix):
+            return None
+        rest = key[len(prefix):].split("/")
+        if len(rest) == 3 and rest[0] == "uav" and rest[2] in UAV_TOPICS:
+            uav, topic = rest[1], rest[2]
+        elif len(rest) == 3 and rest[0] == "alive" and rest[1] == "uav":
+            uav, topic = rest[2], "alive"
+        else:
+            return None
+        if not uav.isdigit() or int(uav) < 1:
+            return None
+        return int(uav), topic

@@ -1,0 +1,385 @@
+"""Every message exchanged over Zenoh: its fields, units and msgpack encoding.
+
+A message is a msgpack map with ``"v"`` (:data:`SCHEMA_VERSION`), ``"kind"`` and the
+fields of one of the dataclasses below; units are in the field names (``_m``, ``_s``,
+``_deg``, ``_mps``, ``_pct``). ENU coordinates are metres east/north of the mission frame's
+origin (``origin_*`` of the :class:`Assignment`). :func:`encode` packs one, :func:`decode`
+checks size, version, kind and every field, and raises :class:`SchemaError` (naming the
+key, the field and the value) for anything else: a receiver logs it and drops the message.
+docs/protocol.md describes the same fields for people.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar, TypeVar, cast
+
+import msgpack
+
+from .errors import InputError
+
+__all__ = [
+    "AGENT_STATES",
+    "GA_KINDS",
+    "MAX_MESSAGE_BYTES",
+    "MISSION_STATES",
+    "SCHEMA_VERSION",
+    "Assignment",
+    "Message",
+    "MissionSummary",
+    "Progress",
+    "SchemaError",
+    "Telemetry",
+    "Tour",
+    "decode",
+    "decode_as",
+    "encode",
+]
+
+SCHEMA_VERSION = 1
+
+#: Larger payloads are refused before decoding (an assignment of 10,000 PoIs is ~300 kB).
+MAX_MESSAGE_BYTES = 4 * 1024 * 1024
+
+#: An agent's states, in the order a normal flight goes through them (then ``failed``).
+AGENT_STATES = ("waiting", "solving", "uploading", "ready", "flying", "returning", "landed",
+                "done", "failed")
+
+MISSION_STATES = ("planning", "assigning", "flying", "complete", "failed")
+
+GA_KINDS = ("paper", "enhanced")
+
+Point2 = tuple[float, float]
+
+
+class SchemaError(InputError):
+    """A message that is not a valid uavcov message: ``source`` is its key."""
+
+
+# ---- field checks -----------------------------------------------------------------------------
+
+Check = Callable[[Any, str, str], Any]
+
+
+def _fail(source: str, name: str, value: Any, what: str) -> SchemaError:
+    text = repr(value)
+    if len(text) > 60:
+        text = text[:57] + "..."
+    return SchemaError(source, name, f"{text} {what}")
+
+
+def _int(lo: int | None = None) -> Check:
+    def check(v: Any, source: str, name: str) -> int:
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise _fail(source, name, v, "is not an integer")
+        if lo is not None and v < lo:
+            raise _fail(source, name, v, f"is below {lo}")
+        return v
+    return check
+
+
+def _float(lo: float | None = None, hi: float | None = None, *, positive: bool = False) -> Check:
+    def check(v: Any, source: str, name: str) -> float:
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise _fail(source, name, v, "is not a finite number")
+        x = float(v)
+        if positive and not x > 0:
+            raise _fail(source, name, v, "must be positive")
+        if (lo is not None and x < lo) or (hi is not None and x > hi):
+            raise _fail(source, name, v, f"is outside [{lo}, {hi}]")
+        return x
+    return check
+
+
+def _str(choices: tuple[str, ...] | None = None, max_len: int = 200) -> Check:
+    def check(v: Any, source: str, name: str) -> str:
+        if not isinstance(v, str) or len(v) > max_len:
+            raise _fail(source, name, v, f"is not a string of at most {max_len} characters")
+        if choices is not None and v not in choices:
+            raise _fail(source, name, v, f"is not one of {', '.join(choices)}")
+        return v
+    return check
+
+
+def _bool(v: Any, source: str, name: str) -> bool:
+    if not isinstance(v, bool):
+        raise _fail(source, name, v, "is not true/false")
+    return v
+
+
+def _optional(inner: Check) -> Check:
+    def check(v: Any, source: str, name: str) -> Any:
+        return None if v is None else inner(v, source, name)
+    return check
+
+
+def _seq(inner: Check, length: int | None = None, min_len: int = 0) -> Check:
+    def check(v: Any, source: str, name: str) -> tuple[Any, ...]:
+        if not isinstance(v, (list, tuple)):
+            raise _fail(source, name, v, "is not a list")
+        if length is not None and len(v) != length:
+            raise _fail(source, name, v, f"must have {length} elements")
+        if len(v) < min_len:
+            raise _fail(source, name, v, f"must have at least {min_len} elements")
+        return tuple(inner(x, source, f"{name}[{i}]") for i, x in enumerate(v))
+    return check
+
+
+_POINT = _seq(_float(), length=2)
+_IDS = _seq(_int(0))
+
+
+def _points(min_len: int = 0) -> Check:
+    return _seq(_POINT, min_len=min_len)
+
+
+# ---- messages ---------------------------------------------------------------------------------
+
+
+class _Message:
+    """Base of every message: ``KIND`` and a check per field in ``CHECKS``."""
+
+    KIND: ClassVar[str]
+    CHECKS: ClassVar[Mapping[str, Check]]
+
+    def to_map(self) -> dict[str, Any]:
+        """The msgpack map, ``v`` and ``kind`` first (tuples become lists)."""
+        doc: dict[str, Any] = {"v": SCHEMA_VERSION, "kind": self.KIND}
+        for f in fields(self):  # type: ignore[arg-type]
+            doc[f.name] = getattr(self, f.name)
+        return doc
+
+    def _validate(self, source: str) -> None:
+        """Cross-field checks (none by default); raise SchemaError."""
+
+
+@dataclass(frozen=True)
+class Assignment(_Message):
+    """The ground's work order for one UAV (revision 0 at the start; re-plans count up).
+
+    ``pois_enu_m``: (n, 2) PoI positions, ``poi_ids`` their ids; ``no_fly_enu_m``: the
+    no-fly polygons (open rings, >= 3 vertices); ``base_enu_m``: the base (take-off and
+    landing); the frame's origin is ``origin_lat_deg``/``origin_lon_deg``/``origin_alt_m``
+    (WGS84, ellipsoidal altitude). ``altitude_m`` is the cruise altitude above the base
+    (distinct per UAV), ``takeoff_delay_s`` (vehicle seconds after the agent is ready) the
+    stagger. The GA settings are the mission's ``[routing]``; ``seed`` its random seed.
+    """
+
+    KIND: ClassVar[str] = "assignment"
+    uav: int
+    mission: str
+    mission_id: str
+    revision: int
+    origin_lat_deg: float
+    origin_lon_deg: float
+    origin_alt_m: float
+    base_enu_m: Point2
+    poi_ids: tuple[int, ...]
+    pois_enu_m: tuple[Point2, ...]
+    no_fly_enu_m: tuple[tuple[Point2, ...], ...]
+    altitude_m: float
+    speed_mps: float
+    endurance_s: float
+    takeoff_delay_s: float
+    ga: str
+    population: int | None
+    generations: int | None
+    time_budget_s: float | None
+    clearance_m: float
+    seed: int
+
+    CHECKS: ClassVar[Mapping[str, Check]] = {
+        "uav": _int(1), "mission": _str(), "mission_id": _str(max_len=100),
+        "revision": _int(0),
+        "origin_lat_deg": _float(-90, 90), "origin_lon_deg": _float(-180, 180),
+        "origin_alt_m": _float(-1000, 10000), "base_enu_m": _POINT,
+        "poi_ids": _IDS, "pois_enu_m": _points(),
+        "no_fly_enu_m": _seq(_points(3)),
+        "altitude_m": _float(positive=True), "speed_mps": _float(positive=True),
+        "endurance_s": _float(positive=True), "takeoff_delay_s": _float(0),
+        "ga": _str(GA_KINDS), "population": _optional(_int(1)),
+        "generations": _optional(_int(1)), "time_budget_s": _optional(_float(positive=True)),
+        "clearance_m": _float(0), "seed": _int(0),
+    }
+
+    def _validate(self, source: str) -> None:
+        if len(self.poi_ids) != len(self.pois_enu_m):
+            raise SchemaError(source, "pois_enu_m", f"{len(self.pois_enu_m)} positions for "
+                              f"{len(self.poi_ids)} poi_ids")
+        if len(set(self.poi_ids)) != len(self.poi_ids):
+            raise SchemaError(source, "poi_ids", "has duplicate ids")
+
+
+@dataclass(frozen=True)
+class Tour(_Message):
+    """The tour an agent solved onboard for its assignment ``revision``.
+
+    ``poi_order``: PoI ids in flight order; ``path_enu_m``: the flown polyline base -> ...
+    -> base with detour points; ``length_m`` its length; ``flight_time_s`` at cruise
+    speed; ``solve_s``: GA wall time; ``history_m``: best length after each generation
+    (the convergence curve, at most a few hundred points).
+    """
+
+    KIND: ClassVar[str] = "tour"
+    uav: int
+    mission_id: str
+    revision: int
+    poi_order: tuple[int, ...]
+    path_enu_m: tuple[Point2, ...]
+    length_m: float
+    flight_time_s: float
+    solve_s: float
+    generations: int
+    history_m: tuple[float, ...]
+
+    CHECKS: ClassVar[Mapping[str, Check]] = {
+        "uav": _int(1), "mission_id": _str(max_len=100), "revision": _int(0),
+        "poi_order": _IDS, "path_enu_m": _points(), "length_m": _float(0),
+        "flight_time_s": _float(0), "solve_s": _float(0), "generations": _int(0),
+        "history_m": _seq(_float(0)),
+    }
+
+
+@dataclass(frozen=True)
+class Telemetry(_Message):
+    """One UAV's Kalman-filtered state at vehicle time ``t_s`` (published >= 10 Hz).
+
+    ``lat_deg``/``lon_deg`` WGS84, ``alt_m`` above home; ``vel_enu_mps`` (east, north,
+    up); ``pos_std_m``/``vel_std_mps`` the filter's horizontal 1-sigma; ``battery_pct``
+    None while unknown; ``current_seq`` the mission item flown to; ``visited`` the PoI ids
+    reached so far; ``sent_unix_s`` the agent's wall clock when published (for latency).
+    """
+
+    KIND: ClassVar[str] = "telemetry"
+    uav: int
+    mission: str
+    mission_id: str
+    t_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    vel_enu_mps: tuple[float, float, float]
+    pos_std_m: float
+    vel_std_mps: float
+    mode: str
+    armed: bool
+    battery_pct: float | None
+    current_seq: int
+    visited: tuple[int, ...]
+    sent_unix_s: float
+
+    CHECKS: ClassVar[Mapping[str, Check]] = {
+        "uav": _int(1), "mission": _str(), "mission_id": _str(max_len=100),
+        "t_s": _float(0), "lat_deg": _float(-90, 90), "lon_deg": _float(-180, 180),
+        "alt_m": _float(), "vel_enu_mps": _seq(_float(), length=3), "pos_std_m": _float(0),
+        "vel_std_mps": _float(0), "mode": _str(max_len=40), "armed": _bool,
+        "battery_pct": _optional(_float(0, 100)), "current_seq": _int(0), "visited": _IDS,
+        "sent_unix_s": _float(0),
+    }
+
+
+@dataclass(frozen=True)
+class Progress(_Message):
+    """An agent's state change or event, numbered ``seq`` = 1, 2, ... per agent run.
+
+    ``event``: ``"state"`` (``state`` changed), ``"visited"`` (PoI ``poi_id`` reached),
+    ``"warning"`` or ``"failed"`` (``message`` says what, in the vehicle's words);
+    ``visited``: every PoI id reached so far; ``t_s``: vehicle time (s).
+    """
+
+    KIND: ClassVar[str] = "progress"
+    EVENTS: ClassVar[tuple[str, ...]] = ("state", "visited", "warning", "failed")
+    uav: int
+    mission_id: str
+    revision: int
+    seq: int
+    event: str
+    state: str
+    poi_id: int | None
+    visited: tuple[int, ...]
+    message: str
+    t_s: float
+    sent_unix_s: float
+
+    CHECKS: ClassVar[Mapping[str, Check]] = {
+        "uav": _int(1), "mission_id": _str(max_len=100), "revision": _int(0),
+        "seq": _int(1), "event": _str(("state", "visited", "warning", "failed")),
+        "state": _str(AGENT_STATES), "poi_id": _optional(_int(0)), "visited": _IDS,
+        "message": _str(max_len=500), "t_s": _float(0), "sent_unix_s": _float(0),
+    }
+
+
+@dataclass(frozen=True)
+class MissionSummary(_Message):
+    """The ground station's mission: name, id, fleet, PoI count and state."""
+
+    KIND: ClassVar[str] = "mission"
+    mission: str
+    mission_id: str
+    uav_ids: tuple[int, ...]
+    poi_count: int
+    state: str
+    started_unix_s: float
+
+    CHECKS: ClassVar[Mapping[str, Check]] = {
+        "mission": _str(), "mission_id": _str(max_len=100), "uav_ids": _seq(_int(1)),
+        "poi_count": _int(0), "state": _str(MISSION_STATES), "started_unix_s": _float(0),
+    }
+
+
+Message = Assignment | Tour | Telemetry | Progress | MissionSummary
+_KINDS: dict[str, type[_Message]] = {
+    cls.KIND: cls for cls in (Assignment, Tour, Telemetry, Progress, MissionSummary)}
+
+M = TypeVar("M", Assignment, Tour, Telemetry, Progress, MissionSummary)
+
+
+# ---- encoding ---------------------------------------------------------------------------------
+
+
+def encode(message: Message) -> bytes:
+    """The msgpack bytes of ``message``."""
+    return cast(bytes, msgpack.packb(message.to_map(), use_bin_type=True))
+
+
+def decode(data: bytes, source: str = "message") -> Message:
+    """The message in ``data``; SchemaError (``source`` = the key it came on) if the size,
+    the msgpack, ``v``, ``kind`` or any field is wrong."""
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise SchemaError(source, "size", f"{len(data)} bytes is over the "
+                          f"{MAX_MESSAGE_BYTES}-byte limit")
+    try:
+        doc = msgpack.unpackb(data, raw=False, use_list=False, strict_map_key=True)
+    except Exception as exc:  # noqa: BLE001 -- msgpack raises many unrelated types
+        raise SchemaError(source, "payload", f"not msgpack: {type(exc).__name__}") from None
+    if not isinstance(doc, dict):
+        raise _fail(source, "payload", doc, "is not a map")
+    version = doc.get("v")
+    if version != SCHEMA_VERSION:
+        raise _fail(source, "v", version, f"is not schema version {SCHEMA_VERSION}")
+    kind = doc.get("kind")
+    cls = _KINDS.get(kind) if isinstance(kind, str) else None
+    if cls is None:
+        raise _fail(source, "kind", kind, f"is not one of {', '.join(_KINDS)}")
+    unknown = sorted(str(k) for k in doc if k not in cls.CHECKS and k not in ("v", "kind"))
+    if unknown:
+        raise SchemaError(source, unknown[0], f"unknown field in a {kind} message")
+    values = {}
+    for name, check in cls.CHECKS.items():
+        if name not in doc:
+            raise SchemaError(source, name, f"missing from a {kind} message")
+        values[name] = check(doc[name], source, name)
+    message = cls(**values)
+    message._validate(source)
+    return cast(Message, message)
+
+
+def decode_as(data: bytes, cls: type[M], source: str = "message") -> M:
+    """:func:`decode`, and SchemaError unless the message is a ``cls``."""
+    message = decode(data, source)
+    if not isinstance(message, cls):
+        raise SchemaError(source, "kind", f"{message.KIND!r} where a {cls.KIND!r} "
+                          "message was expected")
+    return message
