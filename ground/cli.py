@@ -5,10 +5,15 @@ Subcommands:
 * ``plan MISSION.toml --out DIR`` or ``plan --area REGION.geojson --uavs N --footprint
   circle:150 --pois auto --out DIR``: mesh and cluster, write plan.json, plan.geojson and
   plan.png;
-* ``demo [--out DIR]``: the main job on the embedded default, the paper's scenario 2.
+* ``start MISSION.toml [--listen EP] [--local-fleet N] [--state-dir DIR] ...`` (or the
+  same quick flags as ``plan``): plan, then fly the mission with the agents over Zenoh
+  (see :mod:`uavcov.ground.station`); ``--local-fleet N`` also starts N agents, each with
+  its own simulated quadcopter;
+* ``demo [--out DIR]``: the main job on the embedded default, the paper's scenario 2,
+  flown by a local fleet of 4.
 
-Exit status: 0 done, 1 unexpected failure, 2 bad input or an infeasible mission (nothing
-written), 130 interrupted.
+Exit status: 0 done (``start``: every PoI covered), 1 failure or incomplete coverage,
+2 bad input or an infeasible mission (nothing written), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -58,23 +64,37 @@ def _parser() -> argparse.ArgumentParser:
                       help="mission TOML file (see docs/mission-file.md); or use --area")
     _add_plan_flags(plan)
 
-    demo = sub.add_parser("demo", help="plan the paper's scenario 2 (4 UAVs, 80 PoIs) and fly "
-                          "it on built-in simulated quadcopters",
-                          description="Plan the paper's scenario 2, then fly every UAV's tour "
-                          "with its own uav-agent process and simulated quadcopter (MAVLink "
-                          "over loopback UDP), all at once.")
+    start = sub.add_parser(
+        "start", help="plan a mission and fly it with the agents over Zenoh",
+        description="Plan (mesh + cluster), publish each UAV's assignment over Zenoh, collect "
+        "the tours, track telemetry and visited PoIs, and end when every UAV is home and "
+        "landed, writing the report. Exit 0 on full coverage.")
+    start.add_argument("mission", nargs="?", type=Path,
+                       help="mission TOML file (see docs/mission-file.md); or use --area")
+    _add_plan_flags(start, out=False)
+    _add_start_flags(start)
+
+    demo = sub.add_parser("demo", help="fly the paper's scenario 2 (4 UAVs, 80 PoIs) with a "
+                          "local fleet of simulated quadcopters",
+                          description="Plan the paper's scenario 2 and fly it: this ground "
+                          "station, 4 uav-agent processes and their simulated quadcopters, "
+                          "over loopback Zenoh and MAVLink.")
     demo.add_argument("--out", type=Path, default=Path("uavcov-demo"),
                       help="output folder (default: ./uavcov-demo)")
-    demo.add_argument("--no-figure", action="store_true", help="skip plan.png")
+    demo.add_argument("--no-figure", action="store_true",
+                      help="skip plan.png and flight.png")
     demo.add_argument("--no-fly", action="store_true", help="plan only, fly nothing")
     demo.add_argument("--speedup", type=float, default=50.0,
                       help="simulated seconds per wall second (50)")
+    demo.add_argument("--timeout", type=float, default=600.0, metavar="S",
+                      help="give up after S wall seconds (600)")
     return p
 
 
-def _add_plan_flags(plan: argparse.ArgumentParser) -> None:
-    plan.add_argument("--out", type=Path, required=True, help="output folder")
-    plan.add_argument("--no-figure", action="store_true", help="skip plan.png")
+def _add_plan_flags(plan: argparse.ArgumentParser, *, out: bool = True) -> None:
+    if out:
+        plan.add_argument("--out", type=Path, required=True, help="output folder")
+    plan.add_argument("--no-figure", action="store_true", help="skip the figures")
     plan.add_argument("--seed", type=int, help="random seed (overrides the mission file's)")
     quick = plan.add_argument_group("quick form (instead of a mission file)")
     quick.add_argument("--area", type=Path,
@@ -111,6 +131,40 @@ def _add_plan_flags(plan: argparse.ArgumentParser) -> None:
                             "(until stall)")
     quick.add_argument("--clearance-m", type=float, default=10.0, metavar="M",
                        help="detours keep this far from no-fly corners m, 0..1000 (10)")
+
+
+def _add_start_flags(start: argparse.ArgumentParser) -> None:
+    net = start.add_argument_group("network (Zenoh)")
+    net.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                     help="Zenoh endpoint to listen on, repeatable (default "
+                     "tcp/127.0.0.1:7447; with --local-fleet a free loopback port)")
+    net.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                     help="join an existing Zenoh network at ENDPOINT (repeatable)")
+    net.add_argument("--zenoh-config", type=Path, metavar="FILE",
+                     help="Zenoh JSON5 configuration (TLS, access control, ...)")
+    net.add_argument("--namespace", default="uavcov", help="key namespace (uavcov)")
+    run = start.add_argument_group("mission")
+    run.add_argument("--state-dir", type=Path, metavar="DIR",
+                     help="record the mission here (default: a new "
+                     "uavcov-missions/<name>-<time> folder)")
+    run.add_argument("--report", type=Path, metavar="FILE",
+                     help="write the report here (default STATE_DIR/report.json)")
+    run.add_argument("--timeout", type=float, metavar="S",
+                     help="give up after S wall seconds (default: never)")
+    run.add_argument("--status-interval", type=float, default=5.0, metavar="S",
+                     help="seconds between status blocks (5)")
+    run.add_argument("--altitude-separation", type=float, default=5.0, metavar="M",
+                     help="cruise altitudes differ by at least M metres (5)")
+    run.add_argument("--takeoff-stagger", type=float, default=10.0, metavar="S",
+                     help="vehicle seconds between successive take-offs (10)")
+    run.add_argument("--lost-after", type=float, default=30.0, metavar="S",
+                     help="give a UAV up when its agent is gone S seconds (30)")
+    fleet = start.add_argument_group("local fleet")
+    fleet.add_argument("--local-fleet", type=int, metavar="N",
+                       help="also start N agents with built-in simulators (N = the fleet "
+                       "size of the mission)")
+    fleet.add_argument("--speedup", type=float, default=1.0,
+                       help="local fleet: simulated seconds per wall second (1)")
 
 
 def _mission_from_args(args: argparse.Namespace) -> Mission:
@@ -173,33 +227,38 @@ def _import_figures() -> None:
     from . import figures  # noqa: F401
 
 
-def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> int:
+def _plan(load: Callable[[], Mission], *, preload_figures: bool) -> Plan:
+    """Load and plan the mission; K-means runs in a forked worker when that is safe."""
     with contextlib.ExitStack() as stack:
         mission = load()  # bad input fails here, before the heavy imports below
-        worker = PlanWorker.start_if_safe(_import_figures if figure else None)
+        worker = PlanWorker.start_if_safe(_import_figures if preload_figures else None)
         if worker is not None:
             stack.enter_context(worker)
-        from uavcov.common.footprint import format_coverage
         from uavcov.common.planning.allocation import AllocateFn, allocate
 
-        from .plan_files import write_plan_outputs
         from .planner import plan_mission
 
         log.info("planning", extra={"mission": mission.name, "seed": mission.seed,
                                     "uavs": len(mission.fleet)})
-        t0 = time.perf_counter()
         allocate_fn: AllocateFn = worker.allocate if worker is not None else allocate
-        plan = plan_mission(mission, allocate_fn=allocate_fn)
-        t1 = time.perf_counter()
-        render: Callable[[Plan, Path], None] | None = None
-        if figure:  # imported here: with a worker, it loaded while K-means ran
-            from .figures import render_plan_figure
+        return plan_mission(mission, allocate_fn=allocate_fn)
 
-            render = render_plan_figure
-        written = write_plan_outputs(plan, out_dir, figure=render)
-        t2 = time.perf_counter()
-    log.info("plan written", extra={"out": str(out_dir), "plan_s": round(t1 - t0, 3),
-                                    "write_s": round(t2 - t1, 3)})
+
+def _write_plan(plan: Plan, out_dir: Path, *, figure: bool) -> list[Path]:
+    from .plan_files import write_plan_outputs
+
+    render: Callable[[Plan, Path], None] | None = None
+    if figure:
+        from .figures import render_plan_figure
+
+        render = render_plan_figure
+    return write_plan_outputs(plan, out_dir, figure=render)
+
+
+def _print_plan(plan: Plan, written: Sequence[Path]) -> None:
+    from uavcov.common.footprint import format_coverage
+
+    mission = plan.mission
     if plan.coverage_fraction < 1.0 - 1e-9:
         log.warning(
             "the footprints do not cover the whole region",
@@ -214,26 +273,123 @@ def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> in
               f"{share.estimated_tour_m / 1000:.2f} km, {share.estimated_flight_s / 60:.1f} min")
     for path in written:
         print(f"  wrote {path}")
+    sys.stdout.flush()
+
+
+def _run_plan(load: Callable[[], Mission], out_dir: Path, *, figure: bool) -> int:
+    t0 = time.perf_counter()
+    plan = _plan(load, preload_figures=figure)
+    t1 = time.perf_counter()
+    written = _write_plan(plan, out_dir, figure=figure)
+    log.info("plan written", extra={"out": str(out_dir), "plan_s": round(t1 - t0, 3),
+                                    "write_s": round(time.perf_counter() - t1, 3)})
+    _print_plan(plan, written)
     return 0
 
 
-def _fly_demo(plan_json: Path, speedup: float) -> int:
-    """Fly every UAV of the written plan locally; 0 only if every PoI was reached."""
-    from .local_flight import fly_plan_locally
+@dataclass(frozen=True)
+class _StartArgs:
+    """What ``start`` and ``demo`` need beyond the mission."""
 
-    if not speedup > 0:
-        raise InputError("command line", "--speedup", f"{speedup} must be positive")
-    print(f"flying {plan_json} on simulated quadcopters at {speedup:g}x ...", flush=True)
-    flights = fly_plan_locally(plan_json, speedup=speedup, timeout_s=600.0)
-    for f in flights:
-        outcome = "all PoIs reached, landed, disarmed" if f.exit_status == 0 else (
-            f"FAILED (exit {f.exit_status}), see {f.log}")
-        print(f"  UAV {f.uav}: {f.pois} PoIs, {f.seconds:.1f} s wall: {outcome}")
-    done = all(f.exit_status == 0 for f in flights)
-    total = sum(f.pois for f in flights)
-    print(f"mission {'complete' if done else 'INCOMPLETE'}: "
-          f"{sum(f.pois for f in flights if f.exit_status == 0)} of {total} PoIs covered")
-    return 0 if done else 1
+    state_dir: Path | None = None
+    report: Path | None = None
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    zenoh_config: Path | None = None
+    namespace: str = "uavcov"
+    local_fleet: int | None = None
+    speedup: float = 1.0
+    timeout_s: float | None = None
+    status_interval_s: float = 5.0
+    altitude_separation_m: float = 5.0
+    takeoff_stagger_s: float = 10.0
+    lost_after_s: float = 30.0
+    figure: bool = True
+
+    @staticmethod
+    def from_args(args: argparse.Namespace) -> _StartArgs:
+        return _StartArgs(
+            state_dir=args.state_dir, report=args.report, listen=tuple(args.listen),
+            connect=tuple(args.connect), zenoh_config=args.zenoh_config,
+            namespace=args.namespace, local_fleet=args.local_fleet, speedup=args.speedup,
+            timeout_s=args.timeout, status_interval_s=args.status_interval,
+            altitude_separation_m=args.altitude_separation,
+            takeoff_stagger_s=args.takeoff_stagger, lost_after_s=args.lost_after,
+            figure=not args.no_figure)
+
+    def check(self) -> None:
+        """InputError naming the first bad flag."""
+        for flag, value in (("--speedup", self.speedup), ("--timeout", self.timeout_s),
+                            ("--status-interval", self.status_interval_s),
+                            ("--lost-after", self.lost_after_s)):
+            if value is not None and not value > 0:
+                raise InputError("command line", flag, f"{value} must be positive")
+        for flag, value in (("--altitude-separation", self.altitude_separation_m),
+                            ("--takeoff-stagger", self.takeoff_stagger_s)):
+            if not value >= 0:
+                raise InputError("command line", flag, f"{value} must not be negative")
+        if self.local_fleet is not None and self.local_fleet < 1:
+            raise InputError("command line", "--local-fleet", f"{self.local_fleet} must be >= 1")
+        from uavcov.common.keys import KeySpace
+
+        try:
+            KeySpace(self.namespace)
+        except ValueError as exc:
+            raise InputError("command line", "--namespace", str(exc)) from None
+
+
+def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
+    """``start``: plan, write the plan into the state folder, fly it over Zenoh."""
+    sa.check()
+    plan = _plan(load, preload_figures=False)
+    mission = plan.mission
+    if sa.local_fleet is not None and sa.local_fleet != len(mission.fleet):
+        raise InputError("command line", "--local-fleet",
+                         f"{sa.local_fleet} agents for a fleet of {len(mission.fleet)} UAVs "
+                         f"(ids {[u.id for u in mission.fleet]})")
+    state_dir = sa.state_dir or Path("uavcov-missions") / (
+        f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    written = _write_plan(plan, state_dir, figure=False)
+    _print_plan(plan, written)
+
+    from uavcov.common.zenoh_bus import ZenohSettings, open_bus
+
+    from .local_fleet import LocalFleet, free_loopback_port
+    from .mission_control import FleetSettings
+    from .station import StationOptions, run_station
+
+    listen = sa.listen
+    if not listen and not sa.connect:
+        listen = (f"tcp/127.0.0.1:{free_loopback_port()}",) if sa.local_fleet else (
+            "tcp/127.0.0.1:7447",)
+    settings = ZenohSettings(mode="router" if not sa.connect else "peer", listen=listen,
+                             connect=sa.connect, config_file=sa.zenoh_config)
+    opts = StationOptions(
+        state_dir=state_dir, namespace=sa.namespace, report=sa.report,
+        fleet=FleetSettings(altitude_separation_m=sa.altitude_separation_m,
+                            takeoff_stagger_s=sa.takeoff_stagger_s,
+                            lost_after_s=sa.lost_after_s),
+        timeout_s=sa.timeout_s, status_interval_s=sa.status_interval_s, figure=sa.figure)
+    fleet: LocalFleet | None = None
+    if sa.local_fleet:
+        endpoint = (listen or sa.connect)[0]
+        fleet = LocalFleet([u.id for u in mission.fleet], endpoint, state_dir / "agents",
+                           namespace=sa.namespace, speedup=sa.speedup)
+    bus = open_bus(settings, timeout_s=10.0)
+    try:
+        print(f"ground station on {', '.join(listen or sa.connect)} "
+              f"(namespace {sa.namespace})", flush=True)
+        status = run_station(plan, bus, opts,
+                             on_ready=fleet.start if fleet is not None else lambda: None)
+    finally:
+        if fleet is not None:
+            fleet.stop()
+        bus.close()
+    if sa.figure:
+        from .figures import render_plan_figure
+
+        render_plan_figure(plan, state_dir / "plan.png")
+    return status
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -247,11 +403,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "plan":
             return _run_plan(lambda: _mission_from_args(args), args.out,
                              figure=not args.no_figure)
+        if args.command == "start":
+            return _run_start(lambda: _mission_from_args(args), _StartArgs.from_args(args))
         if args.command == "demo":
-            status = _run_plan(_demo_mission, args.out, figure=not args.no_figure)
-            if status != 0 or args.no_fly:
-                return status
-            return _fly_demo(args.out / "plan.json", args.speedup)
+            if args.no_fly:
+                return _run_plan(_demo_mission, args.out, figure=not args.no_figure)
+            return _run_start(_demo_mission, _StartArgs(
+                state_dir=args.out, local_fleet=4, speedup=args.speedup,
+                timeout_s=args.timeout, figure=not args.no_figure))
     except (InputError, InfeasibleMissionError) as exc:
         print(f"ground-station: error: {exc}", file=sys.stderr)
         return 2

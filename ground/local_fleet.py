@@ -1,0 +1,74 @@
+"""The local fleet: one ``uav-agent`` process per UAV (each starts its own built-in
+simulated quadcopter), connected to this ground station over loopback Zenoh.
+
+Agents are started with :mod:`subprocess` (fork + exec), never by forking this process,
+which has a Zenoh session open. Their output goes to ``agents/uav-<id>.log`` under the
+state folder; :meth:`LocalFleet.stop` ends them (SIGTERM, then SIGKILL).
+"""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["LocalFleet", "free_loopback_port"]
+
+
+def free_loopback_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class LocalFleet:
+    """Agents for ``uav_ids`` connecting to ``connect`` (a Zenoh endpoint)."""
+
+    uav_ids: Sequence[int]
+    connect: str
+    log_dir: Path
+    namespace: str = "uavcov"
+    speedup: float = 1.0
+    extra_args: Sequence[str] = ()
+    procs: dict[int, subprocess.Popen[bytes]] = field(default_factory=dict)
+
+    def command(self, uav: int) -> list[str]:
+        return [sys.executable, "-m", "uavcov.onboard", "--id", str(uav),
+                "--connect", self.connect, "--namespace", self.namespace,
+                "--speedup", f"{self.speedup:g}", "--log-format", "json", *self.extra_args]
+
+    def start(self) -> None:
+        """Start every agent (returns at once; readiness is their liveliness token)."""
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        for uav in self.uav_ids:
+            with (self.log_dir / f"uav-{uav}.log").open("wb") as logf:
+                self.procs[uav] = subprocess.Popen(self.command(uav), stdin=subprocess.DEVNULL,
+                                                   stdout=logf, stderr=subprocess.STDOUT)
+
+    def exit_statuses(self) -> dict[int, int | None]:
+        """Each agent's exit status, None while it runs."""
+        return {uav: p.poll() for uav, p in self.procs.items()}
+
+    def stop(self, grace_s: float = 10.0) -> dict[int, int]:
+        """Wait up to ``grace_s`` for the agents to exit on their own, then terminate
+        (and kill) the rest; their exit statuses."""
+        import time
+
+        deadline = time.monotonic() + grace_s
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.terminate()
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        return {uav: int(p.returncode) for uav, p in self.procs.items()}

@@ -1,0 +1,337 @@
+"""The ground station's view of a flying mission (pure): assignments out, tours, telemetry
+and progress in, per-UAV status, fleet coverage, and the final report.
+
+:func:`make_assignments` turns a :class:`~uavcov.ground.plan_model.Plan` into one
+:class:`~uavcov.common.schema.Assignment` per UAV, with distinct cruise altitudes and
+staggered take-offs (:class:`FleetSettings`). :class:`MissionControl` takes the decoded
+messages and liveliness changes in arrival order, each with the ground's wall time
+``now_s``, and returns the :class:`Event` s worth logging; it reads no clock and does no
+I/O (the shell is :mod:`uavcov.ground.station`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from uavcov.common.geometry import EnuFrame
+from uavcov.common.schema import Assignment, Progress, Telemetry, Tour
+
+from .plan_model import Plan
+
+__all__ = ["Event", "FleetSettings", "MissionControl", "UavStatus", "make_assignments"]
+
+#: Agent states after which a UAV flies no more (``lost``: liveliness gone for too long).
+TERMINAL_STATES = frozenset({"done", "failed", "lost"})
+
+
+@dataclass(frozen=True)
+class FleetSettings:
+    """How UAVs sharing one base keep apart.
+
+    ``altitude_separation_m``: cruise altitudes differ by at least this (m); a UAV whose
+    planned altitude is too close to the one below (in id order) is raised.
+    ``takeoff_stagger_s``: vehicle seconds between successive take-offs (id order);
+    landings are staggered by the same tours' different lengths and altitudes.
+    ``lost_after_s``: wall seconds an agent may be gone (no liveliness) before its UAV is
+    given up as ``lost``.
+    """
+
+    altitude_separation_m: float = 5.0
+    takeoff_stagger_s: float = 10.0
+    lost_after_s: float = 30.0
+
+
+def cruise_altitudes(planned_m: list[float], separation_m: float) -> list[float]:
+    """Distinct cruise altitudes (m): each at least ``separation_m`` above the previous."""
+    out: list[float] = []
+    for alt in planned_m:
+        out.append(alt if not out else max(alt, out[-1] + separation_m))
+    return out
+
+
+def make_assignments(plan: Plan, mission_id: str, fleet: FleetSettings) -> dict[int, Assignment]:
+    """One revision-0 assignment per UAV of ``plan``, keyed by UAV id."""
+    mission = plan.mission
+    shares = sorted(plan.shares, key=lambda s: s.uav.id)
+    altitudes = cruise_altitudes([s.uav.altitude_m for s in shares],
+                                 fleet.altitude_separation_m)
+    r = mission.routing
+    frame = mission.frame
+    no_fly = tuple(
+        tuple((float(x), float(y)) for x, y in list(z.polygon.exterior.coords)[:-1])
+        for z in mission.no_fly)
+    out: dict[int, Assignment] = {}
+    for rank, (share, alt) in enumerate(zip(shares, altitudes, strict=True)):
+        ids = share.poi_ids
+        out[share.uav.id] = Assignment(
+            uav=share.uav.id, mission=mission.name, mission_id=mission_id, revision=0,
+            origin_lat_deg=frame.origin_lat_deg, origin_lon_deg=frame.origin_lon_deg,
+            origin_alt_m=frame.origin_alt_m,
+            base_enu_m=(float(mission.base_m[0]), float(mission.base_m[1])),
+            poi_ids=tuple(int(i) for i in ids),
+            pois_enu_m=tuple((float(plan.pois_m[i, 0]), float(plan.pois_m[i, 1])) for i in ids),
+            no_fly_enu_m=no_fly, altitude_m=float(alt), speed_mps=share.uav.speed_mps,
+            endurance_s=share.uav.endurance_s,
+            takeoff_delay_s=rank * fleet.takeoff_stagger_s,
+            ga=r.ga, population=r.population, generations=r.generations,
+            time_budget_s=r.time_budget_s, clearance_m=r.clearance_m,
+            seed=mission.seed,
+        )
+    return out
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something that happened: ground wall time ``t_s``, ``kind``, the UAV (0 = fleet)
+    and a one-line ``text``; ``data`` holds the details for the record."""
+
+    t_s: float
+    kind: str
+    uav: int
+    text: str
+    data: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"t_s": round(self.t_s, 3), "kind": self.kind, "uav": self.uav,
+                "text": self.text, **self.data}
+
+
+@dataclass
+class UavStatus:
+    """What the ground knows of one UAV (positions ENU m of the mission frame)."""
+
+    assignment: Assignment
+    alive: bool = False
+    ever_alive: bool = False
+    lost_since_s: float | None = None
+    state: str = "waiting"
+    tour: Tour | None = None
+    tour_received_s: float | None = None
+    visited: list[int] = field(default_factory=list)
+    last: Telemetry | None = None
+    flown_m: float = 0.0
+    last_enu_m: tuple[float, float] | None = None
+    track: list[tuple[float, float, float, float, float, float, float]] = field(
+        default_factory=list)  # t_s, e, n, u, lat, lon, alt
+    message: str = ""
+    last_progress_seq: int = 0
+
+    @property
+    def uav(self) -> int:
+        return self.assignment.uav
+
+    @property
+    def terminal(self) -> bool:
+        return self.state in TERMINAL_STATES
+
+
+class MissionControl:
+    """The mission's state, fed with messages; see the module docstring."""
+
+    def __init__(self, assignments: dict[int, Assignment], *, started_s: float,
+                 fleet: FleetSettings = FleetSettings()) -> None:
+        if not assignments:
+            raise ValueError("a mission needs at least one UAV")
+        first = next(iter(assignments.values()))
+        self.mission = first.mission
+        self.mission_id = first.mission_id
+        self.fleet = fleet
+        self.started_s = started_s
+        self.frame = EnuFrame(first.origin_lat_deg, first.origin_lon_deg, first.origin_alt_m)
+        self.uavs = {uid: UavStatus(a) for uid, a in sorted(assignments.items())}
+        self.poi_ids = frozenset(i for a in assignments.values() for i in a.poi_ids)
+        self.ended_s: float | None = None
+
+    # ---- inputs -----------------------------------------------------------------------
+
+    def on_alive(self, uav: int, alive: bool, now_s: float) -> list[Event]:
+        """An agent's liveliness token appeared (``alive``) or went away."""
+        st = self.uavs.get(uav)
+        if st is None:
+            return [Event(now_s, "unknown_agent", uav,
+                          f"agent {uav} is not in this mission's fleet; ignored")]
+        if alive == st.alive:
+            return []
+        st.alive = alive
+        if alive:
+            st.ever_alive = True
+            st.lost_since_s = None
+            return [Event(now_s, "agent_joined", uav, f"UAV {uav} agent joined")]
+        st.lost_since_s = now_s
+        if st.terminal:
+            return [Event(now_s, "agent_left", uav, f"UAV {uav} agent left ({st.state})")]
+        return [Event(now_s, "agent_lost", uav,
+                      f"UAV {uav} agent lost while {st.state}; given up after "
+                      f"{self.fleet.lost_after_s:g} s unless it comes back")]
+
+    def on_tour(self, tour: Tour, now_s: float) -> list[Event]:
+        st = self._mine(tour.uav, tour.mission_id)
+        if st is None:
+            return self._stale("tour", tour.uav, tour.mission_id, now_s)
+        expected = set(st.assignment.poi_ids)
+        if set(tour.poi_order) != expected or len(tour.poi_order) != len(expected):
+            return [Event(now_s, "bad_tour", tour.uav,
+                          f"UAV {tour.uav} tour does not visit exactly its "
+                          f"{len(expected)} assigned PoIs; ignored")]
+        st.tour = tour
+        st.tour_received_s = now_s
+        return [Event(now_s, "tour_received", tour.uav,
+                      f"UAV {tour.uav} tour: {len(tour.poi_order)} PoIs, "
+                      f"{tour.length_m / 1000:.2f} km, solved in {tour.solve_s * 1000:.0f} ms",
+                      {"length_m": round(tour.length_m, 1), "solve_s": round(tour.solve_s, 4),
+                       "generations": tour.generations})]
+
+    def on_telemetry(self, t: Telemetry, now_s: float) -> list[Event]:
+        st = self._mine(t.uav, t.mission_id)
+        if st is None:
+            return []  # stale telemetry is frequent: dropped without an event
+        if st.last is not None and t.t_s <= st.last.t_s:
+            return []  # duplicate or out of order
+        st.last = t
+        enu = self.frame.to_enu(t.lat_deg, t.lon_deg)[0]
+        e, n = float(enu[0]), float(enu[1])
+        if st.last_enu_m is not None:
+            st.flown_m += math.hypot(e - st.last_enu_m[0], n - st.last_enu_m[1])
+        st.last_enu_m = (e, n)
+        st.track.append((t.t_s, e, n, t.alt_m, t.lat_deg, t.lon_deg, t.alt_m))
+        return self._merge_visited(st, t.visited, now_s)
+
+    def on_progress(self, p: Progress, now_s: float) -> list[Event]:
+        st = self._mine(p.uav, p.mission_id)
+        if st is None:
+            return self._stale("progress", p.uav, p.mission_id, now_s)
+        events = self._merge_visited(st, p.visited, now_s)
+        if p.poi_id is not None:
+            events += self._merge_visited(st, (p.poi_id,), now_s)
+        if p.event in ("warning", "failed"):
+            st.message = p.message
+            events.append(Event(now_s, p.event, p.uav, f"UAV {p.uav}: {p.message}"))
+        if p.state != st.state and not (st.terminal and p.state not in TERMINAL_STATES):
+            old, st.state = st.state, p.state
+            events.append(Event(now_s, "state", p.uav, f"UAV {p.uav}: {old} -> {p.state}",
+                                {"from": old, "to": p.state}))
+        return events
+
+    def tick(self, now_s: float) -> list[Event]:
+        """Time passing: agents gone longer than ``lost_after_s`` are given up."""
+        events = []
+        for st in self.uavs.values():
+            if (st.lost_since_s is not None and not st.alive and not st.terminal
+                    and now_s - st.lost_since_s >= self.fleet.lost_after_s):
+                st.state = "lost"
+                events.append(Event(now_s, "uav_lost", st.uav,
+                                    f"UAV {st.uav} given up: agent gone "
+                                    f"{now_s - st.lost_since_s:.0f} s; "
+                                    f"{len(self.unvisited(st.uav))} PoIs unvisited"))
+        return events
+
+    # ---- views ------------------------------------------------------------------------
+
+    @property
+    def finished(self) -> bool:
+        """Every UAV is done, failed or lost."""
+        return all(st.terminal for st in self.uavs.values())
+
+    @property
+    def visited(self) -> frozenset[int]:
+        return frozenset(i for st in self.uavs.values() for i in st.visited) & self.poi_ids
+
+    @property
+    def coverage_fraction(self) -> float:
+        """Visited PoIs / all PoIs."""
+        return len(self.visited) / len(self.poi_ids) if self.poi_ids else 1.0
+
+    def unvisited(self, uav: int) -> list[int]:
+        st = self.uavs[uav]
+        seen = set(st.visited)
+        return [i for i in st.assignment.poi_ids if i not in seen]
+
+    def status_rows(self) -> list[dict[str, Any]]:
+        """One row per UAV: state, PoIs visited / assigned, flown km, battery, altitude."""
+        rows = []
+        for st in self.uavs.values():
+            last = st.last
+            rows.append({
+                "uav": st.uav, "state": st.state if st.alive or st.terminal else
+                (f"{st.state} (offline)" if st.ever_alive else "not joined"),
+                "visited": len(set(st.visited) & set(st.assignment.poi_ids)),
+                "assigned": len(st.assignment.poi_ids), "flown_km": st.flown_m / 1000,
+                "battery_pct": None if last is None else last.battery_pct,
+                "alt_m": None if last is None else last.alt_m,
+                "mode": "" if last is None else last.mode,
+            })
+        return rows
+
+    def status_text(self, now_s: float) -> str:
+        """The terminal status block: one line per UAV, then the fleet line."""
+        lines = []
+        for r in self.status_rows():
+            batt = "  -  " if r["battery_pct"] is None else f"{r['battery_pct']:4.0f}%"
+            alt = "   -  " if r["alt_m"] is None else f"{r['alt_m']:5.1f}m"
+            lines.append(f"  UAV {r['uav']:>3}  {r['state']:<18} {r['mode']:<7} "
+                         f"PoIs {r['visited']:>4}/{r['assigned']:<4} "
+                         f"{r['flown_km']:6.2f} km  batt {batt}  alt {alt}")
+        lines.append(f"  fleet: coverage {100 * self.coverage_fraction:5.1f} % "
+                     f"({len(self.visited)}/{len(self.poi_ids)} PoIs), "
+                     f"{now_s - self.started_s:6.1f} s")
+        return "\n".join(lines)
+
+    def report(self, now_s: float) -> dict[str, Any]:
+        """The mission report (report.json): per UAV and fleet figures."""
+        uavs = []
+        for st in self.uavs.values():
+            a = st.assignment
+            visited = [i for i in dict.fromkeys(st.visited) if i in set(a.poi_ids)]
+            uavs.append({
+                "uav": st.uav, "state": st.state, "pois_assigned": len(a.poi_ids),
+                "pois_visited": len(visited), "unvisited": self.unvisited(st.uav),
+                "altitude_m": a.altitude_m, "takeoff_delay_s": a.takeoff_delay_s,
+                "planned_tour_m": None if st.tour is None else round(st.tour.length_m, 1),
+                "flown_distance_m": round(st.flown_m, 1),
+                "ga_solve_s": None if st.tour is None else round(st.tour.solve_s, 4),
+                "ga_generations": None if st.tour is None else st.tour.generations,
+                "battery_end_pct": None if st.last is None else st.last.battery_pct,
+                "message": st.message,
+            })
+        return {
+            "kind": "uavcov.report", "version": 1, "mission": self.mission,
+            "mission_id": self.mission_id, "pois": len(self.poi_ids),
+            "pois_visited": len(self.visited),
+            "coverage_fraction": round(self.coverage_fraction, 6),
+            "complete": self.coverage_fraction >= 1.0,
+            "duration_s": round(now_s - self.started_s, 3), "uavs": uavs,
+        }
+
+    def tracks(self) -> dict[int, np.ndarray]:
+        """Each UAV's received track, (k, 7): t_s, e, n, u, lat, lon, alt."""
+        return {uid: np.asarray(st.track, dtype=float).reshape(-1, 7)
+                for uid, st in self.uavs.items()}
+
+    # ---- helpers ----------------------------------------------------------------------
+
+    def _mine(self, uav: int, mission_id: str) -> UavStatus | None:
+        st = self.uavs.get(uav)
+        return st if st is not None and mission_id == self.mission_id else None
+
+    def _stale(self, what: str, uav: int, mission_id: str, now_s: float) -> list[Event]:
+        why = (f"UAV {uav} is not in this mission" if uav not in self.uavs else
+               f"mission {mission_id!r} is not this one ({self.mission_id!r})")
+        return [Event(now_s, "dropped", uav, f"{what} from UAV {uav} dropped: {why}")]
+
+    def _merge_visited(self, st: UavStatus, ids: tuple[int, ...],
+                       now_s: float) -> list[Event]:
+        known = set(st.visited)
+        events = []
+        for i in ids:
+            if i in known:
+                continue
+            known.add(i)
+            st.visited.append(i)
+            if i in self.poi_ids:
+                events.append(Event(now_s, "poi_visited", st.uav,
+                                    f"UAV {st.uav} visited PoI {i}", {"poi": i}))
+        return events

@@ -1,0 +1,321 @@
+"""``ground-station start``: run a planned mission over Zenoh (the I/O shell).
+
+The composition root of the flying ground station. Given a :class:`Plan`, it opens the
+bus (a Zenoh router by default), declares the ground's liveliness token, answers the
+assignment and mission queryables, publishes every UAV's assignment (at start and again
+whenever its agent joins), feeds every tour, telemetry and progress message and every
+liveliness change to :class:`~uavcov.ground.mission_control.MissionControl`, prints the
+fleet status, records the mission under the state folder, and ends when every UAV is done
+(or failed, or lost), writing the report, the flown tracks and the figure.
+
+Bus callbacks only decode-free enqueue ``(key, payload)``; everything else happens on the
+main thread. A message that does not decode is logged and dropped.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import queue
+import sys
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, TextIO
+
+import numpy as np
+
+from uavcov.common.bus import Bus
+from uavcov.common.keys import KeySpace
+from uavcov.common.schema import (
+    MissionSummary,
+    Progress,
+    SchemaError,
+    Telemetry,
+    Tour,
+    decode,
+    encode,
+)
+
+from .mission_control import Event, FleetSettings, MissionControl, make_assignments
+from .plan_model import Plan
+
+__all__ = ["StationOptions", "run_station"]
+
+log = logging.getLogger("uavcov.ground.station")
+
+REPORT_NAME = "report.json"
+TRACKS_NAME = "tracks.geojson"
+FLIGHT_FIGURE_NAME = "flight.png"
+
+#: Event kinds also printed on stdout (the rest go to the log and events.jsonl only).
+_PRINTED = frozenset({"agent_joined", "agent_lost", "agent_left", "tour_received", "state",
+                      "warning", "failed", "uav_lost", "unknown_agent", "bad_tour"})
+
+
+@dataclass(frozen=True)
+class StationOptions:
+    """``state_dir``: where the mission is recorded; ``report``: the report file (default
+    ``state_dir/report.json``); ``timeout_s``: give up after this many wall seconds
+    (None: never); ``status_interval_s``: wall seconds between status blocks on stdout;
+    ``figure``: write flight.png and plan.png at the end."""
+
+    state_dir: Path
+    namespace: str = "uavcov"
+    report: Path | None = None
+    fleet: FleetSettings = field(default_factory=FleetSettings)
+    timeout_s: float | None = None
+    status_interval_s: float = 5.0
+    figure: bool = True
+
+
+class _Recorder:
+    """JSON Lines files of the mission under the state folder (one per message stream)."""
+
+    def __init__(self, state_dir: Path) -> None:
+        state_dir.mkdir(parents=True, exist_ok=True)
+        self._files: dict[str, IO[str]] = {}
+        self._dir = state_dir
+
+    def write(self, stream: str, doc: dict[str, Any]) -> None:
+        f = self._files.get(stream)
+        if f is None:
+            f = self._files[stream] = (self._dir / f"{stream}.jsonl").open(
+                "a", encoding="utf-8")
+        f.write(json.dumps(doc, default=_plain) + "\n")
+
+    def flush(self) -> None:
+        for f in self._files.values():
+            f.flush()
+
+    def close(self) -> None:
+        for f in self._files.values():
+            f.close()
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return list(value)
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"cannot record {type(value).__name__}")
+
+
+class _Station:
+    """The running ground station: bus entities, the core and the recorder."""
+
+    def __init__(self, plan: Plan, bus: Bus, opts: StationOptions, out: TextIO,
+                 clock: Callable[[], float]) -> None:
+        self.plan = plan
+        self.bus = bus
+        self.opts = opts
+        self.out = out
+        self.clock = clock
+        self.keys = KeySpace(opts.namespace)
+        self.mission_id = f"{plan.mission.name}-{uuid.uuid4().hex[:8]}"
+        self.assignments = make_assignments(plan, self.mission_id, opts.fleet)
+        self.encoded = {uid: encode(a) for uid, a in self.assignments.items()}
+        self.started_unix_s = time.time()
+        self.core = MissionControl(self.assignments, started_s=clock(), fleet=opts.fleet)
+        self.inbox: queue.SimpleQueue[tuple[str, bytes | bool]] = queue.SimpleQueue()
+        self.recorder = _Recorder(opts.state_dir)
+        self.mission_state = "assigning"
+        self._next_status_s = 0.0
+
+    # ---- bus side (callbacks on bus threads: enqueue only) ----------------------------
+
+    def declare(self, stack: contextlib.ExitStack) -> None:
+        k = self.keys
+        for topic in ("tour", "telemetry", "progress"):
+            ent = self.bus.subscribe(k.every_uav(topic),  # type: ignore[arg-type]
+                                     lambda key, payload: self.inbox.put((key, payload)))
+            stack.callback(ent.undeclare)
+        watch = self.bus.watch_alive(k.every_alive_uav(),
+                                     lambda key, alive: self.inbox.put((key, alive)))
+        stack.callback(watch.undeclare)
+        serve = self.bus.serve(k.every_uav("assignment"), self._answer_assignment)
+        stack.callback(serve.undeclare)
+        summary = self.bus.serve(k.mission(), self._answer_mission)
+        stack.callback(summary.undeclare)
+        token = self.bus.declare_alive(k.alive_ground())
+        stack.callback(token.undeclare)
+
+    def _answer_assignment(self, query_key: str) -> list[tuple[str, bytes]]:
+        from uavcov.common.bus import key_matches
+
+        return [(self.keys.assignment(uid), data) for uid, data in self.encoded.items()
+                if key_matches(query_key, self.keys.assignment(uid))
+                or query_key == self.keys.every_uav("assignment")]
+
+    def _answer_mission(self, _query_key: str) -> list[tuple[str, bytes]]:
+        return [(self.keys.mission(), encode(self._summary()))]
+
+    def _summary(self) -> MissionSummary:
+        return MissionSummary(mission=self.plan.mission.name, mission_id=self.mission_id,
+                              uav_ids=tuple(self.assignments),
+                              poi_count=int(self.plan.pois_m.shape[0]),
+                              state=self.mission_state, started_unix_s=self.started_unix_s)
+
+    def publish_assignment(self, uav: int) -> None:
+        self.bus.put(self.keys.assignment(uav), self.encoded[uav])
+
+    # ---- main thread ------------------------------------------------------------------
+
+    def run(self, deadline: Callable[[], bool]) -> None:
+        self.recorder.write("events", Event(self.clock(), "mission_started", 0,
+                                            f"mission {self.mission_id} started",
+                                            {"uavs": list(self.assignments)}).to_dict())
+        for uid in self.assignments:
+            self.publish_assignment(uid)
+        self.mission_state = "flying"
+        while not self.core.finished:
+            if deadline():
+                self._emit([Event(self.clock(), "timeout", 0,
+                                  "mission timeout: giving up on the UAVs still flying")])
+                break
+            try:
+                item = self.inbox.get(timeout=0.2)
+            except queue.Empty:
+                item = None
+            events: list[Event] = []
+            while item is not None:
+                events += self._handle(*item)
+                if len(events) > 1000:
+                    break
+                try:
+                    item = self.inbox.get_nowait()
+                except queue.Empty:
+                    item = None
+            now = self.clock()
+            events += self.core.tick(now)
+            self._emit(events)
+            if now >= self._next_status_s:
+                self._next_status_s = now + self.opts.status_interval_s
+                print(self.core.status_text(now), file=self.out, flush=True)
+                self.recorder.flush()
+        self.mission_state = "complete" if self.core.coverage_fraction >= 1.0 else "failed"
+
+    def _handle(self, key: str, payload: bytes | bool) -> list[Event]:
+        now = self.clock()
+        parsed = self.keys.parse_uav(key)
+        if parsed is None:
+            return []
+        uav, topic = parsed
+        if isinstance(payload, bool):
+            events = self.core.on_alive(uav, payload, now)
+            if payload and uav in self.encoded:
+                self.publish_assignment(uav)  # a (re)joining agent gets its work again
+            return events
+        try:
+            msg = decode(payload, key)
+        except SchemaError as exc:
+            log.warning("message dropped", extra={"key": key, "error": str(exc)})
+            return [Event(now, "dropped", uav, f"message on {key} dropped: {exc}")]
+        if isinstance(msg, Telemetry) and topic == "telemetry" and msg.uav == uav:
+            self.recorder.write("telemetry", {"rx_s": round(now, 4), **msg.to_map()})
+            return self.core.on_telemetry(msg, now)
+        if isinstance(msg, Tour) and topic == "tour" and msg.uav == uav:
+            self.recorder.write("tours", msg.to_map())
+            return self.core.on_tour(msg, now)
+        if isinstance(msg, Progress) and topic == "progress" and msg.uav == uav:
+            self.recorder.write("progress", msg.to_map())
+            return self.core.on_progress(msg, now)
+        log.warning("message dropped", extra={"key": key, "kind": msg.KIND,
+                                              "error": "wrong kind or UAV for this key"})
+        return [Event(now, "dropped", uav,
+                      f"message on {key} dropped: a {msg.KIND} message for UAV "
+                      f"{getattr(msg, 'uav', '?')} does not belong on this key")]
+
+    def _emit(self, events: list[Event]) -> None:
+        for ev in events:
+            self.recorder.write("events", ev.to_dict())
+            level = logging.WARNING if ev.kind in ("dropped", "agent_lost", "uav_lost",
+                                                  "warning", "failed", "timeout") \
+                else logging.DEBUG if ev.kind == "poi_visited" else logging.INFO
+            log.log(level, ev.text, extra={"event": ev.kind, "uav": ev.uav})
+            if ev.kind in _PRINTED:
+                print(f"{ev.t_s - self.core.started_s:7.1f} s  {ev.text}", file=self.out,
+                      flush=True)
+
+    # ---- the end ----------------------------------------------------------------------
+
+    def finish(self) -> dict[str, Any]:
+        now = self.clock()
+        report = self.core.report(now)
+        report["mission_state"] = self.mission_state
+        report["state_dir"] = str(self.opts.state_dir)
+        self.recorder.write("events", Event(now, "mission_ended", 0,
+                                            f"mission ended: {self.mission_state}").to_dict())
+        self.recorder.close()
+        path = self.opts.report or self.opts.state_dir / REPORT_NAME
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+        self._write_flight_outputs()
+        return report
+
+    def _write_flight_outputs(self) -> None:
+        from .flight_outputs import FlownUav, flight_figure, tracks_geojson
+
+        mission = self.plan.mission
+        tracks = self.core.tracks()
+        flown = []
+        for uid, st in self.core.uavs.items():
+            tr = tracks[uid]
+            planned = (np.asarray(st.tour.path_enu_m, dtype=float).reshape(-1, 2)
+                       if st.tour is not None else np.zeros((0, 2)))
+            flown.append(FlownUav(uav=uid, planned_path_m=planned, track_m=tr[:, 1:4],
+                                  track_t_s=tr[:, 0], track_geo=tr[:, 4:7],
+                                  poi_ids=st.assignment.poi_ids,
+                                  visited=tuple(dict.fromkeys(st.visited))))
+        geo = tracks_geojson(flown, mission.name, to_geodetic=mission.frame.to_geodetic)
+        (self.opts.state_dir / TRACKS_NAME).write_text(json.dumps(geo) + "\n",
+                                                        encoding="utf-8")
+        if self.opts.figure:
+            flight_figure(self.opts.state_dir / FLIGHT_FIGURE_NAME, region=mission.region,
+                          no_fly=[z.polygon for z in mission.no_fly], base_m=mission.base_m,
+                          pois_m=self.plan.pois_m,
+                          poi_ids=tuple(range(self.plan.pois_m.shape[0])), uavs=flown,
+                          title=f"{mission.name}: planned vs flown")
+
+
+@contextlib.contextmanager
+def _entities(station: _Station) -> Iterator[None]:
+    with contextlib.ExitStack() as stack:
+        station.declare(stack)
+        yield
+
+
+def run_station(plan: Plan, bus: Bus, opts: StationOptions, *,
+                on_ready: Callable[[], None] = lambda: None, out: TextIO = sys.stdout,
+                clock: Callable[[], float] = time.monotonic) -> int:
+    """Fly ``plan`` with the agents on ``bus``; 0 on full coverage, 1 otherwise.
+
+    ``on_ready`` runs once the ground's entities are declared and before the assignments
+    go out (the local fleet starts its agents there).
+    """
+    station = _Station(plan, bus, opts, out, clock)
+    started = clock()
+
+    def deadline() -> bool:
+        return opts.timeout_s is not None and clock() - started > opts.timeout_s
+
+    print(f"mission {station.mission_id}: {plan.pois_m.shape[0]} PoIs, "
+          f"{len(station.assignments)} UAVs; recording in {opts.state_dir}", file=out,
+          flush=True)
+    try:
+        with _entities(station):
+            on_ready()
+            station.run(deadline)
+    except KeyboardInterrupt:
+        station.mission_state = "failed"
+        print("interrupted: writing the report", file=out, flush=True)
+    report = station.finish()
+    print(station.core.status_text(clock()), file=out, flush=True)
+    total = report["pois"]
+    print(f"mission {'complete' if report['complete'] else 'INCOMPLETE'}: "
+          f"{report['pois_visited']} of {total} PoIs covered in {report['duration_s']:.1f} s; "
+          f"report {opts.report or opts.state_dir / REPORT_NAME}", file=out, flush=True)
+    return 0 if report["complete"] else 1
