@@ -13,7 +13,15 @@ a ceiling, budget / figure for a floor, so a ratio <= 1 is within budget for bot
 * ``speedup_50x``: the whole tour at ``--speedup 50``: wall seconds from starting the
   agent to its exit 0, against 10 s, and the simulated seconds per wall second achieved
   (the simulator's own clock at its end over that wall time, start-up included), against
-  50;
+  50; ``keeps_up`` beside them: the simulator's lateness (how many wall ms after its due
+  time its loop serviced a scheduled stream message: p99 and max, from its ``uav-sim
+  stopped`` log line) against one 10 Hz interval at 50x (2 ms), and the cruise wall time
+  (AUTO -> every PoI visited) against the ideal (that path at cruise speed / 50);
+* ``speedup_50x_12mps``: the same tour and figures with the UAV at 12 m/s (the plan's
+  ``speed_mps`` and the simulator's ``--speed-mps``; a typical survey speed): issue 4's
+  "4 km tour in under 10 s wall at 50x" implies an 8 m/s mission average, which 10 m/s
+  cruise cannot reach once the climb to 40 m and the ArduCopter-like landing (1.5 m/s,
+  0.5 m/s below 10 m; about 100 vehicle s) are added;
 * ``filter_step``: :meth:`PositionFilter.update` (position and velocity fused, as the
   agent does) over 10,000 samples of a noisy 10 Hz track, mean microseconds, against
   200 us;
@@ -30,6 +38,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import re
 import select
@@ -94,6 +103,12 @@ altitude_m = 40.0
 """
 
 SIM_STOPPED = re.compile(r"uav-sim stopped.*sim_s=([0-9.]+)")
+SIM_LATE = re.compile(r"uav-sim stopped.*late_p99_ms=([0-9.]+) late_max_ms=([0-9.]+)"
+                      r" late_events=([0-9]+)")
+FAST_SPEED_MPS = 12.0
+#: one interval of a 10 Hz stream at 50x, wall ms: a loop later than that drops behind
+LATE_BUDGET_MS = 1000.0 / 10.0 / SPEEDUP
+_EARTH_RADIUS_M = 6_371_008.8
 
 
 def _ceiling(value: float, budget: float) -> float:
@@ -228,7 +243,29 @@ def make_plan(folder: Path) -> dict[str, Any]:
     return {"path": str(plan), "uavs": len(doc["uavs"]), "pois": len(uav["poi_ids"]),
             "waypoints": len(uav["tour"]["waypoints"]), "tour_length_m": round(length, 1),
             "tour_length_in_range": lo <= length <= hi, "range_m": list(TOUR_RANGE_M),
-            "speed_mps": float(uav["speed_mps"]), "altitude_m": float(uav["altitude_m"])}
+            "speed_mps": float(uav["speed_mps"]), "altitude_m": float(uav["altitude_m"]),
+            "cruise_m": round(length - _last_leg_m(doc), 1)}
+
+
+def _last_leg_m(doc: dict[str, Any]) -> float:
+    """Length of the tour's last leg, last waypoint -> base (m, haversine): flown after
+    the last PoI, so outside the cruise (AUTO -> every PoI) window."""
+    base = doc["mission"]["base"]
+    last = doc["uavs"][0]["tour"]["waypoints"][-1]
+    la1, lo1, la2, lo2 = map(math.radians, (base["lat_deg"], base["lon_deg"],
+                                            last["lat_deg"], last["lon_deg"]))
+    h = math.sin((la2 - la1) / 2) ** 2 + \
+        math.cos(la1) * math.cos(la2) * math.sin((lo2 - lo1) / 2) ** 2
+    return 2 * _EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(h)))
+
+
+def plan_at_speed(plan: Path, speed_mps: float) -> Path:
+    """A copy of ``plan`` whose UAV flies at ``speed_mps`` (the same tour)."""
+    doc = json.loads(plan.read_text(encoding="utf-8"))
+    doc["uavs"][0]["speed_mps"] = speed_mps
+    out = plan.with_name(f"plan-{speed_mps:g}mps.json")
+    out.write_text(json.dumps(doc), encoding="utf-8")
+    return out
 
 
 # ----------------------------------------------------------------------------- telemetry
@@ -363,8 +400,13 @@ def cpu_1x(plan: Path, window_s: float, telemetry: Path | None) -> dict[str, Any
     }
 
 
-def fly_50x(plan: Path, telemetry: Path | None, timeout_s: float) -> dict[str, Any]:
+def fly_50x(plan: Path, telemetry: Path | None, timeout_s: float, *, cruise_m: float,
+            speed_mps: float, sim_speed_mps: float | None = None) -> dict[str, Any]:
+    """The whole tour at 50x; ``sim_speed_mps`` sets the simulator's cruise speed (its
+    default, 10 m/s, when None)."""
     extra = ["--telemetry", str(telemetry)] if telemetry is not None else []
+    if sim_speed_mps is not None:
+        extra.append(f"--sim-arg=--speed-mps={sim_speed_mps!r}")
     with tempfile.TemporaryFile() as err:
         agent = Agent(["--id", "1", "fly", str(plan), "--speedup", repr(SPEEDUP),
                        "--timeout", repr(timeout_s), "--sim-arg=--log-level=info", *extra],
@@ -399,13 +441,36 @@ def fly_50x(plan: Path, telemetry: Path | None, timeout_s: float) -> dict[str, A
     }
     ready, landed = phases["simulator_ready"], phases["landed"]
     if sim_s is not None and ready is not None:
-        # the simulator's clock runs from the agent's first packet (just after its ready
-        # line) to its stop: the speedup it held while running, start-ups excluded
+        # the speedup the simulator held while running, start-ups excluded: its clock runs
+        # from its ready line (UDP) to its stop, and the agent reads that line once its own
+        # imports are done, up to a few tenths of a second later (so this can exceed 50)
         out["sim_s_per_wall_s_while_running"] = round(sim_s / (wall - ready), 2)
     if phases["armed"] is not None and landed is not None:
         out["wall_armed_to_landed_s"] = round(landed - phases["armed"], 2)
+    out["keeps_up"] = _keeps_up(stderr, phases, cruise_m, speed_mps)
     if rc != 0:
         out["stderr_tail"] = stderr.splitlines()[-5:]
+    return out
+
+
+def _keeps_up(stderr: str, phases: dict[str, float | None], cruise_m: float,
+              speed_mps: float) -> dict[str, Any]:
+    """The simulator's lateness behind its wall-clock schedule, and the cruise wall time."""
+    out: dict[str, Any] = {}
+    late = SIM_LATE.findall(stderr)
+    if late:
+        p99, worst, events = float(late[-1][0]), float(late[-1][1]), int(late[-1][2])
+        out.update(sim_late_p99_ms=p99, sim_late_max_ms=worst, sim_late_events=events,
+                   budget_late_ms=LATE_BUDGET_MS,
+                   ratio_late_p99=_ceiling(p99, LATE_BUDGET_MS))
+    else:
+        out["sim_late"] = "no late_p99_ms in the simulator's stop line"
+    auto, every = phases["auto"], phases["every_poi"]
+    ideal = cruise_m / speed_mps / SPEEDUP
+    out.update(cruise_m=cruise_m, speed_mps=speed_mps, cruise_ideal_wall_s=round(ideal, 2))
+    if auto is not None and every is not None:
+        wall = every - auto
+        out.update(cruise_wall_s=round(wall, 2), ratio_cruise=_ceiling(wall, ideal))
     return out
 
 
@@ -417,9 +482,9 @@ def filter_step(samples: int = 10_000) -> dict[str, Any]:
 
     settings: FilterSettings = DEFAULT_SETTINGS
     with contextlib.suppress(ImportError):
-        from uavcov.onboard.fly import TELEMETRY_FILTER
+        from uavcov.onboard.fly import telemetry_filter
 
-        settings = TELEMETRY_FILTER
+        settings = telemetry_filter()
     rng = np.random.default_rng(1)
     t = np.arange(samples) * 0.1 + rng.uniform(-0.01, 0.01, samples)
     heading = np.cumsum(rng.normal(0.0, 0.05, samples))
@@ -468,7 +533,13 @@ def main() -> int:
         result["fly_has_telemetry_flag"] = has_telemetry
         tel_50 = folder / "telemetry-50x.jsonl" if has_telemetry else None
         tel_1 = folder / "telemetry-1x.jsonl" if has_telemetry else None
-        result["speedup_50x"] = fly_50x(plan, tel_50, timeout_s=120.0)
+        cruise_m = float(result["plan"]["cruise_m"])
+        result["speedup_50x"] = fly_50x(plan, tel_50, timeout_s=120.0, cruise_m=cruise_m,
+                                        speed_mps=float(result["plan"]["speed_mps"]))
+        tel_fast = folder / "telemetry-50x-12mps.jsonl" if has_telemetry else None
+        result["speedup_50x_12mps"] = fly_50x(
+            plan_at_speed(plan, FAST_SPEED_MPS), tel_fast, timeout_s=120.0, cruise_m=cruise_m,
+            speed_mps=FAST_SPEED_MPS, sim_speed_mps=FAST_SPEED_MPS)
         if not args.skip_1x:
             result["cpu_1x"] = cpu_1x(plan, args.window, tel_1)
         result["filter_step"] = filter_step()

@@ -97,12 +97,15 @@ class KeySpace:
         if not key.startswith(prefix):
             return None
         rest = key[len(prefix):].split("/")
+        topic: str
         if len(rest) == 3 and rest[0] == "uav" and rest[2] in UAV_TOPICS:
             uav, topic = rest[1], rest[2]
         elif len(rest) == 3 and rest[0] == "alive" and rest[1] == "uav":
             uav, topic = rest[2], "alive"
         else:
             return None
-        if not uav.isdigit() or int(uav) < 1:
+        # Only the canonical spelling: "01" or non-ASCII digits would alias UAV 1's keys
+        # (and slip past access-control rules written for "<ns>/uav/1/**").
+        if not (uav.isascii() and uav.isdigit()) or uav.startswith("0"):
             return None
         return int(uav), topic

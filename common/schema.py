@@ -87,8 +87,12 @@ def _float(lo: float | None = None, hi: float | None = None, *, positive: bool =
         x = float(v)
         if positive and not x > 0:
             raise _fail(source, name, v, "must be positive")
-        if (lo is not None and x < lo) or (hi is not None and x > hi):
-            raise _fail(source, name, v, f"is outside [{lo}, {hi}]")
+        if lo is not None and x < lo:
+            raise _fail(source, name, v, f"is below {lo}" if hi is None
+                        else f"is outside [{lo}, {hi}]")
+        if hi is not None and x > hi:
+            raise _fail(source, name, v, f"is above {hi}" if lo is None
+                        else f"is outside [{lo}, {hi}]")
         return x
     return check
 
@@ -341,7 +345,7 @@ M = TypeVar("M", Assignment, Tour, Telemetry, Progress, MissionSummary)
 
 def encode(message: Message) -> bytes:
     """The msgpack bytes of ``message``."""
-    return cast(bytes, msgpack.packb(message.to_map(), use_bin_type=True))
+    return msgpack.packb(message.to_map(), use_bin_type=True)
 
 
 def decode(data: bytes, source: str = "message") -> Message:
@@ -357,7 +361,7 @@ def decode(data: bytes, source: str = "message") -> Message:
     if not isinstance(doc, dict):
         raise _fail(source, "payload", doc, "is not a map")
     version = doc.get("v")
-    if version != SCHEMA_VERSION:
+    if type(version) is not int or version != SCHEMA_VERSION:  # not True, not 1.0
         raise _fail(source, "v", version, f"is not schema version {SCHEMA_VERSION}")
     kind = doc.get("kind")
     cls = _KINDS.get(kind) if isinstance(kind, str) else None

@@ -29,7 +29,7 @@ from typing import IO, Any, TextIO
 import numpy as np
 
 from uavcov.common.bus import Bus
-from uavcov.common.keys import KeySpace
+from uavcov.common.keys import KeySpace, UavTopic
 from uavcov.common.schema import (
     MissionSummary,
     Progress,
@@ -129,8 +129,9 @@ class _Station:
 
     def declare(self, stack: contextlib.ExitStack) -> None:
         k = self.keys
-        for topic in ("tour", "telemetry", "progress"):
-            ent = self.bus.subscribe(k.every_uav(topic),  # type: ignore[arg-type]
+        topics: tuple[UavTopic, ...] = ("tour", "telemetry", "progress")
+        for topic in topics:
+            ent = self.bus.subscribe(k.every_uav(topic),
                                      lambda key, payload: self.inbox.put((key, payload)))
             stack.callback(ent.undeclare)
         watch = self.bus.watch_alive(k.every_alive_uav(),
@@ -215,7 +216,7 @@ class _Station:
             log.warning("message dropped", extra={"key": key, "error": str(exc)})
             return [Event(now, "dropped", uav, f"message on {key} dropped: {exc}")]
         if isinstance(msg, Telemetry) and topic == "telemetry" and msg.uav == uav:
-            self.recorder.write("telemetry", {"rx_s": round(now, 4), **msg.to_map()})
+            self.recorder.write("telemetry", {"rx_unix_s": time.time(), **msg.to_map()})
             return self.core.on_telemetry(msg, now)
         if isinstance(msg, Tour) and topic == "tour" and msg.uav == uav:
             self.recorder.write("tours", msg.to_map())

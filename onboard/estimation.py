@@ -20,6 +20,9 @@ Model (filterpy ``KalmanFilter``, 6 states, all SI units)::
 The reported ``pos_std_m`` / ``vel_std_mps`` are horizontal: the square root of the mean
 of the east and north variances (``sqrt((P_ee + P_nn) / 2)``), i.e. the per-axis 1-sigma
 of a horizontal component. The vertical variance is not reported.
+
+filterpy is imported by the first :class:`PositionFilter`, not with this module (it loads
+scipy.stats, about 0.7 s).
 """
 
 from __future__ import annotations
@@ -28,8 +31,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import KalmanFilter
 from numpy.typing import ArrayLike, NDArray
 
 from uavcov.common.errors import InputError
@@ -125,6 +126,11 @@ class PositionFilter:
 
     def __init__(self, settings: FilterSettings = DEFAULT_SETTINGS) -> None:
         """A filter with no state yet; the first :meth:`update` initialises it."""
+        # imported here, not at the top: filterpy.kalman loads scipy.stats (~0.7 s), which
+        # the agent does while its simulator boots rather than before starting it
+        from filterpy.common import Q_discrete_white_noise
+        from filterpy.kalman import KalmanFilter
+
         self._settings = settings
         # Q(dt) = diag(s) Q(1) diag(s) with s = [dt^2]*3 + [dt]*3, exactly (every entry of
         # the discrete white-noise Q is var * dt^(a+b) for state orders a, b in {1, 2});

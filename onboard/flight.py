@@ -6,13 +6,16 @@ detour points) in flight order, RETURN_TO_LAUNCH, at seq 1..n (seq 0 is home).
 
 :class:`FlightCore` decides what to do next from what the autopilot reported::
 
-    upload mission -> upload fence (if any; refused = warning) -> wait ready
+    upload mission -> upload fence (if any; refused = warning)
+      -> enable fence (after an accepted upload; refused = warning) -> wait ready
       -> arm and take off -> climb -> AUTO -> fly (PoIs visited in order)
       -> RTL (the mission's last item) -> landed and disarmed: done
 
 A failure on the ground ends the flight; a failure in the air (climb or waypoint timeout,
 low battery, mode rejected or changed, a vehicle that never lands) sends the vehicle home
-(RTL) first and ends once it is landed and disarmed. A lost link ends it at once. Time is
+(RTL) first and ends once it is landed and disarmed; a vehicle that leaves AUTO for RTL
+or LAND by itself (a battery or fence failsafe) is left to fly home, and the failure
+quotes what it said (``fence: ...`` after a fence breach). A lost link ends it at once. Time is
 the caller's ``now_s`` (vehicle seconds: wall seconds x the simulator's speedup); the core
 reads no clock and does no I/O.
 """
@@ -51,6 +54,11 @@ def _distance_m(a: tuple[float, float], b: tuple[float, float]) -> float:
     h = math.sin((la2 - la1) / 2) ** 2 + \
         math.cos(la1) * math.cos(la2) * math.sin((lo2 - lo1) / 2) ** 2
     return 2 * _EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(h)))
+
+
+def _is_fence_breach(text: str) -> bool:
+    """A vehicle's STATUSTEXT reporting a geofence breach ("Fence Breached", ...)."""
+    return "fence breach" in text.lower()
 
 
 @dataclass(frozen=True)
@@ -148,6 +156,7 @@ class Action(enum.Enum):
 
     UPLOAD_MISSION = "upload mission"
     UPLOAD_FENCE = "upload fence"
+    ENABLE_FENCE = "enable fence"
     WAIT_READY = "wait ready"
     ARM_AND_TAKEOFF = "arm and take off"
     START_MISSION = "start mission"
@@ -159,6 +168,7 @@ class Action(enum.Enum):
 class _Phase(enum.Enum):
     UPLOAD = enum.auto()
     FENCE = enum.auto()
+    FENCE_ENABLE = enum.auto()
     READY = enum.auto()
     ARM = enum.auto()
     CLIMB = enum.auto()
@@ -231,6 +241,7 @@ class FlightCore:
     def next_action(self) -> Action:
         return {
             _Phase.UPLOAD: Action.UPLOAD_MISSION, _Phase.FENCE: Action.UPLOAD_FENCE,
+            _Phase.FENCE_ENABLE: Action.ENABLE_FENCE,
             _Phase.READY: Action.WAIT_READY, _Phase.ARM: Action.ARM_AND_TAKEOFF,
             _Phase.START: Action.START_MISSION, _Phase.SEND_RTL: Action.RETURN_TO_LAUNCH,
             _Phase.DONE: Action.FINISH,
@@ -246,8 +257,11 @@ class FlightCore:
             return [f"uploaded mission: {len(m.items)} items, {len(m.poi_ids)} PoIs "
                     f"(verified by read-back)"]
         if action is Action.UPLOAD_FENCE:
-            self._phase = _Phase.READY
+            self._phase = _Phase.FENCE_ENABLE
             return [f"uploaded fence: {len(m.fence)} exclusion zones"]
+        if action is Action.ENABLE_FENCE:
+            self._phase = _Phase.READY
+            return ["fence enabled"]
         if action is Action.WAIT_READY:
             self._phase = _Phase.ARM
             return ["vehicle ready to arm"]
@@ -267,6 +281,9 @@ class FlightCore:
         if action is Action.UPLOAD_FENCE:  # the vehicle may not do fences: fly without
             self._phase = _Phase.READY
             return [f"warning: fence not accepted ({error}); flying without it"]
+        if action is Action.ENABLE_FENCE:  # uploaded but not enforced: fly without
+            self._phase = _Phase.READY
+            return [f"warning: fence not enabled ({error}); flying without it"]
         if action is Action.ARM_AND_TAKEOFF and error.step != "takeoff":
             return self._fail(str(error))
         if action is Action.RETURN_TO_LAUNCH:
@@ -292,7 +309,8 @@ class FlightCore:
                 else:
                     lines += self._fail(f"{self._failure}; {lost}" if self._failure else lost)
             elif isinstance(ev, StatusText):
-                if ev.severity <= 4:
+                # ArduCopter says "Fence Breached" at NOTICE: keep it as if a warning
+                if ev.severity <= 4 or _is_fence_breach(ev.text):
                     self._last_text = ev.text
             elif isinstance(ev, ItemReached):
                 lines += self._reach(ev.seq, now_s)
@@ -381,8 +399,11 @@ class FlightCore:
                                    now_s, command_rtl=not going_home)
             if self._seen_auto and t.mode != "AUTO":
                 going_home = t.mode in ("RTL", "LAND", "SMART_RTL")
-                return self._fault(self._said(f"mode: the vehicle left AUTO for {t.mode}"),
-                                   now_s, command_rtl=not going_home)
+                if self._last_text is not None and _is_fence_breach(self._last_text):
+                    why = f"fence: the vehicle breached the geofence and left AUTO for {t.mode}"
+                else:
+                    why = f"mode: the vehicle left AUTO for {t.mode}"
+                return self._fault(self._said(why), now_s, command_rtl=not going_home)
             return self._check_stall(t, now_s)
         return []
 

@@ -9,7 +9,12 @@ asks for and prints their progress, one line each, on stdout.
 
 With ``--telemetry FILE`` it writes one JSON line per accepted position sample: the
 :class:`~uavcov.onboard.telemetry.TelemetryRecord` (``to_dict()``), filtered in the local
-ENU frame of the plan's base with :data:`TELEMETRY_FILTER`.
+ENU frame of the plan's base with :func:`telemetry_filter`.
+
+Start-up: the simulator child is started first, once the command line and the plan are
+checked; the agent's heavy imports (pymavlink, and for ``--telemetry`` the filter's
+filterpy/scipy and pyproj, about 1 s together) run while it boots. This module imports
+none of them at its top.
 
 Exit status: 0 when every PoI of the tour was reached and the vehicle is landed and
 disarmed, 1 on a flight failure (the last line names the step and the vehicle's answer),
@@ -28,25 +33,30 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from uavcov.common.errors import InputError
-from uavcov.common.geometry import EnuFrame
 
 from .autopilot.base import Autopilot, AutopilotError, VehicleEvent
-from .estimation import FilterSettings
 from .flight import Action, FlightCore, FlightLimits, FlightMission, Outcome, mission_from_plan
-from .telemetry import TelemetryRecord, TelemetryTracker
 
-__all__ = ["TELEMETRY_FILTER", "FlyOptions", "fly", "run_fly", "simulator", "stop_process"]
+if TYPE_CHECKING:  # imported where used: they load numpy, filterpy/scipy, pyproj
+    from .estimation import FilterSettings
+    from .telemetry import TelemetryRecord, TelemetryTracker
+
+__all__ = ["FlyOptions", "fly", "run_fly", "simulator", "stop_process", "telemetry_filter"]
 
 #: wall seconds the simulator may take to print its ready line
 SIM_START_S = 20.0
 
-#: Filter tuning of the published telemetry: position fixes of 0.5 m 1-sigma per axis (the
-#: built-in simulator's GPS noise; an autopilot's GLOBAL_POSITION_INT is its own EKF
-#: output, no noisier), velocity 0.5 m/s, manoeuvres of 2 m/s^2.
-TELEMETRY_FILTER = FilterSettings(accel_std_mps2=2.0, pos_std_m=0.5, vel_std_mps=0.5)
+
+def telemetry_filter() -> FilterSettings:
+    """Filter tuning of the published telemetry: position fixes of 0.5 m 1-sigma per axis
+    (the built-in simulator's GPS noise; an autopilot's GLOBAL_POSITION_INT is its own EKF
+    output, no noisier), velocity 0.5 m/s, manoeuvres of 2 m/s^2."""
+    from .estimation import FilterSettings
+
+    return FilterSettings(accel_std_mps2=2.0, pos_std_m=0.5, vel_std_mps=0.5)
 
 
 @dataclass(frozen=True)
@@ -107,6 +117,8 @@ def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float]
                 autopilot.upload_mission(mission.items)
             elif action is Action.UPLOAD_FENCE:
                 autopilot.upload_fence(mission.fence)
+            elif action is Action.ENABLE_FENCE:
+                autopilot.enable_fence(True)
             elif action is Action.WAIT_READY:
                 autopilot.wait_ready(ready_timeout_s)
             elif action is Action.ARM_AND_TAKEOFF:
@@ -167,15 +179,18 @@ def _read_ready_line(proc: subprocess.Popen[bytes], timeout_s: float) -> dict[st
 
 
 @contextlib.contextmanager
-def simulator(mission: FlightMission, speedup: float,
-              extra_args: tuple[str, ...] = ()) -> Iterator[str]:
-    """Run the built-in simulator at the mission's home; yields its URL; always stops it."""
+def simulator(mission: FlightMission, speedup: float, extra_args: tuple[str, ...] = (),
+              while_booting: Callable[[], None] = lambda: None) -> Iterator[str]:
+    """Run the built-in simulator at the mission's home; yields its URL; always stops it.
+    ``while_booting`` runs between starting the child and reading its ready line (the
+    caller's own start-up work, in parallel with the simulator's)."""
     cmd = [sys.executable, "-m", "uavcov.onboard.sim", "--listen", "udp:127.0.0.1:0",
            "--speedup", repr(speedup),
            "--home", f"{mission.home_lat_deg},{mission.home_lon_deg},0",
            "--log-level", "warning", *extra_args]
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
     try:
+        while_booting()
         ready = _read_ready_line(proc, SIM_START_S)
         yield str(ready["listen"])
     finally:
@@ -229,27 +244,43 @@ def run_fly(opts: FlyOptions, out: TextIO = sys.stdout, err: TextIO = sys.stderr
     except (OSError, json.JSONDecodeError) as exc:
         raise InputError(str(opts.plan), "file", f"cannot read plan: {exc}") from None
     mission = mission_from_plan(doc, opts.uav_id, str(opts.plan))
-    from .autopilot.mavlink import pymavlink_device
-
     if opts.mavlink is not None:
+        from .autopilot.mavlink import pymavlink_device
+
         pymavlink_device(opts.mavlink)  # a bad URL is bad input (exit 2)
 
     with contextlib.ExitStack() as files:
         publish = _publisher(files, opts.telemetry)  # before any output: exit 2 is silent
-        tracker: TelemetryTracker | None = None
-        if publish is not None:
-            name = doc["mission"].get("name")
-            tracker = TelemetryTracker(EnuFrame(mission.home_lat_deg, mission.home_lon_deg),
-                                       TELEMETRY_FILTER, uav=opts.uav_id,
-                                       mission=name if isinstance(name, str) else "")
-        return _run(opts, mission, limits, out, err, tracker,
+        name = doc["mission"].get("name")
+        return _run(opts, mission, limits, out, err,
+                    None if publish is None else name if isinstance(name, str) else "",
                     publish or (lambda _record: None))
 
 
+def _make_tracker(mission: FlightMission, uav_id: int, name: str) -> TelemetryTracker:
+    """The telemetry tracker in the ENU frame of the mission's home (imports the filter)."""
+    from uavcov.common.geometry import EnuFrame
+
+    from .telemetry import TelemetryTracker
+
+    return TelemetryTracker(EnuFrame(mission.home_lat_deg, mission.home_lon_deg),
+                            telemetry_filter(), uav=uav_id, mission=name)
+
+
 def _run(opts: FlyOptions, mission: FlightMission, limits: FlightLimits | None, out: TextIO,
-         err: TextIO, tracker: TelemetryTracker | None,
+         err: TextIO, telemetry_mission: str | None,
          publish: Callable[[TelemetryRecord], None]) -> int:
-    from .autopilot.mavlink import MavlinkAutopilot
+    """Fly; ``telemetry_mission`` is the mission name for the telemetry records, None for
+    no telemetry."""
+    tracker: TelemetryTracker | None = None
+
+    def prepare() -> None:
+        """The heavy imports, run while the simulator boots."""
+        nonlocal tracker
+        from .autopilot import mavlink  # noqa: F401 - loads pymavlink
+
+        if telemetry_mission is not None:
+            tracker = _make_tracker(mission, opts.uav_id, telemetry_mission)
 
     def emit(line: str) -> None:
         print(f"uav {opts.uav_id}: {line}", file=out, flush=True)
@@ -268,8 +299,13 @@ def _run(opts: FlyOptions, mission: FlightMission, limits: FlightLimits | None, 
         with contextlib.ExitStack() as stack:
             url = opts.mavlink
             if url is None:
-                url = stack.enter_context(simulator(mission, opts.speedup, opts.sim_args))
+                url = stack.enter_context(simulator(mission, opts.speedup, opts.sim_args,
+                                                    while_booting=prepare))
                 emit(f"simulator ready at {url} (speedup {opts.speedup:g})")
+            else:
+                prepare()
+            from .autopilot.mavlink import MavlinkAutopilot
+
             ap = stack.enter_context(MavlinkAutopilot(url, mission.home_lat_deg,
                                                       mission.home_lon_deg))
             emit(f"connected to {url}")

@@ -134,6 +134,10 @@ class Autopilot(Protocol):
     def upload_fence(self, polygons: Sequence[FencePolygon]) -> None:
         """Replace the geofence by these exclusion polygons; raises if not accepted."""
 
+    def enable_fence(self, enabled: bool) -> None:
+        """Switch the uploaded geofence on or off at run time (MAV_CMD_DO_FENCE_ENABLE,
+        param1 1 / 0); raises naming the step and the refusal."""
+
     def arm_and_takeoff(self, alt_m: float) -> None:
         """GUIDED, arm, take off towards ``alt_m``; returns once the takeoff is accepted."""
 

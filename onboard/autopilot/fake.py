@@ -39,6 +39,7 @@ class FakeFaults:
     low_battery_at_s: float | None = None  # battery failsafe (RTL) at this vehicle time
     heartbeat_stop_at_s: float | None = None  # the link dies at this vehicle time
     fence_unsupported: bool = False
+    fence_enable_refuse: bool = False     # MAV_CMD_DO_FENCE_ENABLE is refused
 
 
 class FakeAutopilot:
@@ -58,6 +59,7 @@ class FakeAutopilot:
         self.battery_pct = 100.0
         self.mission: list[MissionItem] = []
         self.fence: list[list[tuple[float, float]]] = []
+        self.fence_enabled = False
         self.current_seq = 0
         self.closed = False
         self._link_dead = False
@@ -83,6 +85,15 @@ class FakeAutopilot:
         if self.faults.fence_unsupported:
             raise AutopilotError("fence upload", "MAV_MISSION_UNSUPPORTED")
         self.fence = [list(p) for p in polygons]
+
+    def enable_fence(self, enabled: bool) -> None:
+        step = "fence enable" if enabled else "fence disable"
+        self._check_link(step)
+        if self.faults.fence_enable_refuse:
+            self._say(4, "Fence: enable refused (injected)")
+            raise AutopilotError(step, "MAV_RESULT_FAILED; vehicle said: "
+                                       "'Fence: enable refused (injected)'")
+        self.fence_enabled = enabled
 
     def arm_and_takeoff(self, alt_m: float) -> None:
         self._set_mode("GUIDED")

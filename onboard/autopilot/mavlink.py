@@ -217,6 +217,10 @@ class MavlinkAutopilot:
         self._upload("fence upload", _FENCE, wire, retries=2)
         self._verify("fence verify", _FENCE, wire, skip_home=False)
 
+    def enable_fence(self, enabled: bool) -> None:
+        self._command("fence enable" if enabled else "fence disable",
+                      _ml.MAV_CMD_DO_FENCE_ENABLE, 1.0 if enabled else 0.0)
+
     def arm_and_takeoff(self, alt_m: float) -> None:
         self._set_mode("GUIDED")
         self._command("arm", _ml.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)

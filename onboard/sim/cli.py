@@ -61,6 +61,7 @@ _KEYS: dict[str, Any] = {
     "fault_mode_reject": None,
     "fault_stuck_waypoint": None,
     "fault_low_battery_at": None,
+    "fault_fence_enable_refuse": False,
     "log_format": "text",
     "log_level": "info",
 }
@@ -99,6 +100,8 @@ def _parser() -> argparse.ArgumentParser:
       help="never reach mission item SEQ (hover short of it)")
     a("--fault-low-battery-at", type=float, metavar="S",
       help="battery drops to 10%% at S simulated seconds")
+    a("--fault-fence-enable-refuse", action="store_const", const=True,
+      help="refuse MAV_CMD_DO_FENCE_ENABLE")
     a("--log-format", choices=("text", "json"), help="stderr log format (text)")
     a("--log-level", help="log level (info)")
     return p
@@ -198,6 +201,7 @@ def _build(settings: dict[str, Any], source: str) -> tuple[Vehicle, SimServer]:
         stuck_waypoint_seq=None if s["fault_stuck_waypoint"] is None
         else int(s["fault_stuck_waypoint"]),
         low_battery_at_s=_opt_float(s["fault_low_battery_at"]),
+        fence_enable_refuse=bool(s["fault_fence_enable_refuse"]),
     )
     config = SimConfig(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt,
                        speed_mps=float(s["speed_mps"]), gps_noise_m=float(s["gps_noise_m"]),
@@ -264,5 +268,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         wake_w.close()
         with contextlib.suppress(Exception):
             sys.stdout.flush()
-    log.info("uav-sim stopped", extra={"sim_s": round(vehicle.time_s, 1)})
+    late = server.lateness
+    log.info("uav-sim stopped", extra={"sim_s": round(vehicle.time_s, 1),
+                                       "late_p99_ms": round(late.percentile_ms(99.0), 1),
+                                       "late_max_ms": round(late.max_ms, 1),
+                                       "late_events": late.count})
     return 0

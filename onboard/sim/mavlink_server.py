@@ -8,6 +8,11 @@ time: at 1x the process sleeps between events instead of polling.
 Simulated time is ``speedup x`` wall time since the link came up (for TCP, since the first
 client connected, as ArduPilot SITL's first serial port waits for its client). Stream rates,
 mission-protocol timeouts and every fault time are in simulated time.
+
+:attr:`SimServer.lateness` records how far behind its wall-clock schedule the loop ran:
+each time a stream message was due, how many wall milliseconds after its due time the loop
+got to it (``uav-sim`` logs its max and p99 when it stops). A loop that keeps up at its
+speedup stays within a few ms.
 """
 
 from __future__ import annotations
@@ -45,7 +50,8 @@ from uavcov.onboard.sim.model import (
     Vehicle,
 )
 
-__all__ = ["Link", "ServerOptions", "SimServer", "TcpLink", "UdpLink", "open_link"]
+__all__ = ["Lateness", "Link", "ServerOptions", "SimServer", "TcpLink", "UdpLink",
+           "open_link"]
 
 log = logging.getLogger("uavcov.onboard.sim")
 
@@ -263,6 +269,39 @@ def open_link(url: str) -> UdpLink | TcpLink:
 # ---- the server ------------------------------------------------------------------------------
 
 
+class Lateness:
+    """How late (wall ms) the loop serviced scheduled events: count, max and a histogram of
+    0.1 ms bins up to 1 s (later samples fall in the last bin), for percentiles in bounded
+    memory."""
+
+    BIN_MS = 0.1
+    BINS = 10_000
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.max_ms = 0.0
+        self._hist = [0] * self.BINS
+
+    def add(self, late_ms: float) -> None:
+        """One scheduled event serviced ``late_ms`` wall milliseconds after it was due."""
+        late_ms = max(0.0, late_ms)
+        self.count += 1
+        self.max_ms = max(self.max_ms, late_ms)
+        self._hist[min(int(late_ms / self.BIN_MS), self.BINS - 1)] += 1
+
+    def percentile_ms(self, q: float) -> float:
+        """The ``q``-th percentile (0..100) in wall ms, to the bin's upper edge (0 if none)."""
+        if self.count == 0:
+            return 0.0
+        rank = math.ceil(q / 100.0 * self.count)
+        seen = 0
+        for k, n in enumerate(self._hist):
+            seen += n
+            if seen >= rank:
+                return min((k + 1) * self.BIN_MS, self.max_ms)
+        return self.max_ms
+
+
 @dataclass(frozen=True)
 class ServerOptions:
     sysid: int = 1
@@ -321,6 +360,7 @@ class SimServer:
         self._last_landed_state = LandedState.ON_GROUND
         self._heartbeat_stopped = False
         self._snapshot: Telemetry | None = None
+        self.lateness = Lateness()
 
     def _telemetry(self) -> Telemetry:
         """One noisy position sample per simulated instant, shared by all messages sent then."""
@@ -369,6 +409,9 @@ class SimServer:
     def tick(self) -> float:
         """Advance the model to now, send what is due; the wall seconds until the next event."""
         now = self.sim_now_s()
+        due = min(self.next_due_s.values(), default=math.inf)
+        if due <= now:
+            self.lateness.add((now - due) / self.options.speedup * 1000.0)
         self._catch_up(now)
         dt = now - self.vehicle.time_s
         if dt > 0:
@@ -591,6 +634,11 @@ class SimServer:
             refusal = v.set_mode(Mode.LAND)
         elif command == mavlink.MAV_CMD_MISSION_START:
             refusal = v.start_mission()
+        elif command == mavlink.MAV_CMD_DO_FENCE_ENABLE:
+            if int(p[0]) not in (0, 1):  # 2 (disable the floor only): no floor here
+                result = mavlink.MAV_RESULT_UNSUPPORTED
+            else:
+                refusal = v.enable_fence(int(p[0]) == 1)
         elif command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._message_interval(int(p[0]), p[1])
         elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:

@@ -14,7 +14,12 @@ What the vehicle does mirrors ArduCopter (V4.x) where a ground station can see i
   after ``auto_disarm_s``; it disarms itself after landing in LAND, RTL or AUTO;
 * mission item 0 is home; MISSION_ITEM_REACHED / MISSION_CURRENT count from 1; AUTO is
   refused while landed unless the first item after home is a NAV_TAKEOFF;
-* RTL climbs to ``rtl_alt_m`` (or keeps a higher altitude), flies home, lands, disarms.
+* RTL climbs to ``rtl_alt_m`` (or keeps a higher altitude), flies home, lands, disarms;
+* the geofence (exclusion polygons uploaded as fence items) is off at boot and switched
+  by MAV_CMD_DO_FENCE_ENABLE (:meth:`Vehicle.enable_fence`); enabled, an armed and airborne
+  vehicle whose horizontal position enters an exclusion polygon says ``Fence Breached:
+  exclusion polygon K`` (CRITICAL) and switches to RTL, like ArduCopter with FENCE_TYPE
+  polygon (4) and FENCE_ACTION RTL (1).
 
 Everything the ground station should hear about is queued as a :class:`Event`
 (``drain_events``); the I/O shell turns them into STATUSTEXT / MISSION_ITEM_REACHED.
@@ -108,6 +113,7 @@ class Faults:
     mode_reject: Mode | None = None
     stuck_waypoint_seq: int | None = None
     low_battery_at_s: float | None = None
+    fence_enable_refuse: bool = False
 
 
 @dataclass(frozen=True)
@@ -199,6 +205,17 @@ class Telemetry:
     pitch_rad: float
 
 
+def _in_polygon(x: float, y: float, ring: list[tuple[float, float]]) -> bool:
+    """Whether (x, y) lies inside the open ring ``ring`` (even-odd ray casting, metres)."""
+    inside = False
+    x0, y0 = ring[-1]
+    for x1, y1 in ring:
+        if (y1 > y) != (y0 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
+            inside = not inside
+        x0, y0 = x1, y1
+    return inside
+
+
 class Vehicle:
     """One simulated ArduCopter. Drive it with :meth:`step`; command it with the methods."""
 
@@ -218,6 +235,10 @@ class Vehicle:
         self.battery_frac = 1.0
         self.mission: list[MissionItem] = [self._home_item()]
         self.fence: list[MissionItem] = []
+        self.fence_enabled = False
+        self._exclusions: list[tuple[tuple[float, float, float, float],
+                                     list[tuple[float, float]]]] = []  # (bbox, ENU ring)
+        self._inside_fence: set[int] = set()  # exclusion polygons the vehicle is inside
         self.mission_current = 0
         self._events: list[Event] = []
         self._armed_at_s = 0.0
@@ -291,7 +312,34 @@ class Vehicle:
             self._start_mission_item(1)
 
     def set_fence(self, items: list[MissionItem]) -> None:
+        """Store an uploaded fence; its exclusion polygons are kept in the ENU frame."""
         self.fence = list(items)
+        self._exclusions = []
+        self._inside_fence = set()
+        k = 0
+        while k < len(items):
+            item = items[k]
+            count = int(item.param1)
+            if item.command != CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION or count < 3:
+                k += 1
+                continue
+            ring_items = items[k:k + count]
+            enu = self.frame.to_enu([it.x_lat_deg for it in ring_items],
+                                    [it.y_lon_deg for it in ring_items],
+                                    self.config.home_alt_m)
+            ring = [(float(e), float(n)) for e, n, _ in enu.tolist()]
+            es, ns = [p[0] for p in ring], [p[1] for p in ring]
+            self._exclusions.append(((min(es), min(ns), max(es), max(ns)), ring))
+            k += count
+
+    def enable_fence(self, enabled: bool) -> Refusal | None:
+        """MAV_CMD_DO_FENCE_ENABLE (param1 1 = on, 0 = off)."""
+        if self.config.faults.fence_enable_refuse:
+            return self._refuse(MAV_RESULT_FAILED, "Fence: enable refused (injected)")
+        self.fence_enabled = enabled
+        self._inside_fence = set()
+        self._say("Fence enabled" if enabled else "Fence disabled")
+        return None
 
     def clear_mission(self) -> None:
         self.set_mission([])
@@ -522,6 +570,25 @@ class Vehicle:
                 self._disarm("Disarming motors: landed")
             return
         self._fly(dt)
+        self._check_fence()
+
+    def _check_fence(self) -> None:
+        """FENCE_ACTION RTL: entering an exclusion polygon in the air switches to RTL."""
+        if not self.fence_enabled or not self._exclusions or not self.armed or self.landed:
+            return
+        e, n = float(self.pos_m[0]), float(self.pos_m[1])
+        for k, ((e0, n0, e1, n1), ring) in enumerate(self._exclusions):
+            inside = e0 <= e <= e1 and n0 <= n <= n1 and _in_polygon(e, n, ring)
+            if not inside:
+                self._inside_fence.discard(k)
+                continue
+            if k in self._inside_fence:
+                continue  # still the same breach
+            self._inside_fence.add(k)
+            self._say(f"Fence Breached: exclusion polygon {k + 1}", Severity.CRITICAL)
+            if self.mode not in (Mode.RTL, Mode.LAND):
+                self.mode = Mode.RTL
+                self._enter_mode()
 
     def _battery(self, dt: float) -> None:
         c = self.config

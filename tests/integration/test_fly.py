@@ -120,8 +120,8 @@ def test_flies_every_poi_in_tour_order_and_ends_landed_and_disarmed(plan: Path) 
     assert [pid for _, _, pid in visits] == expected
     assert [k for k, _, _ in visits] == list(range(1, 21))
     lines = r.stdout.splitlines()
-    for step in ("uploaded mission", "uploaded fence", "armed", "took off", "RTL",
-                 "landed and disarmed"):
+    for step in ("uploaded mission", "uploaded fence", "fence enabled", "armed", "took off",
+                 "RTL", "landed and disarmed"):
         assert any(step in ln for ln in lines), f"no {step!r} line\n{r.stdout}"
     assert lines[-1] == "uav 1: done: 20/20 PoIs visited, landed and disarmed"
 
@@ -158,6 +158,32 @@ def test_a_fault_in_the_air_sends_the_vehicle_home_then_exits_1(
     r = fly(plan, *(f"--sim-arg={a}" for a in sim_args))
     assert failure_line(r).startswith(step), explain(r)
     assert "landed and disarmed" in r.stdout, explain(r)
+
+
+def test_a_refused_fence_enable_is_a_warning_and_the_tour_is_flown(plan: Path) -> None:
+    r = fly(plan, "--sim-arg=--fault-fence-enable-refuse")
+    assert r.returncode == 0, explain(r)
+    assert "uav 1: warning: fence not enabled (fence enable: MAV_RESULT_FAILED; vehicle " \
+           "said: 'Fence: enable refused (injected)'); flying without it" in r.stdout, explain(r)
+
+
+def test_a_fence_breach_brings_the_vehicle_home_and_exits_1_quoting_it(
+        plan: Path, tmp_path: Path) -> None:
+    doc: dict[str, Any] = json.loads(plan.read_text(encoding="utf-8"))
+    wp = doc["uavs"][0]["tour"]["waypoints"][4]  # a no-fly zone around the 5th waypoint
+    d_lat, d_lon = 20 / 111_195.0, 20 / (111_195.0 * math.cos(math.radians(wp["lat_deg"])))
+    ring = [[wp["lon_deg"] + dx * d_lon, wp["lat_deg"] + dy * d_lat]
+            for dx, dy in ((-1, -1), (1, -1), (1, 1), (-1, 1), (-1, -1))]
+    doc["mission"]["no_fly"].append({"name": "late notice", "polygon_lonlat": ring})
+    breached = tmp_path / "plan.json"
+    breached.write_text(json.dumps(doc), encoding="utf-8")
+    r = fly(breached)
+    message = failure_line(r)
+    assert message == "fence: the vehicle breached the geofence and left AUTO for RTL; " \
+                      "vehicle said: 'Fence Breached: exclusion polygon 2'", explain(r)
+    assert "the vehicle is going home by itself" in r.stdout
+    assert "landed and disarmed" in r.stdout
+    assert len(VISITED.findall(r.stdout)) < 5
 
 
 def test_a_stopped_heartbeat_is_detected_and_exits_1(plan: Path) -> None:

@@ -460,20 +460,35 @@ def test_demo_writes_the_plan_and_prints_a_summary_of_it(tmp_path: Path) -> None
                    for line in lines), result.stdout
 
 
-def test_demo_flies_every_uav_on_its_own_simulator_and_covers_every_poi(tmp_path: Path) -> None:
+def test_demo_flies_scenario_2_with_a_local_fleet_over_zenoh_and_covers_every_poi(
+        tmp_path: Path) -> None:
     out = tmp_path / "demo"
     result = subprocess.run(
-        [sys.executable, "-m", "uavcov.ground", "demo", "--no-figure", "--out", str(out),
-         "--speedup", "60"], capture_output=True, text=True, timeout=300, check=False,
+        [sys.executable, "-m", "uavcov.ground", "demo", "--out", str(out), "--speedup", "60",
+         "--timeout", "240"], capture_output=True, text=True, timeout=300, check=False,
         cwd=tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
     doc = load_json(out / "plan.json")
     total = len(doc["pois"])
     assert f"mission complete: {total} of {total} PoIs covered" in result.stdout
+    report = load_json(out / "report.json")
+    assert report["complete"]
+    assert report["pois_visited"] == total == 80
     for uav in doc["uavs"]:
-        assert (f"UAV {uav['id']}: {uav['poi_count']} PoIs" in result.stdout)
-        log = (out / f"uav-{uav['id']}.flight.log").read_text()
-        assert log.strip(), f"UAV {uav['id']} wrote no flight log"
+        (row,) = [r for r in report["uavs"] if r["uav"] == uav["id"]]
+        assert row["pois_visited"] == row["pois_assigned"] == uav["poi_count"]
+        assert row["state"] == "done"
+        assert row["ga_solve_s"] is not None
+        assert (out / "agents" / f"uav-{uav['id']}.log").read_text().strip()
+    tracks = load_json(out / "tracks.geojson")
+    flown = [f for f in tracks["features"] if f["properties"]["kind"] == "flown_track"]
+    assert sorted(f["properties"]["uav"] for f in flown) == [1, 2, 3, 4]
+    assert all(len(f["geometry"]["coordinates"]) > 100 for f in flown)
+    for name in ("plan.png", "flight.png", "events.jsonl", "telemetry.jsonl"):
+        assert (out / name).stat().st_size > 0, name
+    # distinct cruise altitudes: every pair at least 5 m apart
+    alts = sorted(r["altitude_m"] for r in report["uavs"])
+    assert all(b - a >= 5.0 for a, b in zip(alts, alts[1:]))
 
 
 # --------------------------------------------------------------------------- uav-agent

@@ -383,6 +383,45 @@ def test_exclusion_fence_is_stored_and_read_back(start_sim: StartSim) -> None:
     assert len(gcs.download()) == 1  # the flight plan is untouched: home only
 
 
+def test_an_enabled_fence_crossed_in_auto_triggers_rtl_with_a_critical_text(
+        start_sim: StartSim) -> None:
+    gcs = start_sim()
+    m = mavutil.mavlink
+    frame = EnuFrame(*HOME)
+    across_first_leg = [(30.0, -10.0), (50.0, -10.0), (50.0, 10.0), (30.0, 10.0)]
+    fence: list[Item] = []
+    for e, n in across_first_leg:
+        lat, lon, _ = frame.to_geodetic([[e, n, 0.0]])[0].tolist()
+        fence.append((m.MAV_FRAME_GLOBAL_INT, m.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
+                      4, 0, 0, 0, lat, lon, 0.0))
+    assert gcs.upload(fence, mission_type=m.MAV_MISSION_TYPE_FENCE)[0].type == \
+        m.MAV_MISSION_ACCEPTED
+    assert gcs.upload(waypoint_items(SQUARE_ENU_M))[0].type == m.MAV_MISSION_ACCEPTED
+    assert gcs.command(m.MAV_CMD_DO_FENCE_ENABLE, 1) == m.MAV_RESULT_ACCEPTED
+    gcs.saw_text("Fence enabled")
+    gcs.arm_takeoff()
+    gcs.recv("HEARTBEAT", cond=lambda hb: hb.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert gcs.set_mode(AUTO) == m.MAV_RESULT_ACCEPTED
+    text = gcs.recv("STATUSTEXT", timeout_s=20.0, cond=lambda t: "Fence Breached" in t.text)
+    assert text.severity == m.MAV_SEVERITY_CRITICAL
+    assert text.text == "Fence Breached: exclusion polygon 1"
+    gcs.recv("HEARTBEAT", cond=lambda hb: hb.custom_mode == RTL)
+
+
+def test_fence_enable_accepts_0_and_1_only(start_sim: StartSim) -> None:
+    gcs = start_sim()
+    m = mavutil.mavlink
+    assert gcs.command(m.MAV_CMD_DO_FENCE_ENABLE, 0) == m.MAV_RESULT_ACCEPTED
+    assert gcs.command(m.MAV_CMD_DO_FENCE_ENABLE, 2) == m.MAV_RESULT_UNSUPPORTED
+
+
+def test_fault_fence_enable_refuse(start_sim: StartSim) -> None:
+    gcs = start_sim("--fault-fence-enable-refuse")
+    m = mavutil.mavlink
+    assert gcs.command(m.MAV_CMD_DO_FENCE_ENABLE, 1) == m.MAV_RESULT_FAILED
+    gcs.saw_text("Fence: enable refused")
+
+
 def test_clear_all_leaves_only_home(start_sim: StartSim) -> None:
     gcs = start_sim(speedup=20.0)
     gcs.upload(waypoint_items(SQUARE_ENU_M))

@@ -55,6 +55,7 @@ FAULTS: dict[str, tuple[dict[str, object], list[str]]] = {
     "upload-timeout": ({"upload_timeout": True}, ["--fault-upload-timeout"]),
     "mode-reject-auto": ({"mode_reject": frozenset({"AUTO"})}, ["--fault-mode-reject", "AUTO"]),
     "heartbeat-stop": ({"heartbeat_stop_at_s": 30.0}, ["--fault-heartbeat-stop-at", "30"]),
+    "fence-enable-refuse": ({"fence_enable_refuse": True}, ["--fault-fence-enable-refuse"]),
 }
 
 Factory = Callable[[str], Autopilot]
@@ -157,6 +158,24 @@ def test_return_to_launch_lands_and_disarms(make_autopilot: Factory) -> None:
 def test_the_fence_is_accepted(make_autopilot: Factory) -> None:
     ap = make_autopilot("none")
     ap.upload_fence(FENCE)
+
+
+def test_the_uploaded_fence_can_be_enabled_and_disabled(make_autopilot: Factory) -> None:
+    ap = make_autopilot("none")
+    ap.upload_fence(FENCE)
+    ap.enable_fence(True)
+    ap.enable_fence(False)
+
+
+def test_a_refused_fence_enable_names_the_step_and_the_vehicle_answer(
+        make_autopilot: Factory) -> None:
+    ap = make_autopilot("fence-enable-refuse")
+    ap.upload_fence(FENCE)
+    with pytest.raises(AutopilotError) as err:
+        ap.enable_fence(True)
+    assert err.value.step == "fence enable"
+    assert err.value.answer.startswith("MAV_RESULT_")
+    assert "vehicle said: 'Fence" in err.value.answer
 
 
 def test_an_arm_refusal_names_the_arm_step_and_the_vehicle_answer(

@@ -21,6 +21,9 @@ from uavcov.onboard.autopilot import (
 from uavcov.onboard.flight import Action, FlightCore, FlightMission, mission_from_plan
 
 HOME = (45.0, 7.6)
+#: the steps before arming, in order, for a plan with no-fly zones
+GROUND_STEPS = (Action.UPLOAD_MISSION, Action.UPLOAD_FENCE, Action.ENABLE_FENCE,
+                Action.WAIT_READY)
 
 
 def plan_doc(n_pois: int = 4, detour_after: int | None = 1) -> dict[str, Any]:
@@ -53,8 +56,7 @@ def sample(t_s: float, *, alt_m: float = 40.0, mode: str = "AUTO", armed: bool =
 def core_flying(mission: FlightMission | None = None) -> FlightCore:
     """A core that has uploaded, armed, climbed and started AUTO at t = 10 s."""
     core = FlightCore(mission or mission_from_plan(plan_doc(), 1, "plan.json"))
-    for action in (Action.UPLOAD_MISSION, Action.UPLOAD_FENCE, Action.WAIT_READY,
-                   Action.ARM_AND_TAKEOFF):
+    for action in (*GROUND_STEPS, Action.ARM_AND_TAKEOFF):
         assert core.next_action() is action
         core.succeeded(action, 0.0)
     assert core.next_action() is Action.POLL
@@ -152,7 +154,7 @@ def test_duplicate_reached_messages_count_once() -> None:
 
 def test_arm_refusal_fails_without_rtl() -> None:
     core = FlightCore(mission_from_plan(plan_doc(), 1, "p.json"))
-    for action in (Action.UPLOAD_MISSION, Action.UPLOAD_FENCE, Action.WAIT_READY):
+    for action in GROUND_STEPS:
         core.succeeded(action, 0.0)
     core.failed(Action.ARM_AND_TAKEOFF, AutopilotError("arm", "MAV_RESULT_FAILED"), 1.0)
     assert core.next_action() is Action.FINISH
@@ -177,10 +179,63 @@ def test_a_refused_fence_is_only_a_warning() -> None:
     assert core.next_action() is Action.WAIT_READY
 
 
+def test_the_fence_is_enabled_after_its_upload() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "p.json"))
+    core.succeeded(Action.UPLOAD_MISSION, 0.0)
+    assert core.next_action() is Action.UPLOAD_FENCE
+    core.succeeded(Action.UPLOAD_FENCE, 0.0)
+    assert core.next_action() is Action.ENABLE_FENCE
+    assert core.succeeded(Action.ENABLE_FENCE, 0.0) == ["fence enabled"]
+    assert core.next_action() is Action.WAIT_READY
+
+
+def test_a_refused_fence_upload_is_not_followed_by_enabling() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "p.json"))
+    core.succeeded(Action.UPLOAD_MISSION, 0.0)
+    core.failed(Action.UPLOAD_FENCE, AutopilotError("fence upload", "MAV_MISSION_DENIED"), 0)
+    assert core.next_action() is Action.WAIT_READY
+
+
+def test_no_fence_no_enabling() -> None:
+    doc = plan_doc()
+    del doc["mission"]["no_fly"]
+    core = FlightCore(mission_from_plan(doc, 1, "p.json"))
+    core.succeeded(Action.UPLOAD_MISSION, 0.0)
+    assert core.next_action() is Action.WAIT_READY
+
+
+def test_a_refused_fence_enable_is_only_a_warning() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "p.json"))
+    core.succeeded(Action.UPLOAD_MISSION, 0.0)
+    core.succeeded(Action.UPLOAD_FENCE, 0.0)
+    lines = core.failed(Action.ENABLE_FENCE, AutopilotError(
+        "fence enable", "MAV_RESULT_FAILED; vehicle said: 'Fence: no position'"), 0.0)
+    assert lines == ["warning: fence not enabled (fence enable: MAV_RESULT_FAILED; vehicle "
+                     "said: 'Fence: no position'); flying without it"]
+    assert core.outcome is None
+    assert core.next_action() is Action.WAIT_READY
+
+
+@pytest.mark.parametrize("severity", [2, 5])  # the simulator: CRITICAL; ArduCopter: NOTICE
+def test_a_fence_breach_rtl_fails_the_flight_quoting_the_vehicle(severity: int) -> None:
+    core = core_flying()
+    core.observe([ItemReached(1), StatusText(6, "Mode RTL")], 11.0)
+    lines = core.observe([StatusText(severity, "Fence Breached: exclusion polygon 1"),
+                          sample(20.0, mode="RTL")], 20.0)
+    assert lines == ["fault: fence: the vehicle breached the geofence and left AUTO for RTL; "
+                     "vehicle said: 'Fence Breached: exclusion polygon 1'; the vehicle is "
+                     "going home by itself"]
+    assert core.next_action() is Action.POLL  # already in RTL: not commanded again
+    core.observe([sample(90.0, alt_m=0.0, mode="RTL", armed=False, landed=True)], 90.0)
+    assert core.outcome is not None
+    assert not core.outcome.ok
+    assert core.outcome.message == "fence: the vehicle breached the geofence and left AUTO " \
+                                   "for RTL; vehicle said: 'Fence Breached: exclusion polygon 1'"
+
+
 def test_rejected_auto_sends_the_vehicle_home_then_fails_once_landed() -> None:
     core = FlightCore(mission_from_plan(plan_doc(), 1, "p.json"))
-    for action in (Action.UPLOAD_MISSION, Action.UPLOAD_FENCE, Action.WAIT_READY,
-                   Action.ARM_AND_TAKEOFF):
+    for action in (*GROUND_STEPS, Action.ARM_AND_TAKEOFF):
         core.succeeded(action, 0.0)
     core.observe([sample(5.0, mode="GUIDED")], 5.0)
     core.failed(Action.START_MISSION, AutopilotError("set mode AUTO", "MAV_RESULT_FAILED"), 6)
@@ -230,8 +285,7 @@ def test_a_vehicle_that_goes_home_by_itself_is_not_commanded() -> None:
 
 def test_samples_queued_before_arming_do_not_count_as_a_disarm() -> None:
     core = FlightCore(mission_from_plan(plan_doc(), 1, "p.json"))
-    for action in (Action.UPLOAD_MISSION, Action.UPLOAD_FENCE, Action.WAIT_READY,
-                   Action.ARM_AND_TAKEOFF):
+    for action in (*GROUND_STEPS, Action.ARM_AND_TAKEOFF):
         core.succeeded(action, 0.0)
     core.observe([sample(0.5, alt_m=0.0, mode="STABILIZE", armed=False, landed=True)], 1.0)
     assert core.outcome is None
@@ -314,6 +368,26 @@ def test_the_loop_reports_the_step_that_failed_on_the_fake() -> None:
     assert not outcome.ok
     assert outcome.message == "arm: MAV_RESULT_FAILED; vehicle said: " \
                               "'PreArm: Throttle below failsafe'"
+
+
+def test_the_loop_enables_the_fence_on_the_fake() -> None:
+    from uavcov.onboard.autopilot import FakeAutopilot
+    from uavcov.onboard.fly import fly
+
+    fake = FakeAutopilot(*HOME)
+    lines: list[str] = []
+    outcome = fly(FlightCore(mission_from_plan(plan_doc(), 1, "p.json")), fake,
+                  lambda: fake.time_s, lines.append)
+    assert outcome.ok, lines
+    assert fake.fence_enabled
+    assert "fence enabled" in lines
+
+
+def test_the_loop_flies_without_a_fence_the_fake_will_not_enable() -> None:
+    outcome, lines = fly_on_fake(fence_enable_refuse=True)
+    assert outcome.ok, lines
+    assert any(ln.startswith("warning: fence not enabled (fence enable: MAV_RESULT_FAILED")
+               for ln in lines)
 
 
 def test_the_loop_brings_a_stuck_fake_home() -> None:

@@ -12,6 +12,7 @@ import pytest
 
 from uavcov.common.geometry import EnuFrame
 from uavcov.onboard.sim.model import (
+    CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
     CMD_NAV_RETURN_TO_LAUNCH,
     CMD_NAV_TAKEOFF,
     CMD_NAV_WAYPOINT,
@@ -19,6 +20,7 @@ from uavcov.onboard.sim.model import (
     LandedState,
     MissionItem,
     Mode,
+    Severity,
     SimConfig,
     Vehicle,
 )
@@ -285,3 +287,106 @@ def test_fault_arm_refuse_and_mode_reject() -> None:
     refusal = v.set_mode(Mode.AUTO)
     assert refusal is not None
     assert "AUTO" in refusal.text
+
+
+# ---- the geofence ----------------------------------------------------------------------------
+
+
+def fence(polygons_enu_m: list[list[tuple[float, float]]]) -> list[MissionItem]:
+    """Exclusion polygons as fence items (consecutive vertices, param1 = vertex count)."""
+    frame = EnuFrame(*HOME)
+    items: list[MissionItem] = []
+    for ring in polygons_enu_m:
+        for e, n in ring:
+            lat, lon, _ = frame.to_geodetic([[e, n, 0.0]])[0].tolist()
+            items.append(MissionItem(seq=len(items), frame=0,
+                                     command=CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
+                                     param1=float(len(ring)), x_lat_deg=lat, y_lon_deg=lon,
+                                     mission_type=1))
+    return items
+
+
+#: a square the first leg (home -> 60 m east) crosses, and one nowhere near the path
+ON_THE_PATH = [(25.0, -10.0), (35.0, -10.0), (35.0, 10.0), (25.0, 10.0)]
+ELSEWHERE = [(500.0, 500.0), (520.0, 500.0), (520.0, 520.0)]
+
+
+def fly_through_the_fence(enabled: bool) -> tuple[Vehicle, list[str]]:
+    v = make()
+    v.set_fence(fence([ELSEWHERE, ON_THE_PATH]))
+    if enabled:
+        assert v.enable_fence(True) is None
+    v.set_mission(mission(WAYPOINTS_ENU_M))
+    ready_and_armed_in_guided(v)
+    said: list[str] = []
+    assert v.set_mode(Mode.AUTO) is None
+    run(v, 60.0, until=lambda x: x.mode != Mode.AUTO or x.mission_current >= 3, said=said)
+    return v, said
+
+
+def test_an_enabled_fence_breached_in_the_air_says_so_and_switches_to_rtl() -> None:
+    v, said = fly_through_the_fence(enabled=True)
+    assert v.mode == Mode.RTL
+    assert "Fence Breached: exclusion polygon 2" in said
+    e, _, up = v.position_enu_m()
+    assert 25.0 <= e <= 36.0  # just inside the zone's west edge, not past it
+    assert up > 1.0
+    run(v, 200.0, until=lambda x: not x.armed)
+    assert not v.armed  # RTL: home, landed, disarmed
+    assert math.hypot(*v.position_enu_m()[:2]) < 3.0
+
+
+def test_the_breach_text_is_critical() -> None:
+    v = make()
+    v.set_fence(fence([ON_THE_PATH]))
+    v.enable_fence(True)
+    v.set_mission(mission(WAYPOINTS_ENU_M))
+    ready_and_armed_in_guided(v)
+    v.set_mode(Mode.AUTO)
+    texts = []
+    for _ in range(600):
+        v.step(0.1)
+        texts += [e for e in v.drain_events() if e.kind == "text" and "Fence" in e.text]
+        if v.mode == Mode.RTL:
+            break
+    assert [(t.text, t.severity) for t in texts] == [
+        ("Fence Breached: exclusion polygon 1", Severity.CRITICAL)]
+
+
+def test_a_disabled_fence_is_not_enforced() -> None:
+    v, said = fly_through_the_fence(enabled=False)
+    assert v.mode == Mode.AUTO
+    assert v.mission_current >= 3  # flew on through the zone
+    assert not any("Fence Breached" in t for t in said)
+
+
+def test_a_fence_enabled_then_disabled_is_not_enforced() -> None:
+    v = make()
+    v.set_fence(fence([ON_THE_PATH]))
+    assert v.enable_fence(True) is None
+    assert v.enable_fence(False) is None
+    assert not v.fence_enabled
+    v.set_mission(mission(WAYPOINTS_ENU_M))
+    ready_and_armed_in_guided(v)
+    v.set_mode(Mode.AUTO)
+    run(v, 60.0, until=lambda x: x.mission_current >= 3)
+    assert v.mode == Mode.AUTO
+
+
+def test_the_fence_is_not_enforced_on_the_ground() -> None:
+    v = make()
+    v.set_fence(fence([[(-5.0, -5.0), (5.0, -5.0), (5.0, 5.0), (-5.0, 5.0)]]))  # round home
+    v.enable_fence(True)
+    ready_and_armed_in_guided(v)
+    said: list[str] = []
+    run(v, 2.0, said=said)
+    assert v.mode == Mode.GUIDED
+    assert not any("Fence" in t for t in said)
+
+
+def test_fault_fence_enable_refuse() -> None:
+    v = make(faults=Faults(fence_enable_refuse=True))
+    refusal = v.enable_fence(True)
+    assert refusal is not None
+    assert "Fence" in refusal.text
+    assert not v.fence_enabled

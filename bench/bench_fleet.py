@@ -1,0 +1,234 @@
+"""Fleet benchmark: the Zenoh ground station and agents against issue 5's budgets.
+
+Prints one JSON object; every figure carries its budget and ``ratio`` (figure / budget,
+<= 1 is within budget):
+
+* ``start_to_tours``: scenario 2 (4 UAVs, 80 PoIs); 4 ``uav-agent`` processes are started
+  first and wait for the ground; then ``ground-station start`` is started and the wall
+  time from its launch to the 4th "tour" line on its stdout is measured (planning,
+  Zenoh, assignments, onboard GA and the tours back included), median of ``--repeats``
+  runs, against 1.5 s. The same launch's ``ground-station plan`` time (planning alone,
+  no network) is the reference in the same run.
+* ``fleet_50``: ``--agents`` (50) agents with their simulators at speedup 1 on a
+  synthetic mission with one UAV per 10 PoIs; wall time from the ground's start to every
+  tour back (15 s), then for ``--window`` seconds of flight: telemetry messages per UAV per
+  wall second (10 Hz), messages lost (gaps in the agents' 10 Hz vehicle-time sequence)
+  and the p99 latency from the agent's ``sent_unix_s`` to the ground's receive time in
+  telemetry.jsonl (20 ms).
+
+Runs outside the test suite: ``python bench/bench_fleet.py [--agents 50] [--repeats 3]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from uavcov.ground.local_fleet import free_loopback_port
+
+START_BUDGET_S = 1.5
+FLEET_BUDGET_S = 15.0
+TELEMETRY_HZ = 10.0
+LATENCY_BUDGET_MS = 20.0
+
+SCENARIO = Path(__file__).resolve().parents[1] / "ground" / "scenarios" / \
+    "paper_scenario_2.toml"
+
+
+def _ratio(value: float, budget: float) -> float:
+    return round(value / budget, 3)
+
+
+class Proc:
+    """A child process; its stdout lines are kept with their wall arrival times."""
+
+    def __init__(self, args: list[str], cwd: Path, err: IO[bytes] | int) -> None:
+        self.t0 = time.monotonic()
+        self.proc = subprocess.Popen([sys.executable, "-u", *args], cwd=cwd,
+                                     stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=err, text=True, start_new_session=True)
+        self.lines: list[tuple[float, str]] = []
+        self.cond = threading.Condition()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            with self.cond:
+                self.lines.append((time.monotonic(), line.rstrip("\n")))
+                self.cond.notify_all()
+        with self.cond:
+            self.cond.notify_all()
+
+    def wait_count(self, needle: str, count: int, timeout_s: float) -> float:
+        """Wall time (monotonic) of the ``count``-th line containing ``needle``."""
+        deadline = time.monotonic() + timeout_s
+        with self.cond:
+            while True:
+                hits = [t for t, line in self.lines if needle in line]
+                if len(hits) >= count:
+                    return hits[count - 1]
+                left = deadline - time.monotonic()
+                if left <= 0 or self.proc.poll() is not None:
+                    tail = "\n".join(line for _, line in self.lines[-30:])
+                    raise RuntimeError(f"only {len(hits)} of {count} {needle!r} lines:\n{tail}")
+                self.cond.wait(min(left, 0.5))
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+
+
+def _agents(n: int, port: int, cwd: Path, speedup: float) -> list[Proc]:
+    return [Proc(["-m", "uavcov.onboard", "--id", str(i), "--connect",
+                  f"tcp/127.0.0.1:{port}", "--speedup", f"{speedup:g}"], cwd,
+                 subprocess.DEVNULL) for i in range(1, n + 1)]
+
+
+def bench_start_to_tours(repeats: int, work: Path) -> dict[str, Any]:
+    walls, plans = [], []
+    for r in range(repeats):
+        port = free_loopback_port()
+        run_dir = work / f"start-{r}"
+        run_dir.mkdir()
+        agents = _agents(4, port, run_dir, 50.0)
+        gs: Proc | None = None
+        try:
+            gs = Proc(["-m", "uavcov.ground", "start", str(SCENARIO), "--listen",
+                       f"tcp/127.0.0.1:{port}", "--state-dir", str(run_dir / "state"),
+                       "--no-figure"], run_dir, subprocess.DEVNULL)
+            t_last = gs.wait_count(" tour: ", 4, 60.0)
+            walls.append(t_last - gs.t0)
+        finally:
+            if gs is not None:
+                gs.stop()
+            for a in agents:
+                a.stop()
+        t0 = time.monotonic()
+        subprocess.run([sys.executable, "-m", "uavcov.ground", "plan", str(SCENARIO),
+                        "--out", str(run_dir / "plan"), "--no-figure"], check=True,
+                       capture_output=True)
+        plans.append(time.monotonic() - t0)
+    median = statistics.median(walls)
+    return {"runs": [round(w, 3) for w in walls], "median_s": round(median, 3),
+            "budget_s": START_BUDGET_S, "ratio": _ratio(median, START_BUDGET_S),
+            "reference_plan_only_median_s": round(statistics.median(plans), 3),
+            "network_overhead_ratio": round(median / statistics.median(plans), 3)}
+
+
+def _fleet_mission(n: int, path: Path) -> None:
+    side = 300.0 * np.sqrt(n)
+    uavs = "\n".join(f"[[uav]]\nid = {i}\nspeed_mps = 8.0\nendurance_s = 3000.0\n"
+                     f"altitude_m = 30.0\n" for i in range(1, n + 1))
+    path.write_text(f"""version = 1
+name = "fleet-{n}"
+seed = 1
+[frame]
+coordinates = "local"
+origin_lat_deg = 45.0
+origin_lon_deg = 7.6
+[region]
+outer = [[0.0, 0.0], [{side}, 0.0], [{side}, {side}], [0.0, {side}]]
+[base]
+position = [{side / 2}, {side / 2}]
+[sensor]
+footprint = "circle:80"
+[meshing]
+pois = {10 * n}
+max_iterations = 20
+[allocation]
+mode = "kmeans"
+[routing]
+ga = "paper"
+{uavs}""")
+
+
+def bench_fleet(n: int, window_s: float, work: Path) -> dict[str, Any]:
+    run_dir = work / f"fleet-{n}"
+    run_dir.mkdir()
+    mission = run_dir / "mission.toml"
+    _fleet_mission(n, mission)
+    port = free_loopback_port()
+    agents = _agents(n, port, run_dir, 1.0)
+    gs: Proc | None = None
+    state = run_dir / "state"
+    try:
+        gs = Proc(["-m", "uavcov.ground", "start", str(mission), "--listen",
+                   f"tcp/127.0.0.1:{port}", "--state-dir", str(state), "--no-figure",
+                   "--takeoff-stagger", "0", "--altitude-separation", "1",
+                   "--status-interval", "1"], run_dir, subprocess.DEVNULL)
+        t_tours = gs.wait_count(" tour: ", n, 300.0) - gs.t0
+        t_fly = gs.wait_count("-> flying", n, 300.0)
+        t_end = t_fly + window_s
+        while time.monotonic() < t_end:
+            with gs.cond:
+                gs.cond.wait(0.5)
+    finally:
+        if gs is not None:
+            gs.stop()
+        for a in agents:
+            a.stop()
+    rows = [json.loads(line) for line in (state / "telemetry.jsonl").open()]
+    by_uav: dict[int, list[dict[str, Any]]] = {}
+    for r in rows:
+        by_uav.setdefault(r["uav"], []).append(r)
+    latencies, rates, lost = [], [], 0
+    for msgs in by_uav.values():
+        msgs.sort(key=lambda m: m["t_s"])
+        ts = np.array([m["t_s"] for m in msgs])
+        airborne = ts[-1] - ts[0] if len(ts) > 1 else 0.0
+        gaps = np.diff(ts)
+        lost += int(np.sum(np.maximum(0, np.round(gaps / 0.1) - 1)))
+        rates.append(len(ts) / airborne if airborne > 0 else 0.0)
+    for r in rows:
+        if "rx_unix_s" in r:
+            latencies.append(1000.0 * (r["rx_unix_s"] - r["sent_unix_s"]))
+    p99 = float(np.percentile(latencies, 99)) if latencies else float("nan")
+    return {
+        "agents": n, "tours_back_s": round(t_tours, 2), "budget_tours_s": FLEET_BUDGET_S,
+        "ratio_tours": _ratio(t_tours, FLEET_BUDGET_S),
+        "uavs_reporting": len(by_uav), "messages": len(rows),
+        "telemetry_hz_min": round(min(rates), 2) if rates else 0.0,
+        "telemetry_hz_median": round(statistics.median(rates), 2) if rates else 0.0,
+        "budget_hz": TELEMETRY_HZ, "lost_messages": lost,
+        "latency_p50_ms": round(float(np.percentile(latencies, 50)), 2) if latencies else None,
+        "latency_p99_ms": round(p99, 2), "budget_latency_ms": LATENCY_BUDGET_MS,
+        "ratio_latency": _ratio(p99, LATENCY_BUDGET_MS),
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--agents", type=int, default=50)
+    p.add_argument("--window", type=float, default=20.0, help="telemetry window, wall s")
+    p.add_argument("--skip-fleet", action="store_true")
+    args = p.parse_args()
+    with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
+        work = Path(tmp)
+        out: dict[str, Any] = {"bench": "fleet", "cpus": os.cpu_count()}
+        out["start_to_tours"] = bench_start_to_tours(args.repeats, work)
+        if not args.skip_fleet:
+            out["fleet"] = bench_fleet(args.agents, args.window, work)
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
