@@ -14,12 +14,15 @@ expressions may use ``*`` (one chunk) and ``**`` (any number of chunks).
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Callable
 from typing import Protocol
 
 __all__ = ["AliveCallback", "Bus", "Entity", "MemoryBus", "MemoryNetwork", "QueryHandler",
            "SampleCallback", "key_matches"]
+
+log = logging.getLogger("uavcov.bus")
 
 SampleCallback = Callable[[str, bytes], None]
 """``callback(key, payload)`` for each sample put on a matching key."""
@@ -160,7 +163,11 @@ class MemoryNetwork:
 def _call_alive(entry: _Entry, key: str, alive: bool) -> None:
     callback: AliveCallback = entry.target  # type: ignore[assignment]
     with entry.lock:
-        callback(key, alive)
+        try:
+            callback(key, alive)
+        except Exception:  # as in Zenoh: logged, the watch goes on
+            log.exception("liveliness callback failed", extra={"key": key,
+                                                               "key_expr": entry.key_expr})
 
 
 class MemoryBus:
@@ -182,7 +189,11 @@ class MemoryBus:
             if key_matches(entry.key_expr, key):
                 callback: SampleCallback = entry.target  # type: ignore[assignment]
                 with entry.lock:
-                    callback(key, bytes(payload))
+                    try:
+                        callback(key, bytes(payload))
+                    except Exception:  # as in Zenoh: logged, never raised into put()
+                        log.exception("subscriber callback failed",
+                                      extra={"key": key, "key_expr": entry.key_expr})
 
     def subscribe(self, key_expr: str, callback: SampleCallback) -> Entity:
         self._check_open()
@@ -200,7 +211,11 @@ class MemoryBus:
             if _intersects(entry.key_expr.split("/"), key_expr.split("/")):
                 handler: QueryHandler = entry.target  # type: ignore[assignment]
                 with entry.lock:
-                    replies += handler(key_expr)
+                    try:
+                        replies += handler(key_expr)
+                    except Exception:  # as in Zenoh: logged, that queryable gives no reply
+                        log.exception("query handler failed",
+                                      extra={"key": key_expr, "key_expr": entry.key_expr})
         return replies
 
     def declare_alive(self, key: str) -> Entity:

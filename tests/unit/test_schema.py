@@ -1,0 +1,286 @@
+"""common/schema.py: every message kind round-trips; anything else is a SchemaError naming
+the key it came on, the field and the value."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import msgpack
+import pytest
+
+from uavcov.common.errors import InputError
+from uavcov.common.schema import (
+    MAX_MESSAGE_BYTES,
+    SCHEMA_VERSION,
+    Assignment,
+    Message,
+    MissionSummary,
+    Progress,
+    SchemaError,
+    Telemetry,
+    Tour,
+    decode,
+    decode_as,
+    encode,
+)
+
+KEY = "uavcov/uav/2/telemetry"
+
+
+def assignment() -> Assignment:
+    return Assignment(
+        uav=2, mission="scenario 2", mission_id="m-20240501-1", revision=0,
+        origin_lat_deg=47.397742, origin_lon_deg=8.545594, origin_alt_m=488.0,
+        base_enu_m=(0.0, 0.0), poi_ids=(3, 7, 11), pois_enu_m=((10.0, 5.5), (-20.25, 40.0),
+                                                                (100.0, -3.0)),
+        no_fly_enu_m=(((50.0, 50.0), (60.0, 50.0), (55.0, 60.0)),), altitude_m=30.0,
+        speed_mps=8.0, endurance_s=1200.0, takeoff_delay_s=5.0, ga="enhanced",
+        population=None, generations=200, time_budget_s=0.5, clearance_m=5.0, seed=42)
+
+
+def tour() -> Tour:
+    return Tour(uav=2, mission_id="m-20240501-1", revision=1, poi_order=(7, 3, 11),
+                path_enu_m=((0.0, 0.0), (-20.25, 40.0), (10.0, 5.5), (100.0, -3.0), (0.0, 0.0)),
+                length_m=312.5, flight_time_s=39.1, solve_s=0.012, generations=128,
+                history_m=(400.0, 330.0, 312.5))
+
+
+def telemetry() -> Telemetry:
+    return Telemetry(uav=2, mission="scenario 2", mission_id="m-20240501-1", t_s=12.5,
+                     lat_deg=47.3978, lon_deg=8.5457, alt_m=29.8, vel_enu_mps=(7.9, -0.2, 0.0),
+                     pos_std_m=0.4, vel_std_mps=0.1, mode="AUTO", armed=True, battery_pct=None,
+                     current_seq=3, visited=(7,), sent_unix_s=1714550000.25)
+
+
+def progress() -> Progress:
+    return Progress(uav=2, mission_id="m-20240501-1", revision=0, seq=4, event="visited",
+                    state="flying", poi_id=7, visited=(7,), message="", t_s=12.5,
+                    sent_unix_s=1714550000.5)
+
+
+def mission() -> MissionSummary:
+    return MissionSummary(mission="scenario 2", mission_id="m-20240501-1", uav_ids=(1, 2, 3, 4),
+                          poi_count=80, state="flying", started_unix_s=1714549000.0)
+
+
+MESSAGES: list[Message] = [assignment(), tour(), telemetry(), progress(), mission()]
+IDS = [m.KIND for m in MESSAGES]
+
+
+def doc_of(message: Message) -> dict[str, Any]:
+    raw = msgpack.unpackb(encode(message), raw=False)
+    assert isinstance(raw, dict)
+    return raw
+
+
+def pack(doc: object) -> bytes:
+    data = msgpack.packb(doc, use_bin_type=True)
+    assert isinstance(data, bytes)
+    return data
+
+
+def refused(data: bytes, source: str = KEY) -> SchemaError:
+    with pytest.raises(SchemaError) as err:
+        decode(data, source)
+    assert err.value.source == source
+    return err.value
+
+
+def with_field(message: Message, name: str, value: object) -> bytes:
+    doc = doc_of(message)
+    doc[name] = value
+    return pack(doc)
+
+
+# ---- round trips ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("message", MESSAGES, ids=IDS)
+def test_every_kind_round_trips(message: Message) -> None:
+    data = encode(message)
+    assert decode(data, KEY) == message
+    assert decode_as(data, type(message), KEY) == message  # type: ignore[type-var]
+    doc = doc_of(message)
+    assert list(doc)[:2] == ["v", "kind"]
+    assert doc["v"] == SCHEMA_VERSION
+    assert doc["kind"] == message.KIND
+    assert set(doc) - {"v", "kind"} == {f.name for f in dataclasses.fields(message)}
+
+
+def test_optional_fields_round_trip_both_ways() -> None:
+    full = dataclasses.replace(assignment(), population=20, generations=None,
+                               time_budget_s=None)
+    assert decode(encode(full)) == full
+    charged = dataclasses.replace(telemetry(), battery_pct=87.5)
+    assert decode(encode(charged)) == charged
+    state = dataclasses.replace(progress(), event="state", state="returning", poi_id=None)
+    assert decode(encode(state)) == state
+
+
+def test_integers_are_accepted_for_float_fields() -> None:
+    message = decode(with_field(telemetry(), "alt_m", 30))
+    assert isinstance(message, Telemetry)
+    assert message.alt_m == 30.0
+    assert isinstance(message.alt_m, float)
+
+
+def test_an_empty_assignment_round_trips() -> None:
+    empty = dataclasses.replace(assignment(), poi_ids=(), pois_enu_m=(), no_fly_enu_m=())
+    assert decode(encode(empty)) == empty
+
+
+@pytest.mark.parametrize("message", MESSAGES, ids=IDS)
+def test_decode_as_the_wrong_kind_is_refused(message: Message) -> None:
+    other = Tour if not isinstance(message, Tour) else Telemetry
+    with pytest.raises(SchemaError) as err:
+        decode_as(encode(message), other, KEY)  # type: ignore[type-var]
+    assert err.value.field == "kind"
+    assert repr(message.KIND) in str(err.value)
+
+
+# ---- envelope ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("version", [2, 0, None, "1", True, 1.0])
+def test_wrong_schema_version(version: object) -> None:
+    err = refused(with_field(telemetry(), "v", version))
+    assert err.field == "v"
+    assert f"schema version {SCHEMA_VERSION}" in str(err)
+
+
+def test_missing_version_and_kind() -> None:
+    doc = doc_of(telemetry())
+    del doc["v"]
+    assert refused(pack(doc)).field == "v"
+    doc = doc_of(telemetry())
+    del doc["kind"]
+    assert refused(pack(doc)).field == "kind"
+
+
+@pytest.mark.parametrize("kind", ["telemetryx", "", 3, None, "Tour"])
+def test_unknown_kind(kind: object) -> None:
+    err = refused(with_field(telemetry(), "kind", kind))
+    assert err.field == "kind"
+    assert "assignment, tour, telemetry, progress, mission" in str(err)
+
+
+@pytest.mark.parametrize("data", [b"", b"\xc1", b"\x93\x01", b"{\"v\": 1}"[:1] + b"\xff",
+                                  b"\x81\x01\x02"], ids=["empty", "reserved-byte", "truncated",
+                                                         "garbage", "int-map-key"])
+def test_non_msgpack_payload(data: bytes) -> None:
+    err = refused(data)
+    assert err.field == "payload"
+    assert "not msgpack" in str(err)
+
+
+@pytest.mark.parametrize("doc", [[1, 2], "telemetry", 7, None])
+def test_a_payload_that_is_not_a_map(doc: object) -> None:
+    err = refused(pack(doc))
+    assert err.field == "payload"
+    assert "is not a map" in str(err)
+
+
+def test_an_oversized_payload_is_refused_before_decoding() -> None:
+    err = refused(b"\xc1" * (MAX_MESSAGE_BYTES + 1))
+    assert err.field == "size"
+    assert str(MAX_MESSAGE_BYTES) in str(err)
+    assert "not msgpack" not in str(err)
+
+
+def test_schema_error_is_an_input_error_with_one_line() -> None:
+    err = refused(with_field(telemetry(), "lat_deg", 123.0), source="uavcov/uav/2/telemetry")
+    assert isinstance(err, InputError)
+    assert str(err) == "uavcov/uav/2/telemetry: lat_deg: 123.0 is outside [-90, 90]"
+
+
+def test_long_values_are_cut_in_the_message() -> None:
+    err = refused(with_field(telemetry(), "mode", "x" * 1000))
+    assert err.field == "mode"
+    assert len(str(err)) < 200
+    assert "..." in str(err)
+
+
+# ---- fields -----------------------------------------------------------------------------------
+
+
+FIELDS = [(m, f.name) for m in MESSAGES for f in dataclasses.fields(m)]
+FIELD_IDS = [f"{m.KIND}.{name}" for m, name in FIELDS]
+
+
+@pytest.mark.parametrize(("message", "name"), FIELDS, ids=FIELD_IDS)
+def test_every_missing_field_is_named(message: Message, name: str) -> None:
+    doc = doc_of(message)
+    del doc[name]
+    err = refused(pack(doc))
+    assert err.field == name
+    assert f"missing from a {message.KIND} message" in str(err)
+
+
+@pytest.mark.parametrize(("message", "name"), FIELDS, ids=FIELD_IDS)
+def test_every_field_of_the_wrong_type_is_named(message: Message, name: str) -> None:
+    err = refused(with_field(message, name, {"a": 1}))
+    assert err.field == name
+
+
+@pytest.mark.parametrize("message", MESSAGES, ids=IDS)
+def test_an_extra_field_is_named(message: Message) -> None:
+    err = refused(with_field(message, "colour", "red"))
+    assert err.field == "colour"
+    assert f"unknown field in a {message.KIND} message" in str(err)
+
+
+@pytest.mark.parametrize(("message", "name", "value", "field", "says"), [
+    (telemetry(), "uav", 0, "uav", "is below 1"),
+    (telemetry(), "uav", True, "uav", "is not an integer"),
+    (telemetry(), "uav", 2.0, "uav", "is not an integer"),
+    (telemetry(), "lat_deg", 90.5, "lat_deg", "is outside [-90, 90]"),
+    (telemetry(), "lon_deg", -180.01, "lon_deg", "is outside [-180, 180]"),
+    (telemetry(), "alt_m", math.nan, "alt_m", "is not a finite number"),
+    (telemetry(), "alt_m", math.inf, "alt_m", "is not a finite number"),
+    (telemetry(), "t_s", -0.1, "t_s", "is below 0"),
+    (telemetry(), "battery_pct", 100.5, "battery_pct", "is outside [0, 100]"),
+    (telemetry(), "armed", 1, "armed", "is not true/false"),
+    (telemetry(), "vel_enu_mps", [1.0, 2.0], "vel_enu_mps", "must have 3 elements"),
+    (telemetry(), "vel_enu_mps", [1.0, "2", 3.0], "vel_enu_mps[1]", "is not a finite number"),
+    (telemetry(), "visited", [1, -2], "visited[1]", "is below 0"),
+    (telemetry(), "mode", "M" * 41, "mode", "at most 40 characters"),
+    (telemetry(), "mission_id", "i" * 101, "mission_id", "at most 100 characters"),
+    (assignment(), "altitude_m", 0.0, "altitude_m", "must be positive"),
+    (assignment(), "speed_mps", -1.0, "speed_mps", "must be positive"),
+    (assignment(), "takeoff_delay_s", -1.0, "takeoff_delay_s", "is below 0"),
+    (assignment(), "origin_alt_m", 10001.0, "origin_alt_m", "is outside [-1000, 10000]"),
+    (assignment(), "ga", "fast", "ga", "is not one of paper, enhanced"),
+    (assignment(), "population", 0, "population", "is below 1"),
+    (assignment(), "time_budget_s", 0.0, "time_budget_s", "must be positive"),
+    (assignment(), "revision", -1, "revision", "is below 0"),
+    (assignment(), "base_enu_m", [1.0], "base_enu_m", "must have 2 elements"),
+    (assignment(), "pois_enu_m", [[1.0, 2.0], [3.0, math.nan], [4.0, 5.0]],
+     "pois_enu_m[1][1]", "is not a finite number"),
+    (assignment(), "no_fly_enu_m", [[[0.0, 0.0], [1.0, 0.0]]], "no_fly_enu_m[0]",
+     "must have at least 3 elements"),
+    (tour(), "length_m", -1.0, "length_m", "is below 0"),
+    (tour(), "history_m", [3.0, -1.0], "history_m[1]", "is below 0"),
+    (progress(), "seq", 0, "seq", "is below 1"),
+    (progress(), "event", "landed", "event", "is not one of state, visited, warning, failed"),
+    (progress(), "state", "crashed", "state", "is not one of waiting, solving"),
+    (progress(), "message", "m" * 501, "message", "at most 500 characters"),
+    (mission(), "state", "landed", "state", "is not one of planning, assigning"),
+    (mission(), "uav_ids", [1, 0], "uav_ids[1]", "is below 1"),
+    (mission(), "poi_count", -1, "poi_count", "is below 0"),
+], ids=lambda v: v if isinstance(v, str) and "/" not in v and len(v) < 30 else None)
+def test_out_of_range_values_are_named(message: Message, name: str, value: object, field: str,
+                                       says: str) -> None:
+    err = refused(with_field(message, name, value))
+    assert err.field == field, str(err)
+    assert says in str(err), str(err)
+
+
+def test_pois_and_ids_must_match() -> None:
+    err = refused(with_field(assignment(), "poi_ids", [3, 7]))
+    assert err.field == "pois_enu_m"
+    assert "3 positions for 2 poi_ids" in str(err)
+    err = refused(with_field(assignment(), "poi_ids", [3, 7, 3]))
+    assert err.field == "poi_ids"
+    assert "duplicate" in str(err)
