@@ -15,21 +15,21 @@ from numpy.typing import NDArray
 
 from uavcov.common.errors import InfeasibleMissionError
 from uavcov.common.footprint import union_coverage
-from uavcov.common.mission import Mission, RoutingSettings
+from uavcov.common.mission import Mission
 from uavcov.common.planning.allocation import AllocateFn, allocate
 from uavcov.common.planning.coverage import cover_region
 from uavcov.common.planning.flyable import FlyableSpace
 from uavcov.common.planning.lloyd import mesh
 from uavcov.common.planning.makespan import balance_makespan, solve_cluster_tours
-from uavcov.common.planning.tsp_ga import TourResult, solve_enhanced, solve_paper
+from uavcov.common.planning.routing import flyable_route, tour_solver
+from uavcov.common.planning.tsp_ga import TourResult
 from uavcov.common.planning.voronoi import Domain, PriorityZone, clipped_voronoi
 
 from .plan_model import Plan, UavShare, UavTour
 
-__all__ = ["plan_mission", "tour_solver"]
+__all__ = ["plan_mission", "tour_solver"]  # tour_solver lives in common.planning.routing
 
 FloatArray = NDArray[np.float64]
-TourSolver = Callable[[FloatArray, np.random.Generator], TourResult]
 
 
 def plan_mission(
@@ -109,27 +109,6 @@ def plan_mission(
     )
 
 
-def tour_solver(routing: RoutingSettings) -> TourSolver:
-    """The GA the routing settings ask for, as ``solver(dist, rng) -> TourResult``."""
-    if routing.ga == "paper":
-        population = routing.population or 20
-        generations = routing.generations or 100
-
-        def paper(dist: FloatArray, rng: np.random.Generator) -> TourResult:
-            return solve_paper(dist, rng, population=population, generations=generations)
-
-        return paper
-    population = routing.population or 8
-    max_generations = routing.generations or 100_000
-    budget = routing.time_budget_s
-
-    def enhanced(dist: FloatArray, rng: np.random.Generator) -> TourResult:
-        return solve_enhanced(dist, rng, population=population,
-                              max_generations=max_generations, time_budget_s=budget)
-
-    return enhanced
-
-
 def _allocate_and_route(
     mission: Mission, pois_m: FloatArray, dist: FloatArray, space: FlyableSpace,
     nodes_m: FloatArray, allocate_fn: AllocateFn,
@@ -178,19 +157,16 @@ def _allocate_and_route(
 def _flyable_tour(order: NDArray[np.intp], result: TourResult, speed_mps: float,
                   space: FlyableSpace, nodes_m: FloatArray) -> UavTour:
     """Expand a tour (PoI indices in flight order) into the flown path with detours."""
-    cycle = np.concatenate([[0], order + 1]).astype(np.intp)
-    path, vertex_node = space.route(nodes_m, [int(i) for i in cycle])
-    path_poi = np.where(vertex_node > 0, vertex_node - 1, np.where(vertex_node == 0, -2, -1))
-    length = float(np.hypot(*np.diff(path, axis=0).T).sum()) if path.shape[0] > 1 else 0.0
+    route = flyable_route(order, result, space, nodes_m)
     return UavTour(
-        poi_order=tuple(int(i) for i in order),
-        path_m=path,
-        path_poi=np.asarray(path_poi, dtype=np.intp),
-        length_m=length,
-        flight_time_s=length / speed_mps,
-        solve_s=result.seconds,
-        generations=result.generations,
-        history_m=result.history,
+        poi_order=route.poi_order,
+        path_m=route.path_m,
+        path_poi=route.path_poi,
+        length_m=route.length_m,
+        flight_time_s=route.length_m / speed_mps,
+        solve_s=route.solve_s,
+        generations=route.generations,
+        history_m=route.history_m,
     )
 
 

@@ -1,5 +1,11 @@
 """``uav-agent``: the onboard agent's command line (composition root).
 
+* ``uav-agent --id N [--connect ENDPOINT ...] [--zenoh-config FILE] [--namespace NS]
+  [--mavlink URL] [--speedup X] [--sim-arg ARG] [--timeout S] [--log-format text|json]``
+  (no subcommand) runs the networked agent: it joins the ground station's Zenoh router
+  (client mode, default ``tcp/127.0.0.1:7447``), waits for its assignment, solves its
+  tour onboard, flies it and reports telemetry and progress, see
+  :mod:`uavcov.onboard.agent_node`;
 * ``uav-agent tsp FILE [--ga paper|enhanced] [--seed N] [--time-budget S] ...`` solves a
   TSPLIB ``EUC_2D`` file (node 1 is the base) or a JSON list of ``[x, y]`` points (the
   first is the base) with the onboard GA and prints one JSON object
@@ -10,7 +16,10 @@
   URL), optionally writing its filtered telemetry as JSON Lines, see
   :mod:`uavcov.onboard.fly`.
 
-Exit status: 0 ok, 1 flight failure (``fly``), 2 bad input.
+Options given before a subcommand (``--mavlink``, ``--speedup``, ``--timeout``,
+``--sim-arg``) also apply to ``fly`` unless it sets its own.
+
+Exit status: 0 ok, 1 flight failure (the agent, ``fly``), 2 bad input.
 """
 
 from __future__ import annotations
@@ -20,18 +29,41 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 from uavcov.common.errors import InputError
+from uavcov.common.logs import LogFormat, configure_logging
 
 __all__ = ["main"]
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="uav-agent",
-                                description="uavcov onboard agent for one quadcopter.")
+    p = argparse.ArgumentParser(
+        prog="uav-agent", description="uavcov onboard agent for one quadcopter. Without a "
+        "command: join the ground station over Zenoh, wait for this UAV's assignment, solve "
+        "its tour, fly it and report telemetry and progress (exit 0 when every PoI was "
+        "reached and the vehicle is landed and disarmed, 1 on a flight failure, 2 on bad "
+        "input).")
     p.add_argument("--id", type=int, help="this UAV's id (>= 1)")
-    sub = p.add_subparsers(dest="command", required=True)
+    p.add_argument("--connect", action="append", metavar="ENDPOINT", dest="agent_connect",
+                   help="Zenoh endpoint of the ground station's router, repeatable "
+                   "(default tcp/127.0.0.1:7447, or the --zenoh-config file's)")
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE",
+                   help="Zenoh JSON5 config file (TLS, credentials, ...)")
+    p.add_argument("--namespace", default=None, metavar="NS",
+                   help="key namespace shared with the ground station (uavcov)")
+    p.add_argument("--mavlink", metavar="URL", dest="agent_mavlink",
+                   help="autopilot to fly (as for fly); default: the built-in simulator")
+    p.add_argument("--speedup", type=float, dest="agent_speedup", metavar="X",
+                   help="simulated seconds per wall second (simulator, 1)")
+    p.add_argument("--sim-arg", action="append", default=[], metavar="ARG",
+                   dest="agent_sim_args", help="extra flag for the built-in simulator, "
+                   "repeatable")
+    p.add_argument("--timeout", type=float, metavar="S", dest="agent_timeout",
+                   help="give up after S wall seconds, waiting included (RTL if flying)")
+    p.add_argument("--log-format", choices=get_args(LogFormat), default="text",
+                   help="log lines on stderr: text (default) or json (one object a line)")
+    sub = p.add_subparsers(dest="command", required=False)
     show = sub.add_parser("show", help="print this UAV's share of a plan.json")
     show.add_argument("plan", type=Path, help="plan.json written by ground-station plan")
     fly = sub.add_parser("fly", help="fly this UAV's tour of a plan.json (simulator by default)",
@@ -43,7 +75,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="autopilot to fly: udp:HOST:PORT (send to), udpin:HOST:PORT "
                      "(listen), tcp:HOST:PORT, serial:PATH[:BAUD]; default: start the "
                      "built-in simulator")
-    fly.add_argument("--speedup", type=float, default=1.0,
+    fly.add_argument("--speedup", type=float, default=None,
                      help="simulated seconds per wall second (simulator, 1)")
     fly.add_argument("--timeout", type=float, metavar="S",
                      help="give up (RTL) after S wall seconds")
@@ -138,15 +170,40 @@ def _fly(args: argparse.Namespace) -> int:
 
     if args.id is None:
         raise InputError("command line", "--id", "fly needs --id N (>= 1)")
-    return run_fly(FlyOptions(uav_id=args.id, plan=args.plan, mavlink=args.mavlink,
-                              speedup=args.speedup, timeout_s=args.timeout,
-                              sim_args=tuple(args.sim_arg), telemetry=args.telemetry))
+    speedup = args.speedup if args.speedup is not None else args.agent_speedup
+    return run_fly(FlyOptions(uav_id=args.id, plan=args.plan,
+                              mavlink=args.mavlink or args.agent_mavlink,
+                              speedup=1.0 if speedup is None else speedup,
+                              timeout_s=args.timeout if args.timeout is not None
+                              else args.agent_timeout,
+                              sim_args=tuple(args.agent_sim_args + args.sim_arg),
+                              telemetry=args.telemetry))
+
+
+def _agent(args: argparse.Namespace) -> int:
+    from uavcov.common.keys import DEFAULT_NAMESPACE
+
+    from .agent_node import DEFAULT_CONNECT, AgentOptions, main_agent
+
+    if args.id is None:
+        raise InputError("command line", "--id", "the agent needs --id N (>= 1)")
+    connect = tuple(args.agent_connect or ())
+    if not connect and args.zenoh_config is None:
+        connect = (DEFAULT_CONNECT,)
+    return main_agent(AgentOptions(
+        uav_id=args.id, connect=connect, zenoh_config=args.zenoh_config,
+        namespace=args.namespace or DEFAULT_NAMESPACE, mavlink=args.agent_mavlink,
+        speedup=1.0 if args.agent_speedup is None else args.agent_speedup,
+        sim_args=tuple(args.agent_sim_args), timeout_s=args.agent_timeout))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``uav-agent``; returns the exit status."""
     args = _parser().parse_args(argv)
+    configure_logging(args.log_format)
     try:
+        if args.command is None:
+            return _agent(args)
         if args.command == "show":
             return _show(args)
         if args.command == "tsp":

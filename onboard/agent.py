@@ -1,0 +1,372 @@
+"""The networked agent's decisions (pure): assignment -> tour -> mission, and its progress.
+
+The shell (:mod:`uavcov.onboard.agent_node`) receives one
+:class:`~uavcov.common.schema.Assignment`, and this module turns it into everything the
+agent sends and flies:
+
+* :func:`decode_assignment` checks a payload (schema, and that it is for this UAV);
+* :func:`solve_assignment` solves the closed tour onboard with
+  :func:`~uavcov.common.planning.routing.solve_route` (flyable distances, the GA of the
+  assignment's routing settings, its seed: ``default_rng([seed, 3, uav])``);
+* :func:`tour_message` is the :class:`~uavcov.common.schema.Tour` to publish (history
+  downsampled to at most :data:`MAX_HISTORY_POINTS`);
+* :func:`mission_from_assignment` is the :class:`~uavcov.onboard.flight.FlightMission`
+  to fly: TAKEOFF at ``altitude_m``, one WAYPOINT per path vertex (``poi_id`` set for
+  PoIs, None for detour points), RETURN_TO_LAUNCH; fence = the no-fly zones; home = base;
+* :class:`FlightReporter` numbers the :class:`~uavcov.common.schema.Progress` messages
+  and derives the agent's state from the flight, fed by :class:`ReportingAutopilot` (a
+  proxy around the real autopilot, which also holds the take-off for the assignment's
+  ``takeoff_delay_s``) and by the telemetry records.
+
+Agent states, in order (``AGENT_STATES``): ``waiting`` (assignment received) ->
+``solving`` -> ``uploading`` (mission upload starts) -> ``ready`` (the vehicle can arm;
+the take-off stagger runs now) -> ``flying`` (armed, take-off accepted) -> ``returning``
+(every PoI visited, or RTL after a fault) -> ``landed`` (landed and disarmed after
+returning) -> ``done`` (every PoI visited, landed, disarmed); ``failed`` ends any other
+run. Nothing here reads a clock (they are injected) or does I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uavcov.common.errors import InputError
+from uavcov.common.geometry import EnuFrame
+from uavcov.common.mission import RoutingSettings
+from uavcov.common.planning.routing import BASE_VERTEX, DETOUR_VERTEX, RouteResult, solve_route
+from uavcov.common.schema import Assignment, Progress, SchemaError, Telemetry, Tour, decode_as
+
+from .autopilot.base import (
+    Autopilot,
+    FencePolygon,
+    ItemKind,
+    LinkLost,
+    MissionItem,
+    TelemetrySample,
+    VehicleEvent,
+)
+from .flight import FlightMission, Outcome
+
+if TYPE_CHECKING:  # the module loads the filter (filterpy, scipy)
+    from .telemetry import TelemetryRecord
+
+__all__ = [
+    "MAX_HISTORY_POINTS",
+    "FlightReporter",
+    "ProgressLog",
+    "ReportingAutopilot",
+    "decode_assignment",
+    "downsample",
+    "mission_from_assignment",
+    "route_rng",
+    "routing_settings",
+    "solve_assignment",
+    "telemetry_message",
+    "tour_message",
+]
+
+#: The Tour message's convergence curve is cut down to at most this many points.
+MAX_HISTORY_POINTS = 200
+_MAX_MESSAGE_CHARS = 500  # Progress.message limit of the schema
+
+State = Literal["waiting", "solving", "uploading", "ready", "flying", "returning", "landed",
+                "done", "failed"]
+_TERMINAL = ("done", "failed")
+
+
+# ---- the assignment ---------------------------------------------------------------------------
+
+
+def decode_assignment(payload: bytes, key: str, uav_id: int) -> Assignment:
+    """The assignment in ``payload`` (received on ``key``); SchemaError naming the key and
+    the field when it is not a valid assignment, or not one for ``uav_id``."""
+    a = decode_as(payload, Assignment, key)
+    if a.uav != uav_id:
+        raise SchemaError(key, "uav", f"{a.uav} is not this agent's UAV id ({uav_id})")
+    return a
+
+
+def routing_settings(a: Assignment) -> RoutingSettings:
+    """The mission's ``[routing]`` settings carried by the assignment."""
+    ga: Literal["paper", "enhanced"] = "paper" if a.ga == "paper" else "enhanced"
+    return RoutingSettings(ga=ga, population=a.population, generations=a.generations,
+                           time_budget_s=a.time_budget_s, clearance_m=a.clearance_m)
+
+
+def route_rng(a: Assignment) -> np.random.Generator:
+    """The onboard routing stream: the mission seed, stream 3 (routing), the UAV id."""
+    return np.random.default_rng([a.seed, 3, a.uav])
+
+
+def solve_assignment(a: Assignment, rng: np.random.Generator, source: str) -> RouteResult:
+    """The closed flyable tour through the assignment's PoIs; InputError (``source`` = the
+    assignment's key) when the base or a PoI lies in a no-fly zone or cannot be reached."""
+    try:
+        return solve_route(a.base_enu_m, np.asarray(a.pois_enu_m, dtype=float).reshape(-1, 2),
+                           a.poi_ids, a.no_fly_enu_m, routing_settings(a), rng)
+    except ValueError as exc:
+        raise InputError(source, "pois_enu_m", f"cannot route: {exc}") from None
+
+
+def downsample(history: NDArray[np.float64] | Sequence[float],
+               max_points: int = MAX_HISTORY_POINTS) -> tuple[float, ...]:
+    """At most ``max_points`` values of ``history``, evenly spaced, first and last kept."""
+    values = np.asarray(history, dtype=float).reshape(-1)
+    if values.size > max_points:
+        idx = np.unique(np.round(np.linspace(0, values.size - 1, max_points)).astype(np.intp))
+        values = values[idx]
+    return tuple(float(v) for v in values)
+
+
+def tour_message(a: Assignment, route: RouteResult) -> Tour:
+    """The Tour an agent publishes for its assignment."""
+    return Tour(
+        uav=a.uav, mission_id=a.mission_id, revision=a.revision,
+        poi_order=route.poi_order,
+        path_enu_m=tuple((float(x), float(y)) for x, y in route.path_m),
+        length_m=route.length_m, flight_time_s=route.length_m / a.speed_mps,
+        solve_s=max(0.0, route.solve_s), generations=route.generations,
+        history_m=downsample(route.history_m))
+
+
+def mission_from_assignment(a: Assignment, path_enu_m: NDArray[np.float64],
+                            path_poi: NDArray[np.intp]) -> FlightMission:
+    """The mission flying the tour ``path_enu_m`` (m, 2) with tags ``path_poi`` (m,) (as in
+    :class:`~uavcov.common.planning.routing.RouteResult`), in the assignment's frame.
+
+    Home is the base; TAKEOFF at the base to ``altitude_m``, a WAYPOINT per path vertex
+    other than the base (``poi_id`` for PoIs, None for detour points) at ``altitude_m``,
+    then RETURN_TO_LAUNCH; the fence holds the no-fly zones as (lat, lon) rings.
+    """
+    frame = EnuFrame(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_m)
+    path = np.asarray(path_enu_m, dtype=float).reshape(-1, 2)
+    tags = np.asarray(path_poi, dtype=np.intp).reshape(-1)
+    if tags.shape[0] != path.shape[0]:
+        raise ValueError(f"{tags.shape[0]} path tags for {path.shape[0]} path vertices")
+    inner = tags != BASE_VERTEX
+    geo = frame.to_geodetic(np.vstack([np.asarray(a.base_enu_m, dtype=float)[None, :],
+                                       path[inner]]))
+    home_lat, home_lon = float(geo[0, 0]), float(geo[0, 1])
+    alt = float(a.altitude_m)
+    items = [MissionItem(ItemKind.TAKEOFF, home_lat, home_lon, alt)]
+    for (lat, lon), tag in zip(geo[1:, :2].tolist(), tags[inner].tolist(), strict=True):
+        items.append(MissionItem(ItemKind.WAYPOINT, float(lat), float(lon), alt,
+                                 None if tag == DETOUR_VERTEX else int(tag)))
+    items.append(MissionItem(ItemKind.RETURN_TO_LAUNCH))
+    fence: list[tuple[tuple[float, float], ...]] = []
+    for ring in a.no_fly_enu_m:
+        pts = frame.to_geodetic(np.asarray(ring, dtype=float))
+        fence.append(tuple((float(lat), float(lon)) for lat, lon in pts[:, :2].tolist()))
+    return FlightMission(a.uav, home_lat, home_lon, alt, float(a.speed_mps), tuple(items),
+                         tuple(fence))
+
+
+def telemetry_message(record: TelemetryRecord, mission_id: str, sent_unix_s: float) -> Telemetry:
+    """The Telemetry message of one filtered record."""
+    return Telemetry(
+        uav=record.uav, mission=record.mission, mission_id=mission_id, t_s=record.t_s,
+        lat_deg=record.lat_deg, lon_deg=record.lon_deg, alt_m=record.alt_m,
+        vel_enu_mps=record.vel_enu_mps, pos_std_m=record.pos_std_m,
+        vel_std_mps=record.vel_std_mps, mode=record.mode, armed=record.armed,
+        battery_pct=record.battery_pct, current_seq=record.current_seq,
+        visited=record.visited, sent_unix_s=sent_unix_s)
+
+
+# ---- progress ---------------------------------------------------------------------------------
+
+
+class ProgressLog:
+    """Numbers one agent run's Progress messages: ``seq`` 1, 2, 3, ..."""
+
+    def __init__(self, uav: int, mission_id: str, revision: int) -> None:
+        self.uav, self.mission_id, self.revision = uav, mission_id, revision
+        self.seq = 0
+
+    def make(self, event: str, state: str, *, t_s: float, sent_unix_s: float,
+             visited: Sequence[int] = (), poi_id: int | None = None,
+             message: str = "") -> Progress:
+        self.seq += 1
+        if len(message) > _MAX_MESSAGE_CHARS:
+            message = message[:_MAX_MESSAGE_CHARS - 3] + "..."
+        return Progress(uav=self.uav, mission_id=self.mission_id, revision=self.revision,
+                        seq=self.seq, event=event, state=state, poi_id=poi_id,
+                        visited=tuple(visited), message=message,
+                        t_s=max(0.0, t_s) if math.isfinite(t_s) else 0.0,
+                        sent_unix_s=max(0.0, sent_unix_s))
+
+
+class FlightReporter:
+    """The agent's state and the Progress messages announcing it, sent through ``send``.
+
+    ``poi_ids``: the tour's PoIs in flight order; ``clock``: the vehicle time (s) of the
+    messages' ``t_s``; ``wall``: the wall clock (Unix s) of their ``sent_unix_s``. Once the
+    state is ``done`` or ``failed`` nothing more is sent.
+    """
+
+    def __init__(self, log: ProgressLog, poi_ids: Sequence[int],
+                 send: Callable[[Progress], None], clock: Callable[[], float],
+                 wall: Callable[[], float]) -> None:
+        self.log = log
+        self.poi_ids = tuple(poi_ids)
+        self._send, self._clock, self._wall = send, clock, wall
+        self.state: State = "waiting"
+        self.visited: list[int] = []
+        self._seen_armed = False
+
+    @property
+    def finished(self) -> bool:
+        return self.state in _TERMINAL
+
+    def _put(self, event: str, *, poi_id: int | None = None, message: str = "") -> None:
+        self._send(self.log.make(event, self.state, t_s=self._clock(),
+                                 sent_unix_s=self._wall(), visited=self.visited,
+                                 poi_id=poi_id, message=message))
+
+    def set_state(self, state: State, message: str = "") -> None:
+        """Enter ``state`` (one ``"state"`` message; none if already there, except the
+        very first message, which announces the initial ``waiting``)."""
+        if self.finished or (state == self.state and self.log.seq > 0):
+            return
+        if state == "failed":
+            self.fail(message)
+            return
+        self.state = state
+        self._put("state", message=message)
+
+    def warning(self, message: str) -> None:
+        if not self.finished:
+            self._put("warning", message=message)
+
+    def fail(self, message: str) -> None:
+        """The run failed: one ``"failed"`` event in state ``failed``, with the message."""
+        if not self.finished:
+            self.state = "failed"
+            self._put("failed", message=message)
+
+    def merge_visited(self, ids: Sequence[int]) -> None:
+        """PoIs reached so far (in order): one ``"visited"`` event per new one; once every
+        PoI of the tour is visited while flying, the state becomes ``returning``."""
+        for poi in ids:
+            if self.finished or poi in self.visited:
+                continue
+            self.visited.append(int(poi))
+            self._put("visited", poi_id=int(poi),
+                      message=f"PoI {len(self.visited)}/{len(self.poi_ids)} visited")
+        if self.state == "flying" and self.poi_ids and \
+                set(self.poi_ids) <= set(self.visited):
+            self.set_state("returning", "every PoI visited; RTL")
+
+    # ---- inputs from the flight ---------------------------------------------------------------
+
+    def on_line(self, line: str) -> None:
+        """A progress line of :func:`~uavcov.onboard.fly.fly`: ``warning: ...`` becomes a
+        warning; ``fault: ...`` a warning and the state ``returning`` (the vehicle is sent,
+        or goes, home)."""
+        if line.startswith("warning: "):
+            self.warning(line[len("warning: "):])
+        elif line.startswith("fault: "):
+            self.warning(line)
+            if self.state in ("flying", "ready"):
+                self.set_state("returning", line)
+
+    def on_record(self, record: TelemetryRecord) -> None:
+        """A filtered telemetry record: its ``visited`` list."""
+        self.merge_visited(record.visited)
+
+    def on_sample(self, sample: TelemetrySample) -> None:
+        """A raw vehicle sample: landed and disarmed while returning -> ``landed``."""
+        if self.state in ("flying", "returning") and sample.armed:
+            self._seen_armed = True
+        if self.state == "returning" and self._seen_armed and not sample.armed and \
+                (sample.landed if sample.landed is not None else sample.rel_alt_m < 1.0):
+            self.set_state("landed", "landed and disarmed")
+
+    def finish(self, outcome: Outcome) -> None:
+        """The flight's outcome: ``landed`` then ``done``, or ``failed`` with its message."""
+        self.merge_visited(outcome.visited_poi_ids)
+        if outcome.ok:
+            self.set_state("landed", "landed and disarmed")
+            self.set_state("done", f"{len(self.visited)}/{len(self.poi_ids)} PoIs visited, "
+                                   "landed and disarmed")
+        else:
+            self.fail(outcome.message)
+
+
+class ReportingAutopilot:
+    """An :class:`~uavcov.onboard.autopilot.base.Autopilot` proxy that tells ``reporter``
+    what the flight does, and holds the take-off for ``takeoff_delay_s`` vehicle seconds.
+
+    ``upload_mission`` -> ``uploading``; ``wait_ready`` -> ``ready`` once the vehicle is
+    ready, then keeps polling it (the events are handed out by the next :meth:`poll`) until
+    ``takeoff_delay_s`` have passed on ``clock`` (vehicle seconds), ``deadline()`` is True
+    or the link is lost; ``arm_and_takeoff`` accepted -> ``flying``; ``return_to_launch``
+    -> ``returning``; every sample polled goes to ``reporter.on_sample``. ``speedup``
+    (vehicle s per wall s) converts the remaining delay into a wall poll timeout.
+    """
+
+    def __init__(self, inner: Autopilot, reporter: FlightReporter, clock: Callable[[], float],
+                 *, takeoff_delay_s: float = 0.0, speedup: float = 1.0, poll_s: float = 0.2,
+                 deadline: Callable[[], bool] = lambda: False) -> None:
+        self.inner = inner
+        self.reporter = reporter
+        self._clock = clock
+        self.takeoff_delay_s = takeoff_delay_s
+        self._speedup = speedup
+        self._poll_s = poll_s
+        self._deadline = deadline
+        self._pending: list[VehicleEvent] = []
+
+    def wait_ready(self, timeout_s: float) -> None:
+        self.inner.wait_ready(timeout_s)
+        delay = self.takeoff_delay_s
+        self.reporter.set_state("ready", f"ready; take-off in {delay:g} s" if delay > 0
+                                else "ready")
+        start = self._clock()
+        while not self._deadline():
+            left = delay - (self._clock() - start)
+            if left <= 0:
+                break
+            events = self.inner.poll(max(0.0, min(self._poll_s, left / self._speedup)))
+            self._pending += events
+            if any(isinstance(ev, LinkLost) for ev in events):
+                break
+
+    def upload_mission(self, items: Sequence[MissionItem]) -> None:
+        self.reporter.set_state("uploading")
+        self.inner.upload_mission(items)
+
+    def upload_fence(self, polygons: Sequence[FencePolygon]) -> None:
+        self.inner.upload_fence(polygons)
+
+    def enable_fence(self, enabled: bool) -> None:
+        self.inner.enable_fence(enabled)
+
+    def arm_and_takeoff(self, alt_m: float) -> None:
+        self.inner.arm_and_takeoff(alt_m)
+        self.reporter.set_state("flying", f"armed, taking off to {alt_m:g} m")
+
+    def start_mission(self) -> None:
+        self.inner.start_mission()
+
+    def return_to_launch(self) -> None:
+        if self.reporter.state in ("ready", "flying"):
+            self.reporter.set_state("returning", "RTL commanded")
+        self.inner.return_to_launch()
+
+    def poll(self, timeout_s: float) -> list[VehicleEvent]:
+        if self._pending:
+            events, self._pending = self._pending, []
+        else:
+            events = self.inner.poll(timeout_s)
+        for ev in events:
+            if isinstance(ev, TelemetrySample):
+                self.reporter.on_sample(ev)
+        return events
+
+    def close(self) -> None:
+        self.inner.close()

@@ -1,0 +1,395 @@
+"""``uav-agent --id N``: the networked agent (the I/O shell and composition root).
+
+:func:`main_agent` opens the Zenoh bus (client mode, ``--connect`` endpoints, retrying
+until the ground's router answers), then :func:`run_agent` does the work over any
+:class:`~uavcov.common.bus.Bus`:
+
+1. subscribes to ``<ns>/uav/N/assignment``, then declares the liveliness token
+   ``<ns>/alive/uav/N`` (so an assignment put once the token is seen is received);
+2. queries the assignment key as well (a late joiner gets it from the ground's
+   queryable; the query is repeated every ``requery_s`` while nothing valid came). An
+   invalid payload is logged (key, field, problem) and dropped. It waits with no limit
+   but ``--timeout``;
+3. publishes Progress ``waiting`` (assignment received) and ``solving``, solves the tour
+   onboard (:func:`~uavcov.onboard.agent.solve_assignment`) and publishes the Tour;
+4. flies it with :func:`~uavcov.onboard.fly.fly` on the built-in simulator (home at the
+   base) or ``--mavlink URL``, through :class:`~uavcov.onboard.agent.ReportingAutopilot`
+   (states, take-off stagger); every telemetry record goes out as a Telemetry message,
+   every state change, visited PoI and warning as a Progress message;
+5. after the last Progress (``done`` or ``failed``) it queries the ground's assignment
+   queryable once more before returning, and :func:`main_agent` then closes the session.
+   What that relies on: the query leaves on the same client -> router link and at the
+   same priority (Zenoh's default, DATA) as the puts before it, and a link delivers in
+   order, so a reply means the router has the last Progress; without a ground, the query
+   ends at once (no queryable) or after ``flush_timeout_s``. Closing the session then
+   drops the liveliness token.
+
+Exit status: 0 when the flight succeeded (every PoI visited, landed, disarmed), when the
+assignment had no PoI, or on Ctrl-C / SIGTERM before an assignment arrived; 1 on a flight
+failure, an interrupt after the assignment, or ``--timeout``; 2 on bad input
+(:class:`~uavcov.common.errors.InputError`: options, an assignment that cannot be routed).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import queue
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING
+
+from uavcov.common.bus import Bus
+from uavcov.common.errors import InputError, UavcovError
+from uavcov.common.keys import DEFAULT_NAMESPACE, KeySpace
+from uavcov.common.schema import Assignment, Progress, SchemaError, encode
+
+from .agent import (
+    FlightReporter,
+    ProgressLog,
+    ReportingAutopilot,
+    decode_assignment,
+    mission_from_assignment,
+    route_rng,
+    solve_assignment,
+    telemetry_message,
+    tour_message,
+)
+from .autopilot.base import Autopilot, AutopilotError
+from .flight import FlightCore, FlightLimits, FlightMission, Outcome
+
+if TYPE_CHECKING:
+    from .telemetry import TelemetryRecord
+
+__all__ = ["DEFAULT_CONNECT", "AgentOptions", "AutopilotFactory", "check_options", "main_agent",
+           "run_agent"]
+
+log = logging.getLogger("uavcov.onboard.agent")
+
+#: Where the ground station's Zenoh router listens by default.
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+
+AutopilotFactory = Callable[[FlightMission], contextlib.AbstractContextManager[Autopilot]]
+"""``factory(mission)``: a context manager yielding the connected vehicle (and stopping
+whatever it started); AutopilotError when it cannot."""
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    """``connect``: Zenoh endpoints of the ground's router; ``zenoh_config``: a Zenoh JSON5
+    file (TLS, credentials...); ``mavlink``: autopilot URL, None = the built-in simulator
+    (``sim_args`` extra flags); ``speedup``: vehicle seconds per wall second;
+    ``timeout_s``: wall limit of the whole run (waiting included), None = none."""
+
+    uav_id: int
+    connect: tuple[str, ...] = (DEFAULT_CONNECT,)
+    zenoh_config: Path | None = None
+    namespace: str = DEFAULT_NAMESPACE
+    mavlink: str | None = None
+    speedup: float = 1.0
+    sim_args: tuple[str, ...] = ()
+    timeout_s: float | None = None
+
+
+def check_options(opts: AgentOptions) -> KeySpace:
+    """The key space of ``opts``; InputError naming the flag for a bad option."""
+    if opts.uav_id < 1:
+        raise InputError("command line", "--id", f"{opts.uav_id} is not a UAV id (>= 1)")
+    if not opts.speedup > 0:
+        raise InputError("command line", "--speedup", f"{opts.speedup} must be positive")
+    if opts.timeout_s is not None and not opts.timeout_s > 0:
+        raise InputError("command line", "--timeout", f"{opts.timeout_s} must be positive")
+    try:
+        keys = KeySpace(opts.namespace)
+    except ValueError as exc:
+        raise InputError("command line", "--namespace", str(exc)) from None
+    if opts.zenoh_config is not None and not opts.zenoh_config.is_file():
+        raise InputError(str(opts.zenoh_config), "--zenoh-config", "no such file")
+    if opts.mavlink is not None:
+        from .autopilot.mavlink import pymavlink_device
+
+        pymavlink_device(opts.mavlink)  # a bad URL is bad input (exit 2)
+    return keys
+
+
+# ---- the agent over any bus -------------------------------------------------------------------
+
+
+class _Inbox:
+    """Valid assignments from the bus threads to the main thread; invalid ones are logged
+    and dropped."""
+
+    def __init__(self, uav_id: int) -> None:
+        self.uav_id = uav_id
+        self.queue: queue.Queue[Assignment] = queue.Queue()
+        self.taken: Assignment | None = None
+
+    def offer(self, key: str, payload: bytes) -> None:
+        try:
+            a = decode_assignment(payload, key, self.uav_id)
+        except SchemaError as exc:
+            log.warning("invalid assignment dropped: %s", exc, extra={
+                "uav": self.uav_id, "key": exc.source, "field": exc.field,
+                "problem": exc.problem})
+            return
+        taken = self.taken
+        if taken is not None:
+            log.info("assignment ignored: already working on one", extra={
+                "uav": self.uav_id, "key": key, "mission_id": a.mission_id,
+                "revision": a.revision, "current_revision": taken.revision})
+            return
+        self.queue.put(a)
+
+
+def _wait_assignment(bus: Bus, keys: KeySpace, inbox: _Inbox, expired: Callable[[], bool],
+                     monotonic: Callable[[], float], query_timeout_s: float,
+                     requery_s: float) -> Assignment | None:
+    """The first valid assignment (None once ``expired()``); queries now and then."""
+    key = keys.assignment(inbox.uav_id)
+    next_query = monotonic()
+    logged = False
+    while not expired():
+        if monotonic() >= next_query:
+            for reply_key, payload in bus.query(key, query_timeout_s):
+                inbox.offer(reply_key, payload)
+            next_query = monotonic() + requery_s
+        try:
+            return inbox.queue.get(timeout=0.2)
+        except queue.Empty:
+            if not logged:
+                log.info("waiting for an assignment", extra={"uav": inbox.uav_id, "key": key})
+                logged = True
+    return None
+
+
+def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory, *,
+              clock: Callable[[], float] | None = None, wall: Callable[[], float] = time.time,
+              monotonic: Callable[[], float] = time.monotonic,
+              limits: FlightLimits | None = None, query_timeout_s: float = 2.0,
+              requery_s: float = 1.0, flush_timeout_s: float = 2.0) -> int:
+    """The agent's whole run on ``bus`` (see the module docstring); the exit status.
+
+    ``connect_autopilot(mission)`` gives the vehicle; ``clock`` the vehicle time (s),
+    default wall seconds since the start x ``opts.speedup``; ``wall`` the Unix time of the
+    messages' ``sent_unix_s``. Raises InputError for bad options; the caller closes ``bus``.
+    """
+    keys = check_options(opts)
+    uav = opts.uav_id
+    started = monotonic()
+    vehicle_clock = clock or (lambda: (monotonic() - started) * opts.speedup)
+
+    def expired() -> bool:
+        return opts.timeout_s is not None and monotonic() - started > opts.timeout_s
+
+    inbox = _Inbox(uav)
+    sub = bus.subscribe(keys.assignment(uav), inbox.offer)
+    bus.declare_alive(keys.alive_uav(uav))  # after subscribing: a put seen alive arrives
+    try:
+        a = _wait_assignment(bus, keys, inbox, expired, monotonic, query_timeout_s, requery_s)
+    except KeyboardInterrupt:
+        log.info("interrupted while waiting for an assignment", extra={"uav": uav})
+        sub.undeclare()
+        return 0
+    if a is None:
+        log.error("timeout: no assignment within %g s", opts.timeout_s, extra={"uav": uav})
+        sub.undeclare()
+        return 1
+    inbox.taken = a
+    log.info("assignment received", extra={
+        "uav": uav, "mission": a.mission, "mission_id": a.mission_id, "revision": a.revision,
+        "pois": len(a.poi_ids), "takeoff_delay_s": a.takeoff_delay_s, "seed": a.seed})
+
+    def send(p: Progress) -> None:
+        bus.put(keys.progress(uav), encode(p))
+        log.info("progress %d: %s %s", p.seq, p.event, p.state, extra={
+            "uav": uav, "seq": p.seq, "event": p.event, "state": p.state, "poi_id": p.poi_id,
+            "text": p.message})
+
+    reporter = FlightReporter(ProgressLog(uav, a.mission_id, a.revision), (), send,
+                              vehicle_clock, wall)
+    try:
+        status = _work(bus, keys, opts, a, reporter, connect_autopilot, vehicle_clock,
+                       expired, wall, limits)
+    except KeyboardInterrupt:
+        reporter.fail("interrupted")
+        status = 1
+    except InputError as exc:
+        reporter.fail(str(exc))
+        raise
+    finally:
+        sub.undeclare()
+        _flush(bus, keys, uav, flush_timeout_s)
+    return status
+
+
+def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter: FlightReporter,
+          connect_autopilot: AutopilotFactory, clock: Callable[[], float],
+          expired: Callable[[], bool], wall: Callable[[], float],
+          limits: FlightLimits | None) -> int:
+    """Solve, publish the tour, fly; the exit status."""
+    uav = opts.uav_id
+    reporter.set_state("waiting", f"assignment revision {a.revision} received: "
+                                  f"{len(a.poi_ids)} PoIs")
+    reporter.set_state("solving")
+    if a.ga == "enhanced":
+        from uavcov.common.planning.tsp_kernels import warm_up
+
+        warm_up()  # loads the compiled kernels, so solve_s measures the solve only
+    route = solve_assignment(a, route_rng(a), keys.assignment(uav))
+    tour = tour_message(a, route)
+    bus.put(keys.tour(uav), encode(tour))
+    log.info("tour solved", extra={"uav": uav, "pois": len(tour.poi_order),
+                                   "length_m": round(tour.length_m, 1),
+                                   "solve_s": round(tour.solve_s, 4),
+                                   "generations": tour.generations})
+    reporter.poi_ids = route.poi_order
+    if not route.poi_order:
+        reporter.set_state("done", "no PoI assigned: nothing to fly")
+        return 0
+    mission = mission_from_assignment(a, route.path_m, route.path_poi)
+
+    from uavcov.common.geometry import EnuFrame
+
+    from .fly import fly, telemetry_filter
+    from .telemetry import TelemetryTracker
+
+    tracker = TelemetryTracker(EnuFrame(mission.home_lat_deg, mission.home_lon_deg),
+                               telemetry_filter(), uav=uav, mission=a.mission)
+
+    def publish(record: TelemetryRecord) -> None:
+        bus.put(keys.telemetry(uav), encode(telemetry_message(record, a.mission_id, wall())))
+        reporter.on_record(record)
+
+    def emit(line: str) -> None:
+        log.info(line, extra={"uav": uav})
+        reporter.on_line(line)
+
+    emit(f"flying {len(mission.poi_ids)} PoIs ({len(mission.items)} mission items) from "
+         f"{mission.home_lat_deg:.6f}, {mission.home_lon_deg:.6f}, take-off delay "
+         f"{a.takeoff_delay_s:g} s")
+    try:
+        with connect_autopilot(mission) as vehicle:
+            proxy = ReportingAutopilot(vehicle, reporter, clock,
+                                       takeoff_delay_s=a.takeoff_delay_s,
+                                       speedup=opts.speedup, deadline=expired)
+            outcome = fly(FlightCore(mission, limits), proxy, clock, emit,
+                          ready_timeout_s=max(10.0, 120.0 / opts.speedup), deadline=expired,
+                          tracker=tracker, publish=publish)
+    except AutopilotError as exc:
+        emit(f"flight failed: {exc}")
+        outcome = Outcome(False, str(exc), ())
+    reporter.finish(outcome)
+    if outcome.ok:
+        emit(f"done: {len(outcome.visited_poi_ids)}/{len(mission.poi_ids)} PoIs visited, "
+             "landed and disarmed")
+        return 0
+    log.error("flight failed: %s", outcome.message, extra={"uav": uav})
+    return 1
+
+
+def _flush(bus: Bus, keys: KeySpace, uav: int, timeout_s: float) -> None:
+    """Wait until the ground has what was put so far (see the module docstring)."""
+    with contextlib.suppress(RuntimeError, ValueError, UavcovError):
+        bus.query(keys.assignment(uav), timeout_s)
+
+
+# ---- the process ------------------------------------------------------------------------------
+
+
+def vehicle_factory(opts: AgentOptions) -> AutopilotFactory:
+    """The built-in simulator at the mission's home (or ``opts.mavlink``), through the
+    MAVLink adapter, as :func:`~uavcov.onboard.fly.fly`'s ``run_fly`` flies it."""
+
+    @contextlib.contextmanager
+    def connect(mission: FlightMission) -> Iterator[Autopilot]:
+        from .fly import simulator
+
+        def prepare() -> None:
+            from .autopilot import mavlink  # noqa: F401 - loads pymavlink while it boots
+
+        with contextlib.ExitStack() as stack:
+            url = opts.mavlink
+            if url is None:
+                url = stack.enter_context(simulator(mission, opts.speedup, opts.sim_args,
+                                                    while_booting=prepare))
+                log.info("simulator ready at %s (speedup %g)", url, opts.speedup,
+                         extra={"uav": opts.uav_id})
+            from .autopilot.mavlink import MavlinkAutopilot
+
+            vehicle = stack.enter_context(MavlinkAutopilot(url, mission.home_lat_deg,
+                                                           mission.home_lon_deg))
+            log.info("connected to %s", url, extra={"uav": opts.uav_id})
+            yield vehicle
+
+    return connect
+
+
+def _open_bus(opts: AgentOptions, expired: Callable[[], bool]) -> Bus | None:
+    """The client session to the ground's router, retried until it answers (None once
+    ``expired()``). InputError for bad Zenoh settings."""
+    from uavcov.common.zenoh_bus import ZenohSettings, open_bus
+
+    settings = ZenohSettings(mode="client", connect=opts.connect, config_file=opts.zenoh_config)
+    logged = 0.0
+    while not expired():
+        try:
+            return open_bus(settings, timeout_s=2.0)
+        except InputError:
+            raise
+        except UavcovError as exc:
+            if time.monotonic() - logged >= 10.0:
+                log.info("waiting for the ground station", extra={
+                    "uav": opts.uav_id, "connect": list(opts.connect), "error": str(exc)})
+                logged = time.monotonic()
+    return None
+
+
+def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
+def main_agent(opts: AgentOptions) -> int:
+    """The process: bus, vehicle, :func:`run_agent`; closes the session in ``finally`` (an
+    open Zenoh session would hang the interpreter at exit). SIGTERM is handled as Ctrl-C."""
+    check_options(opts)
+    started = time.monotonic()
+
+    def expired() -> bool:
+        return opts.timeout_s is not None and time.monotonic() - started > opts.timeout_s
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    bus: Bus | None = None
+    try:
+        try:
+            bus = _open_bus(opts, expired)
+        except KeyboardInterrupt:
+            log.info("interrupted while waiting for the ground station",
+                     extra={"uav": opts.uav_id})
+            return 0
+        if bus is None:
+            log.error("timeout: no ground station within %g s", opts.timeout_s,
+                      extra={"uav": opts.uav_id})
+            return 1
+        remaining = None if opts.timeout_s is None else \
+            max(1e-3, opts.timeout_s - (time.monotonic() - started))
+        try:
+            return run_agent(bus, dataclasses.replace(opts, timeout_s=remaining),
+                             vehicle_factory(opts))
+        except KeyboardInterrupt:  # a second one, while finishing
+            return 1
+    finally:
+        try:
+            if bus is not None:
+                bus.close()
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+

@@ -1,0 +1,429 @@
+"""The networked agent: assignment -> onboard tour -> mission -> flight, reported over the
+bus. The ground is faked on a MemoryNetwork, the vehicle by the FakeAutopilot."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+import msgpack
+import numpy as np
+import pytest
+
+from uavcov.common.bus import MemoryBus, MemoryNetwork
+from uavcov.common.errors import InputError
+from uavcov.common.geometry import EnuFrame
+from uavcov.common.keys import KeySpace
+from uavcov.common.planning.routing import BASE_VERTEX, DETOUR_VERTEX
+from uavcov.common.schema import (
+    AGENT_STATES,
+    Assignment,
+    Progress,
+    SchemaError,
+    Telemetry,
+    Tour,
+    decode,
+    encode,
+)
+from uavcov.onboard.agent import (
+    MAX_HISTORY_POINTS,
+    FlightReporter,
+    ProgressLog,
+    ReportingAutopilot,
+    decode_assignment,
+    downsample,
+    mission_from_assignment,
+    route_rng,
+    solve_assignment,
+    tour_message,
+)
+from uavcov.onboard.agent_node import AgentOptions, run_agent
+from uavcov.onboard.autopilot import (
+    FakeAutopilot,
+    FakeFaults,
+    ItemKind,
+    TelemetrySample,
+)
+from uavcov.onboard.flight import FlightMission
+
+KEYS = KeySpace()
+NOMINAL = ("waiting", "solving", "uploading", "ready", "flying", "returning", "landed", "done")
+
+
+def assignment(**changes: Any) -> Assignment:
+    a = Assignment(
+        uav=1, mission="field", mission_id="m-1", revision=0, origin_lat_deg=45.0,
+        origin_lon_deg=7.6, origin_alt_m=120.0, base_enu_m=(-20.0, -10.0),
+        poi_ids=(10, 11, 12, 13, 14),
+        pois_enu_m=((100.0, 0.0), (100.0, 100.0), (0.0, 100.0), (300.0, 50.0),
+                    (320.0, -60.0)),
+        no_fly_enu_m=(((150.0, -20.0), (250.0, -20.0), (250.0, 120.0), (150.0, 120.0)),),
+        altitude_m=40.0, speed_mps=10.0, endurance_s=1800.0, takeoff_delay_s=0.0,
+        ga="enhanced", population=None, generations=None, time_budget_s=0.2,
+        clearance_m=10.0, seed=7)
+    return dataclasses.replace(a, **changes)
+
+
+class Ground:
+    """The ground station's side: serves the assignment queryable (unless ``serve`` is
+    False) and collects what the agent publishes, decoded, in arrival order."""
+
+    def __init__(self, net: MemoryNetwork, a: Assignment | None, *, serve: bool = True) -> None:
+        self.bus = net.session()
+        self.a = a
+        self.messages: list[Any] = []
+        self.alive: list[tuple[str, bool]] = []
+        self.joined = threading.Event()
+        if serve and a is not None:
+            self.bus.serve(KEYS.assignment(a.uav), self._answer)
+        self.bus.subscribe("uavcov/uav/*/tour", self._collect)
+        self.bus.subscribe("uavcov/uav/*/progress", self._collect)
+        self.bus.subscribe("uavcov/uav/*/telemetry", self._collect)
+        self.bus.watch_alive(KEYS.every_alive_uav(), self._on_alive)
+
+    def _answer(self, key: str) -> list[tuple[str, bytes]]:
+        assert self.a is not None
+        return [(KEYS.assignment(self.a.uav), encode(self.a))]
+
+    def _collect(self, key: str, payload: bytes) -> None:
+        self.messages.append(decode(payload, key))
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        self.alive.append((key, alive))
+        if alive:
+            self.joined.set()
+
+    def of(self, cls: type) -> list[Any]:
+        return [m for m in self.messages if isinstance(m, cls)]
+
+
+class Vehicle:
+    """The autopilot factory: a FakeAutopilot at the mission's home; ``clock`` is its
+    vehicle time (what the agent's clock would be on a real vehicle)."""
+
+    def __init__(self, faults: FakeFaults | None = None) -> None:
+        self.faults = faults
+        self.fake: FakeAutopilot | None = None
+        self.mission: FlightMission | None = None
+
+    @contextlib.contextmanager
+    def __call__(self, mission: FlightMission) -> Iterator[FakeAutopilot]:
+        self.mission = mission
+        self.fake = FakeAutopilot(mission.home_lat_deg, mission.home_lon_deg,
+                                  faults=self.faults, step_s=1.0)
+        with self.fake:
+            yield self.fake
+
+    def clock(self) -> float:
+        return self.fake.time_s if self.fake is not None else 0.0
+
+
+def run(net: MemoryNetwork, vehicle: Vehicle, **opts: Any) -> tuple[int, MemoryBus]:
+    bus = net.session()
+    try:
+        status = run_agent(bus, AgentOptions(uav_id=1, **opts), vehicle, clock=vehicle.clock,
+                           query_timeout_s=0.1, requery_s=0.1, flush_timeout_s=0.1)
+    finally:
+        bus.close()
+    return status, bus
+
+
+@pytest.fixture
+def agent_log() -> Iterator[list[logging.LogRecord]]:
+    records: list[logging.LogRecord] = []
+
+    class ListHandler(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            records.append(record)
+
+    logger = logging.getLogger("uavcov.onboard.agent")
+    handler = ListHandler(logging.DEBUG)
+    old_level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG)
+    yield records
+    logger.removeHandler(handler)
+    logger.setLevel(old_level)
+
+
+# ------------------------------------------------------------------ the whole run
+
+
+def test_late_joiner_gets_its_assignment_by_query_and_flies_it() -> None:
+    net = MemoryNetwork()
+    a = assignment()
+    ground = Ground(net, a)  # the ground never puts: only its queryable answers
+    vehicle = Vehicle()
+    status, _ = run(net, vehicle)
+    assert status == 0
+
+    tours = ground.of(Tour)
+    assert len(tours) == 1
+    tour = tours[0]
+    assert (tour.uav, tour.mission_id, tour.revision) == (1, "m-1", 0)
+    assert sorted(tour.poi_order) == sorted(a.poi_ids)
+    assert tour.path_enu_m[0] == a.base_enu_m == tour.path_enu_m[-1]
+    assert len(tour.history_m) <= MAX_HISTORY_POINTS
+    assert tour.flight_time_s == pytest.approx(tour.length_m / a.speed_mps)
+
+    progress = ground.of(Progress)
+    assert [p.seq for p in progress] == list(range(1, len(progress) + 1))
+    assert all(p.mission_id == "m-1" and p.uav == 1 for p in progress)
+    states = [p.state for p in progress if p.event == "state"]
+    assert tuple(states) == NOMINAL
+    visited = [p for p in progress if p.event == "visited"]
+    assert [p.poi_id for p in visited] == list(tour.poi_order)  # in tour order, once each
+    assert all(p.state == "flying" for p in visited)
+    assert visited[-1].visited == tour.poi_order
+    assert progress[-1].state == "done"
+    assert progress[-1].visited == tour.poi_order
+    assert all(progress[i].t_s <= progress[i + 1].t_s for i in range(len(progress) - 1))
+    # the tour comes before the flight's first progress
+    assert ground.messages.index(tour) < ground.messages.index(
+        next(p for p in progress if p.state == "uploading"))
+
+    telemetry = ground.of(Telemetry)
+    assert len(telemetry) >= len(a.poi_ids)
+    assert all(t.mission_id == "m-1" and t.mission == "field" and t.uav == 1
+               for t in telemetry)
+    assert telemetry[-1].visited == tour.poi_order
+    assert any(t.armed and t.mode == "AUTO" for t in telemetry)
+    assert (KEYS.alive_uav(1), True) in ground.alive
+    assert ground.alive[-1] == (KEYS.alive_uav(1), False)  # the session closed
+
+
+def test_the_flown_mission_is_the_published_tour() -> None:
+    net = MemoryNetwork()
+    a = assignment()
+    ground = Ground(net, a)
+    vehicle = Vehicle()
+    assert run(net, vehicle)[0] == 0
+    tour = ground.of(Tour)[0]
+    assert vehicle.mission is not None
+    assert vehicle.mission.poi_ids == tour.poi_order
+    waypoints = [it for it in vehicle.mission.items if it.kind is ItemKind.WAYPOINT]
+    assert len(waypoints) == len(tour.path_enu_m) - 2  # the base at both ends is not flown
+    assert vehicle.fake is not None
+    assert vehicle.fake.fence
+
+
+def test_malformed_assignment_is_logged_and_dropped_then_a_valid_one_is_used(
+        agent_log: list[logging.LogRecord]) -> None:
+    net = MemoryNetwork()
+    a = assignment()
+    ground = Ground(net, a, serve=False)  # it puts, it does not answer queries
+    vehicle = Vehicle()
+    result: dict[str, int] = {}
+
+    def agent() -> None:
+        result["status"] = run(net, vehicle)[0]
+
+    thread = threading.Thread(target=agent, daemon=True)
+    thread.start()
+    assert ground.joined.wait(10.0)  # subscribed before its token appears
+    key = KEYS.assignment(1)
+    bad = a.to_map()
+    bad["altitude_m"] = -5.0
+    ground.bus.put(key, msgpack.packb(bad))
+    ground.bus.put(key, b"\xc1 not msgpack")
+    ground.bus.put(key, encode(dataclasses.replace(a, uav=2)))  # not for this UAV
+    ground.bus.put(key, encode(a))
+    thread.join(30.0)
+    assert not thread.is_alive()
+    assert result["status"] == 0
+
+    dropped = [r for r in agent_log if r.getMessage().startswith("invalid assignment dropped")]
+    assert [getattr(r, "field", None) for r in dropped] == ["altitude_m", "payload", "uav"]
+    assert all(getattr(r, "key", None) == key and r.levelno == logging.WARNING
+               for r in dropped)
+    assert ground.of(Progress)[-1].state == "done"
+    assert ground.of(Tour)[0].revision == a.revision
+
+
+def test_takeoff_waits_for_the_stagger_in_vehicle_seconds() -> None:
+    net = MemoryNetwork()
+    ground = Ground(net, assignment(takeoff_delay_s=25.0))
+    assert run(net, Vehicle())[0] == 0
+    progress = {p.state: p for p in ground.of(Progress) if p.event == "state"}
+    assert progress["flying"].t_s - progress["ready"].t_s >= 25.0
+    assert "take-off in 25 s" in progress["ready"].message
+
+
+def test_flight_failure_is_reported_in_the_vehicles_words() -> None:
+    net = MemoryNetwork()
+    ground = Ground(net, assignment())
+    status, _ = run(net, Vehicle(FakeFaults(arm_refuse="PreArm: Compass not calibrated")))
+    assert status == 1
+    progress = ground.of(Progress)
+    last = progress[-1]
+    assert (last.event, last.state) == ("failed", "failed")
+    assert "PreArm: Compass not calibrated" in last.message
+    assert "flying" not in [p.state for p in progress]
+
+
+def test_fault_in_the_air_returns_then_fails() -> None:
+    net = MemoryNetwork()
+    a = assignment()
+    ground = Ground(net, a)
+    status, _ = run(net, Vehicle(FakeFaults(low_battery_at_s=5.0)))
+    assert status == 1
+    progress = ground.of(Progress)
+    states = [p.state for p in progress if p.event == "state"]
+    assert states[-2:] == ["returning", "landed"]
+    assert any(p.event == "warning" and "battery" in p.message for p in progress)
+    assert (progress[-1].event, progress[-1].state) == ("failed", "failed")
+    assert "battery" in progress[-1].message
+
+
+def test_refused_fence_is_a_warning_and_the_flight_goes_on() -> None:
+    net = MemoryNetwork()
+    ground = Ground(net, assignment())
+    assert run(net, Vehicle(FakeFaults(fence_unsupported=True)))[0] == 0
+    warnings = [p for p in ground.of(Progress) if p.event == "warning"]
+    assert len(warnings) == 1
+    assert "fence not accepted" in warnings[0].message
+    assert ground.of(Progress)[-1].state == "done"
+
+
+def test_an_assignment_without_pois_is_done_without_flying() -> None:
+    net = MemoryNetwork()
+    ground = Ground(net, assignment(poi_ids=(), pois_enu_m=()))
+    vehicle = Vehicle()
+    assert run(net, vehicle)[0] == 0
+    assert vehicle.fake is None
+    assert [p.state for p in ground.of(Progress)] == ["waiting", "solving", "done"]
+    assert ground.of(Tour)[0].poi_order == ()
+
+
+def test_an_assignment_that_cannot_be_routed_is_bad_input() -> None:
+    net = MemoryNetwork()
+    ground = Ground(net, assignment(pois_enu_m=((200.0, 50.0), (100.0, 100.0), (0.0, 100.0),
+                                                (300.0, 50.0), (320.0, -60.0))))
+    with pytest.raises(InputError, match="PoI 10"):
+        run(net, Vehicle())
+    assert ground.of(Progress)[-1].state == "failed"
+
+
+def test_no_assignment_before_the_timeout_exits_1() -> None:
+    net = MemoryNetwork()
+    status, _ = run(net, Vehicle(), timeout_s=0.3)
+    assert status == 1
+
+
+@pytest.mark.parametrize(("opts", "flag"), [({"uav_id": 0}, "--id"),
+                                            ({"speedup": 0.0}, "--speedup"),
+                                            ({"timeout_s": -1.0}, "--timeout"),
+                                            ({"namespace": "a/*"}, "--namespace")])
+def test_bad_options_are_input_errors(opts: dict[str, Any], flag: str) -> None:
+    options = {"uav_id": 1, **opts}
+    with pytest.raises(InputError, match=flag):
+        run_agent(MemoryBus(), AgentOptions(**options), Vehicle())
+
+
+def test_cli_without_a_command_checks_the_options_before_joining() -> None:
+    from uavcov.onboard.cli import main
+
+    assert main(["--id", "0"]) == 2
+    assert main(["--id", "1", "--speedup", "-1"]) == 2
+    assert main(["--id", "1", "--mavlink", "carrier-pigeon"]) == 2
+    assert main(["--id", "1", "--zenoh-config", "/nonexistent/zenoh.json5"]) == 2
+
+
+# ------------------------------------------------------------------ the pure parts
+
+
+def test_decode_assignment_names_the_field_and_checks_the_uav() -> None:
+    a = assignment()
+    assert decode_assignment(encode(a), "k", 1) == a
+    with pytest.raises(SchemaError, match="k: uav: 1 is not this agent's UAV id"):
+        decode_assignment(encode(a), "k", 3)
+    doc = a.to_map()
+    del doc["seed"]
+    with pytest.raises(SchemaError, match="seed"):
+        decode_assignment(msgpack.packb(doc), "k", 1)
+
+
+def test_mission_from_assignment_flies_the_path_in_the_assignment_frame() -> None:
+    a = assignment()
+    route = solve_assignment(a, route_rng(a), "k")
+    mission = mission_from_assignment(a, route.path_m, route.path_poi)
+    frame = EnuFrame(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_m)
+    kinds = [it.kind for it in mission.items]
+    assert kinds[0] is ItemKind.TAKEOFF
+    assert kinds[-1] is ItemKind.RETURN_TO_LAUNCH
+    assert set(kinds[1:-1]) == {ItemKind.WAYPOINT}
+    assert mission.takeoff_alt_m == a.altitude_m
+    assert all(it.alt_m == a.altitude_m for it in mission.items[:-1])
+    assert mission.poi_ids == route.poi_order
+    inner = route.path_poi != BASE_VERTEX
+    tags = [None if t == DETOUR_VERTEX else int(t) for t in route.path_poi[inner]]
+    assert [it.poi_id for it in mission.items[1:-1]] == tags
+    back = frame.to_enu([it.lat_deg for it in mission.items[1:-1]],
+                        [it.lon_deg for it in mission.items[1:-1]])[:, :2]
+    np.testing.assert_allclose(back, route.path_m[inner], atol=0.05)
+    home = frame.to_enu(mission.home_lat_deg, mission.home_lon_deg)[0, :2]
+    np.testing.assert_allclose(home, a.base_enu_m, atol=0.05)
+    assert len(mission.fence) == 1
+    assert len(mission.fence[0]) == 4
+    assert mission.cruise_speed_mps == a.speed_mps
+
+
+def test_the_onboard_tour_is_seeded_by_the_assignment() -> None:
+    a = assignment(ga="paper", population=8, generations=400, time_budget_s=None)
+    one = tour_message(a, solve_assignment(a, route_rng(a), "k"))
+    two = tour_message(a, solve_assignment(a, route_rng(a), "k"))
+    assert one.poi_order == two.poi_order
+    assert one.path_enu_m == two.path_enu_m
+    assert one.generations == 400
+    assert len(one.history_m) == MAX_HISTORY_POINTS
+    assert one.history_m[-1] == pytest.approx(min(one.history_m))
+
+
+def test_downsample_keeps_the_ends_and_at_most_the_limit() -> None:
+    values = np.arange(1000, dtype=float)
+    out = downsample(values, 200)
+    assert len(out) == 200
+    assert out[0] == 0.0
+    assert out[-1] == 999.0
+    assert downsample([3.0, 2.0]) == (3.0, 2.0)
+
+
+def test_progress_messages_are_numbered_and_valid() -> None:
+    sent: list[Progress] = []
+    reporter = FlightReporter(ProgressLog(1, "m-1", 2), (5, 6), sent.append,
+                              lambda: 1.5, lambda: 1e9)
+    reporter.set_state("waiting")
+    reporter.set_state("solving")
+    reporter.set_state("solving")  # no change, no message
+    reporter.warning("x" * 900)
+    reporter.fail("arm: MAV_RESULT_FAILED")
+    reporter.set_state("flying")  # after the end, nothing
+    assert [p.seq for p in sent] == [1, 2, 3, 4]
+    assert [(p.event, p.state) for p in sent] == [
+        ("state", "waiting"), ("state", "solving"), ("warning", "solving"),
+        ("failed", "failed")]
+    assert all(p.state in AGENT_STATES for p in sent)
+    for p in sent:
+        assert decode(encode(p), "k") == p  # every field within the schema's limits
+    assert sent[0].revision == 2
+    assert sent[0].t_s == 1.5
+
+
+def test_proxy_buffers_what_the_vehicle_said_during_the_stagger() -> None:
+    fake = FakeAutopilot(45.0, 7.6, step_s=2.0)
+    sent: list[Progress] = []
+    reporter = FlightReporter(ProgressLog(1, "m", 0), (), sent.append, lambda: fake.time_s,
+                              lambda: 0.0)
+    proxy = ReportingAutopilot(fake, reporter, lambda: fake.time_s, takeoff_delay_s=10.0)
+    proxy.wait_ready(1.0)
+    assert fake.time_s == 10.0
+    assert reporter.state == "ready"
+    events = proxy.poll(0.1)
+    samples = [e for e in events if isinstance(e, TelemetrySample)]
+    assert [s.time_s for s in samples] == [2.0, 4.0, 6.0, 8.0, 10.0]
+    assert fake.time_s == 10.0  # handed out without polling the vehicle again
+    assert proxy.poll(0.1)[-1].time_s == 12.0  # type: ignore[union-attr]
