@@ -6,6 +6,7 @@ Under a namespace (default ``uavcov``, ``--namespace``)::
     <ns>/uav/<id>/tour         agent -> ground
     <ns>/uav/<id>/telemetry    agent -> ground, >= 10 Hz
     <ns>/uav/<id>/progress     agent -> ground: visited PoIs and state changes
+    <ns>/uav/<id>/command      ground -> agent: commands (landing clearance)
     <ns>/ground/mission        ground: the mission summary (also a queryable)
     <ns>/alive/uav/<id>        liveliness token of agent <id>
     <ns>/alive/ground          liveliness token of the ground station
@@ -21,8 +22,8 @@ __all__ = ["DEFAULT_NAMESPACE", "UAV_TOPICS", "KeySpace", "UavTopic"]
 
 DEFAULT_NAMESPACE = "uavcov"
 
-UavTopic = Literal["assignment", "tour", "telemetry", "progress"]
-UAV_TOPICS: tuple[UavTopic, ...] = ("assignment", "tour", "telemetry", "progress")
+UavTopic = Literal["assignment", "tour", "telemetry", "progress", "command"]
+UAV_TOPICS: tuple[UavTopic, ...] = ("assignment", "tour", "telemetry", "progress", "command")
 
 _CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
@@ -63,6 +64,9 @@ class KeySpace:
 
     def progress(self, uav_id: int) -> str:
         return self.uav(uav_id, "progress")
+
+    def command(self, uav_id: int) -> str:
+        return self.uav(uav_id, "command")
 
     def alive_uav(self, uav_id: int) -> str:
         """The liveliness token of agent ``uav_id``."""

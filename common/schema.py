@@ -22,11 +22,13 @@ from .errors import InputError
 
 __all__ = [
     "AGENT_STATES",
+    "COMMANDS",
     "GA_KINDS",
     "MAX_MESSAGE_BYTES",
     "MISSION_STATES",
     "SCHEMA_VERSION",
     "Assignment",
+    "Command",
     "Message",
     "MissionSummary",
     "Progress",
@@ -44,8 +46,11 @@ SCHEMA_VERSION = 1
 MAX_MESSAGE_BYTES = 4 * 1024 * 1024
 
 #: An agent's states, in the order a normal flight goes through them (then ``failed``).
-AGENT_STATES = ("waiting", "solving", "uploading", "ready", "flying", "returning", "landed",
-                "done", "failed")
+AGENT_STATES = ("waiting", "solving", "uploading", "ready", "flying", "returning", "holding",
+                "landing", "landed", "done", "failed")
+
+#: Ground -> agent commands (``Command.command``).
+COMMANDS = ("land",)
 
 MISSION_STATES = ("planning", "assigning", "flying", "complete", "failed")
 
@@ -166,9 +171,13 @@ class Assignment(_Message):
     ``pois_enu_m``: (n, 2) PoI positions, ``poi_ids`` their ids; ``no_fly_enu_m``: the
     no-fly polygons (open rings, >= 3 vertices); ``base_enu_m``: the base (take-off and
     landing); the frame's origin is ``origin_lat_deg``/``origin_lon_deg``/``origin_alt_m``
-    (WGS84, ellipsoidal altitude). ``altitude_m`` is the cruise altitude above the base
-    (distinct per UAV), ``takeoff_delay_s`` (vehicle seconds after the agent is ready) the
-    stagger. The GA settings are the mission's ``[routing]``; ``seed`` its random seed.
+    (WGS84, ellipsoidal altitude). ``pad_enu_m`` is this UAV's own take-off and landing
+    spot at the base (its tour starts and ends there). ``altitude_m`` is the cruise
+    altitude above the base (distinct per UAV), ``takeoff_delay_s`` (vehicle seconds after
+    the agent is ready) the take-off stagger. With ``land_on_clearance`` the UAV ends its
+    tour holding over its pad at cruise altitude until the ground sends a ``land``
+    :class:`Command` (or ``hold_timeout_s`` vehicle seconds pass), so that landings are
+    one at a time. The GA settings are the mission's ``[routing]``; ``seed`` its seed.
     """
 
     KIND: ClassVar[str] = "assignment"
@@ -180,6 +189,7 @@ class Assignment(_Message):
     origin_lon_deg: float
     origin_alt_m: float
     base_enu_m: Point2
+    pad_enu_m: Point2
     poi_ids: tuple[int, ...]
     pois_enu_m: tuple[Point2, ...]
     no_fly_enu_m: tuple[tuple[Point2, ...], ...]
@@ -187,6 +197,8 @@ class Assignment(_Message):
     speed_mps: float
     endurance_s: float
     takeoff_delay_s: float
+    land_on_clearance: bool
+    hold_timeout_s: float
     ga: str
     population: int | None
     generations: int | None
@@ -198,11 +210,12 @@ class Assignment(_Message):
         "uav": _int(1), "mission": _str(), "mission_id": _str(max_len=100),
         "revision": _int(0),
         "origin_lat_deg": _float(-90, 90), "origin_lon_deg": _float(-180, 180),
-        "origin_alt_m": _float(-1000, 10000), "base_enu_m": _POINT,
+        "origin_alt_m": _float(-1000, 10000), "base_enu_m": _POINT, "pad_enu_m": _POINT,
         "poi_ids": _IDS, "pois_enu_m": _points(),
         "no_fly_enu_m": _seq(_points(3)),
         "altitude_m": _float(positive=True), "speed_mps": _float(positive=True),
         "endurance_s": _float(positive=True), "takeoff_delay_s": _float(0),
+        "land_on_clearance": _bool, "hold_timeout_s": _float(positive=True),
         "ga": _str(GA_KINDS), "population": _optional(_int(1)),
         "generations": _optional(_int(1)), "time_budget_s": _optional(_float(positive=True)),
         "clearance_m": _float(0), "seed": _int(0),
@@ -333,11 +346,29 @@ class MissionSummary(_Message):
     }
 
 
-Message = Assignment | Tour | Telemetry | Progress | MissionSummary
-_KINDS: dict[str, type[_Message]] = {
-    cls.KIND: cls for cls in (Assignment, Tour, Telemetry, Progress, MissionSummary)}
+@dataclass(frozen=True)
+class Command(_Message):
+    """A ground -> agent command, numbered ``seq`` per ground run: ``land`` (the landing
+    clearance of a UAV holding over its pad)."""
 
-M = TypeVar("M", Assignment, Tour, Telemetry, Progress, MissionSummary)
+    KIND: ClassVar[str] = "command"
+    uav: int
+    mission_id: str
+    seq: int
+    command: str
+    sent_unix_s: float
+
+    CHECKS: ClassVar[Mapping[str, Check]] = {
+        "uav": _int(1), "mission_id": _str(max_len=100), "seq": _int(1),
+        "command": _str(COMMANDS), "sent_unix_s": _float(0),
+    }
+
+
+Message = Assignment | Tour | Telemetry | Progress | MissionSummary | Command
+_KINDS: dict[str, type[_Message]] = {
+    cls.KIND: cls for cls in (Assignment, Tour, Telemetry, Progress, MissionSummary, Command)}
+
+M = TypeVar("M", Assignment, Tour, Telemetry, Progress, MissionSummary, Command)
 
 
 # ---- encoding ---------------------------------------------------------------------------------

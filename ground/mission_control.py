@@ -16,7 +16,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from shapely.geometry import Point
 
+from uavcov.common.errors import InfeasibleMissionError
 from uavcov.common.geometry import EnuFrame
 from uavcov.common.schema import Assignment, Progress, Telemetry, Tour
 
@@ -36,13 +38,28 @@ class FleetSettings:
     planned altitude is too close to the one below (in id order) is raised.
     ``takeoff_stagger_s``: vehicle seconds between successive take-offs (id order);
     landings are staggered by the same tours' different lengths and altitudes.
-    ``lost_after_s``: wall seconds an agent may be gone (no liveliness) before its UAV is
-    given up as ``lost``.
+    ``pad_spacing_m``: each UAV takes off from and lands on its own pad, on a square grid
+    this far apart starting at the base (m). ``sequential_landing``: a UAV back from its
+    tour holds over its pad at its cruise altitude until the ground clears it to land,
+    one UAV at a time, in arrival order; it lands without clearance after
+    ``hold_timeout_s`` vehicle seconds or on a low battery. ``lost_after_s``: wall seconds
+    an agent may be gone (no liveliness) before its UAV is given up as ``lost``;
+    ``resend_s``: wall seconds before an unanswered landing clearance is sent again.
     """
 
     altitude_separation_m: float = 5.0
     takeoff_stagger_s: float = 10.0
+    pad_spacing_m: float = 5.0
+    sequential_landing: bool = True
+    hold_timeout_s: float = 900.0
     lost_after_s: float = 30.0
+    resend_s: float = 2.0
+
+
+def pad_offsets(n: int, spacing_m: float) -> list[tuple[float, float]]:
+    """Offsets (east, north) in m of ``n`` pads on a square grid; the first is (0, 0)."""
+    cols = max(1, math.ceil(math.sqrt(n)))
+    return [((k % cols) * spacing_m, (k // cols) * spacing_m) for k in range(n)]
 
 
 def cruise_altitudes(planned_m: list[float], separation_m: float) -> list[float]:
@@ -64,6 +81,15 @@ def make_assignments(plan: Plan, mission_id: str, fleet: FleetSettings) -> dict[
     no_fly = tuple(
         tuple((float(x), float(y)) for x, y in list(z.polygon.exterior.coords)[:-1])
         for z in mission.no_fly)
+    bx, by = float(mission.base_m[0]), float(mission.base_m[1])
+    pads = [(bx + dx, by + dy) for dx, dy in pad_offsets(len(shares), fleet.pad_spacing_m)]
+    for k, pad in enumerate(pads):
+        for z in mission.no_fly:
+            if z.polygon.distance(Point(pad)) < 1e-9:
+                raise InfeasibleMissionError(
+                    f"{mission.source}: base: UAV {shares[k].uav.id}'s pad at "
+                    f"({pad[0]:.1f}, {pad[1]:.1f}) m lies in no-fly zone {z.name!r}; "
+                    f"move the base or lower --pad-spacing ({fleet.pad_spacing_m:g} m)")
     out: dict[int, Assignment] = {}
     for rank, (share, alt) in enumerate(zip(shares, altitudes, strict=True)):
         ids = share.poi_ids
@@ -71,12 +97,13 @@ def make_assignments(plan: Plan, mission_id: str, fleet: FleetSettings) -> dict[
             uav=share.uav.id, mission=mission.name, mission_id=mission_id, revision=0,
             origin_lat_deg=frame.origin_lat_deg, origin_lon_deg=frame.origin_lon_deg,
             origin_alt_m=frame.origin_alt_m,
-            base_enu_m=(float(mission.base_m[0]), float(mission.base_m[1])),
+            base_enu_m=(bx, by), pad_enu_m=pads[rank],
             poi_ids=tuple(int(i) for i in ids),
             pois_enu_m=tuple((float(plan.pois_m[i, 0]), float(plan.pois_m[i, 1])) for i in ids),
             no_fly_enu_m=no_fly, altitude_m=float(alt), speed_mps=share.uav.speed_mps,
             endurance_s=share.uav.endurance_s,
             takeoff_delay_s=rank * fleet.takeoff_stagger_s,
+            land_on_clearance=fleet.sequential_landing, hold_timeout_s=fleet.hold_timeout_s,
             ga=r.ga, population=r.population, generations=r.generations,
             time_budget_s=r.time_budget_s, clearance_m=r.clearance_m,
             seed=mission.seed,
@@ -145,6 +172,9 @@ class MissionControl:
         self.uavs = {uid: UavStatus(a) for uid, a in sorted(assignments.items())}
         self.poi_ids = frozenset(i for a in assignments.values() for i in a.poi_ids)
         self.ended_s: float | None = None
+        self.landing_queue: list[int] = []      # holding UAVs, in arrival order
+        self.landing_uav: int | None = None     # the one cleared to land now
+        self._cleared_at_s = 0.0
 
     # ---- inputs -----------------------------------------------------------------------
 
@@ -214,7 +244,35 @@ class MissionControl:
             old, st.state = st.state, p.state
             events.append(Event(now_s, "state", p.uav, f"UAV {p.uav}: {old} -> {p.state}",
                                 {"from": old, "to": p.state}))
+            if p.state == "holding" and p.uav not in self.landing_queue:
+                self.landing_queue.append(p.uav)
         return events
+
+    def landing_clearances(self, now_s: float) -> list[Event]:
+        """Landing one at a time: clear the first holding UAV once nobody is landing;
+        re-send a clearance not acted on (still ``holding``) after ``resend_s``. Each
+        ``landing_cleared`` event asks the shell to send that UAV a ``land`` command."""
+        cur = self.landing_uav
+        if cur is not None:
+            st = self.uavs[cur]
+            if st.state == "holding":
+                if now_s - self._cleared_at_s < self.fleet.resend_s:
+                    return []
+                self._cleared_at_s = now_s
+                return [Event(now_s, "landing_cleared", cur,
+                              f"UAV {cur} cleared to land (again)", {"resend": True})]
+            if st.state == "landing":
+                return []
+            self.landing_uav = None  # landed, done, failed or lost: the base is free
+        self.landing_queue = [u for u in self.landing_queue if self.uavs[u].state == "holding"]
+        if not self.landing_queue:
+            return []
+        nxt = self.landing_uav = self.landing_queue.pop(0)
+        self._cleared_at_s = now_s
+        waiting = len(self.landing_queue)
+        return [Event(now_s, "landing_cleared", nxt,
+                      f"UAV {nxt} cleared to land ({waiting} more holding)",
+                      {"resend": False})]
 
     def tick(self, now_s: float) -> list[Event]:
         """Time passing: agents gone longer than ``lost_after_s`` are given up."""

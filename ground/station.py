@@ -31,6 +31,7 @@ import numpy as np
 from uavcov.common.bus import Bus
 from uavcov.common.keys import KeySpace, UavTopic
 from uavcov.common.schema import (
+    Command,
     MissionSummary,
     Progress,
     SchemaError,
@@ -53,6 +54,7 @@ FLIGHT_FIGURE_NAME = "flight.png"
 
 #: Event kinds also printed on stdout (the rest go to the log and events.jsonl only).
 _PRINTED = frozenset({"agent_joined", "agent_lost", "agent_left", "tour_received", "state",
+                      "landing_cleared",
                       "warning", "failed", "uav_lost", "unknown_agent", "bad_tour"})
 
 
@@ -124,6 +126,7 @@ class _Station:
         self.recorder = _Recorder(opts.state_dir)
         self.mission_state = "assigning"
         self._next_status_s = 0.0
+        self._command_seq = 0
 
     # ---- bus side (callbacks on bus threads: enqueue only) ----------------------------
 
@@ -163,6 +166,12 @@ class _Station:
     def publish_assignment(self, uav: int) -> None:
         self.bus.put(self.keys.assignment(uav), self.encoded[uav])
 
+    def _command(self, uav: int, command: str) -> None:
+        self._command_seq += 1
+        self.bus.put(self.keys.command(uav), encode(Command(
+            uav=uav, mission_id=self.mission_id, seq=self._command_seq, command=command,
+            sent_unix_s=time.time())))
+
     # ---- main thread ------------------------------------------------------------------
 
     def run(self, deadline: Callable[[], bool]) -> None:
@@ -192,7 +201,10 @@ class _Station:
                     item = None
             now = self.clock()
             events += self.core.tick(now)
-            self._emit(events)
+            landing = self.core.landing_clearances(now)
+            for ev in landing:
+                self._command(ev.uav, "land")
+            self._emit(events + landing)
             if now >= self._next_status_s:
                 self._next_status_s = now + self.opts.status_interval_s
                 print(self.core.status_text(now), file=self.out, flush=True)

@@ -21,8 +21,10 @@ agent sends and flies:
 Agent states, in order (``AGENT_STATES``): ``waiting`` (assignment received) ->
 ``solving`` -> ``uploading`` (mission upload starts) -> ``ready`` (the vehicle can arm;
 the take-off stagger runs now) -> ``flying`` (armed, take-off accepted) -> ``returning``
-(every PoI visited, or RTL after a fault) -> ``landed`` (landed and disarmed after
-returning) -> ``done`` (every PoI visited, landed, disarmed); ``failed`` ends any other
+(every PoI visited, or RTL after a fault) -> ``holding`` (over its pad, waiting for the
+ground's landing clearance, only with ``land_on_clearance``) -> ``landing`` (cleared,
+RTL) -> ``landed`` (landed and disarmed after returning) -> ``done`` (every PoI visited,
+landed, disarmed); ``failed`` ends any other
 run. Nothing here reads a clock (they are injected) or does I/O.
 """
 
@@ -74,8 +76,8 @@ __all__ = [
 MAX_HISTORY_POINTS = 200
 _MAX_MESSAGE_CHARS = 500  # Progress.message limit of the schema
 
-State = Literal["waiting", "solving", "uploading", "ready", "flying", "returning", "landed",
-                "done", "failed"]
+State = Literal["waiting", "solving", "uploading", "ready", "flying", "returning", "holding",
+                "landing", "landed", "done", "failed"]
 _TERMINAL = ("done", "failed")
 
 
@@ -107,7 +109,7 @@ def solve_assignment(a: Assignment, rng: np.random.Generator, source: str) -> Ro
     """The closed flyable tour through the assignment's PoIs; InputError (``source`` = the
     assignment's key) when the base or a PoI lies in a no-fly zone or cannot be reached."""
     try:
-        return solve_route(a.base_enu_m, np.asarray(a.pois_enu_m, dtype=float).reshape(-1, 2),
+        return solve_route(a.pad_enu_m, np.asarray(a.pois_enu_m, dtype=float).reshape(-1, 2),
                            a.poi_ids, a.no_fly_enu_m, routing_settings(a), rng)
     except ValueError as exc:
         raise InputError(source, "pois_enu_m", f"cannot route: {exc}") from None
@@ -139,9 +141,11 @@ def mission_from_assignment(a: Assignment, path_enu_m: NDArray[np.float64],
     """The mission flying the tour ``path_enu_m`` (m, 2) with tags ``path_poi`` (m,) (as in
     :class:`~uavcov.common.planning.routing.RouteResult`), in the assignment's frame.
 
-    Home is the base; TAKEOFF at the base to ``altitude_m``, a WAYPOINT per path vertex
-    other than the base (``poi_id`` for PoIs, None for detour points) at ``altitude_m``,
-    then RETURN_TO_LAUNCH; the fence holds the no-fly zones as (lat, lon) rings.
+    Home is the UAV's pad at the base; TAKEOFF there to ``altitude_m``, a WAYPOINT per
+    path vertex other than the base (``poi_id`` for PoIs, None for detour points) at
+    ``altitude_m``, then RETURN_TO_LAUNCH, or with ``land_on_clearance`` a last WAYPOINT
+    over the pad to hold at (the landing is the ground's clearance); the fence holds the
+    no-fly zones as (lat, lon) rings.
     """
     frame = EnuFrame(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_m)
     path = np.asarray(path_enu_m, dtype=float).reshape(-1, 2)
@@ -149,7 +153,7 @@ def mission_from_assignment(a: Assignment, path_enu_m: NDArray[np.float64],
     if tags.shape[0] != path.shape[0]:
         raise ValueError(f"{tags.shape[0]} path tags for {path.shape[0]} path vertices")
     inner = tags != BASE_VERTEX
-    geo = frame.to_geodetic(np.vstack([np.asarray(a.base_enu_m, dtype=float)[None, :],
+    geo = frame.to_geodetic(np.vstack([np.asarray(a.pad_enu_m, dtype=float)[None, :],
                                        path[inner]]))
     home_lat, home_lon = float(geo[0, 0]), float(geo[0, 1])
     alt = float(a.altitude_m)
@@ -157,13 +161,17 @@ def mission_from_assignment(a: Assignment, path_enu_m: NDArray[np.float64],
     for (lat, lon), tag in zip(geo[1:, :2].tolist(), tags[inner].tolist(), strict=True):
         items.append(MissionItem(ItemKind.WAYPOINT, float(lat), float(lon), alt,
                                  None if tag == DETOUR_VERTEX else int(tag)))
-    items.append(MissionItem(ItemKind.RETURN_TO_LAUNCH))
+    if a.land_on_clearance:
+        items.append(MissionItem(ItemKind.WAYPOINT, home_lat, home_lon, alt, None))
+    else:
+        items.append(MissionItem(ItemKind.RETURN_TO_LAUNCH))
     fence: list[tuple[tuple[float, float], ...]] = []
     for ring in a.no_fly_enu_m:
         pts = frame.to_geodetic(np.asarray(ring, dtype=float))
         fence.append(tuple((float(lat), float(lon)) for lat, lon in pts[:, :2].tolist()))
     return FlightMission(a.uav, home_lat, home_lon, alt, float(a.speed_mps), tuple(items),
-                         tuple(fence))
+                         tuple(fence), hold_for_clearance=a.land_on_clearance,
+                         hold_timeout_s=a.hold_timeout_s)
 
 
 def telemetry_message(record: TelemetryRecord, mission_id: str, sent_unix_s: float) -> Telemetry:
@@ -267,11 +275,16 @@ class FlightReporter:
         """A progress line of :func:`~uavcov.onboard.fly.fly`: ``warning: ...`` becomes a
         warning; ``fault: ...`` a warning and the state ``returning`` (the vehicle is sent,
         or goes, home)."""
-        if line.startswith("warning: "):
+        if line.startswith("holding over the base"):
+            self.set_state("holding", line)
+        elif (self.state == "holding" and line.endswith("; RTL")) or \
+                line.startswith("the vehicle left the hold"):
+            self.set_state("landing", line)
+        elif line.startswith("warning: "):
             self.warning(line[len("warning: "):])
         elif line.startswith("fault: "):
             self.warning(line)
-            if self.state in ("flying", "ready"):
+            if self.state in ("flying", "ready", "holding"):
                 self.set_state("returning", line)
 
     def on_record(self, record: TelemetryRecord) -> None:
@@ -280,9 +293,10 @@ class FlightReporter:
 
     def on_sample(self, sample: TelemetrySample) -> None:
         """A raw vehicle sample: landed and disarmed while returning -> ``landed``."""
-        if self.state in ("flying", "returning") and sample.armed:
+        if self.state in ("flying", "returning", "holding", "landing") and sample.armed:
             self._seen_armed = True
-        if self.state == "returning" and self._seen_armed and not sample.armed and \
+        if self.state in ("returning", "landing") and self._seen_armed and \
+                not sample.armed and \
                 (sample.landed if sample.landed is not None else sample.rel_alt_m < 1.0):
             self.set_state("landed", "landed and disarmed")
 

@@ -48,7 +48,7 @@ from typing import TYPE_CHECKING
 from uavcov.common.bus import Bus
 from uavcov.common.errors import InputError, UavcovError
 from uavcov.common.keys import DEFAULT_NAMESPACE, KeySpace
-from uavcov.common.schema import Assignment, Progress, SchemaError, encode
+from uavcov.common.schema import Assignment, Command, Progress, SchemaError, decode_as, encode
 
 from .agent import (
     FlightReporter,
@@ -273,6 +273,25 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
     emit(f"flying {len(mission.poi_ids)} PoIs ({len(mission.items)} mission items) from "
          f"{mission.home_lat_deg:.6f}, {mission.home_lon_deg:.6f}, take-off delay "
          f"{a.takeoff_delay_s:g} s")
+    cleared = threading.Event()
+
+    def on_command(key: str, payload: bytes) -> None:
+        try:
+            command = decode_as(payload, Command, key)
+        except SchemaError as exc:
+            log.warning("invalid command dropped: %s", exc, extra={
+                "uav": uav, "key": exc.source, "field": exc.field, "problem": exc.problem})
+            return
+        if command.uav != uav or command.mission_id != a.mission_id:
+            log.warning("command dropped: not for this UAV's mission", extra={
+                "uav": uav, "key": key, "command_uav": command.uav,
+                "mission_id": command.mission_id})
+            return
+        if command.command == "land" and not cleared.is_set():
+            log.info("landing clearance received", extra={"uav": uav, "seq": command.seq})
+            cleared.set()
+
+    commands = bus.subscribe(keys.command(uav), on_command)
     try:
         with connect_autopilot(mission) as vehicle:
             proxy = ReportingAutopilot(vehicle, reporter, clock,
@@ -280,10 +299,12 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
                                        speedup=opts.speedup, deadline=expired)
             outcome = fly(FlightCore(mission, limits), proxy, clock, emit,
                           ready_timeout_s=max(10.0, 120.0 / opts.speedup), deadline=expired,
-                          tracker=tracker, publish=publish)
+                          tracker=tracker, publish=publish, landing_cleared=cleared.is_set)
     except AutopilotError as exc:
         emit(f"flight failed: {exc}")
         outcome = Outcome(False, str(exc), ())
+    finally:
+        commands.undeclare()
     reporter.finish(outcome)
     if outcome.ok:
         emit(f"done: {len(outcome.visited_poi_ids)}/{len(mission.poi_ids)} PoIs visited, "

@@ -64,7 +64,9 @@ def _is_fence_breach(text: str) -> bool:
 @dataclass(frozen=True)
 class FlightMission:
     """One UAV's mission: ``items[i]`` is flown as mission seq ``i + 1``; ``fence`` holds
-    the no-fly zones as open rings of (lat_deg, lon_deg)."""
+    the no-fly zones as open rings of (lat_deg, lon_deg). With ``hold_for_clearance`` the
+    last item is the hold waypoint over home (no RTL item), see :class:`FlightCore`;
+    ``hold_timeout_s`` (vehicle s) bounds the wait there."""
 
     uav_id: int
     home_lat_deg: float
@@ -73,6 +75,8 @@ class FlightMission:
     cruise_speed_mps: float
     items: tuple[MissionItem, ...]
     fence: tuple[tuple[tuple[float, float], ...], ...] = ()
+    hold_for_clearance: bool = False
+    hold_timeout_s: float = 120.0
 
     @property
     def poi_ids(self) -> tuple[int, ...]:
@@ -174,6 +178,7 @@ class _Phase(enum.Enum):
     CLIMB = enum.auto()
     START = enum.auto()
     FLY = enum.auto()
+    HOLD = enum.auto()        # over home at cruise altitude, waiting for landing clearance
     HOMING = enum.auto()      # mission complete, its RTL item brings the vehicle home
     SEND_RTL = enum.auto()    # a fault: command RTL
     RETURNING = enum.auto()   # after a fault: wait for landed and disarmed
@@ -230,6 +235,7 @@ class FlightCore:
         self._seen_armed = False  # samples queued before a step completed are stale
         self._seen_auto = False
         self._stall: tuple[int, float, float] | None = None  # (seq, closest m, at s)
+        self._cleared = False  # landing clearance received (hold_for_clearance)
         self.outcome: Outcome | None = None
 
     # ----------------------------------------------------------------- queries
@@ -237,6 +243,21 @@ class FlightCore:
     @property
     def visited_poi_ids(self) -> tuple[int, ...]:
         return tuple(self._visited)
+
+    @property
+    def holding(self) -> bool:
+        """Over home, waiting for :meth:`grant_landing`."""
+        return self._phase is _Phase.HOLD
+
+    def grant_landing(self, now_s: float, why: str = "landing clearance received") \
+            -> list[str]:
+        """The ground's landing clearance: while holding, RTL now; earlier, remembered
+        (the vehicle then lands as soon as it reaches the hold point)."""
+        self._cleared = True
+        if self._phase is not _Phase.HOLD:
+            return []
+        self._enter(_Phase.SEND_RTL, now_s)
+        return [f"{why}; RTL"]
 
     def next_action(self) -> Action:
         return {
@@ -272,6 +293,9 @@ class FlightCore:
             self._enter(_Phase.FLY, now_s)
             return ["mission started (AUTO)"]
         if action is Action.RETURN_TO_LAUNCH:
+            if self._cleared and self._failure is None:
+                self._enter(_Phase.HOMING, now_s)
+                return ["RTL: landing"]
             self._enter(_Phase.RETURNING, now_s)
             return ["RTL: returning to launch"]
         return []
@@ -349,20 +373,29 @@ class FlightCore:
                 else f"fault: {message}; the vehicle is going home by itself"]
 
     def _reach(self, seq: int, now_s: float) -> list[str]:
-        if seq in self._reached or not 1 <= seq <= len(self.mission.items):
+        m = self.mission
+        if seq in self._reached or not 1 <= seq <= len(m.items):
             return []
         self._reached.add(seq)
         if self._phase is _Phase.FLY:
             self._since_s = now_s  # progress: the next leg's clock starts
-        poi = self.mission.poi_at(seq)
+        poi = m.poi_at(seq)
         if poi is None:
+            if m.hold_for_clearance and seq == len(m.items) and self._phase is _Phase.FLY \
+                    and len(self._visited) == len(m.poi_ids):
+                self._enter(_Phase.HOLD, now_s)
+                line = f"holding over the base at {m.takeoff_alt_m:g} m for landing clearance"
+                return [line, *self.grant_landing(now_s)] if self._cleared else [line]
             return []
         self._visited.append(poi)
-        total = self.mission.poi_ids
+        total = m.poi_ids
         lines = [f"PoI {len(self._visited)}/{len(total)} visited: id {poi} (mission item {seq})"]
         if len(self._visited) == len(total) and self._phase is _Phase.FLY:
-            self._enter(_Phase.HOMING, now_s)
-            lines.append("every PoI visited; RTL")
+            if m.hold_for_clearance:
+                lines.append("every PoI visited; to the hold point over the base")
+            else:
+                self._enter(_Phase.HOMING, now_s)
+                lines.append("every PoI visited; RTL")
         return lines
 
     def _landed(self, t: TelemetrySample) -> bool:
@@ -389,6 +422,8 @@ class FlightCore:
             self.outcome = Outcome(False, self._failure or "returned early",
                                    self.visited_poi_ids)
             return ["landed and disarmed", f"flight failed: {self.outcome.message}"]
+        if phase is _Phase.HOLD:
+            return self._hold_checks(t, now_s)
         if phase in (_Phase.CLIMB, _Phase.FLY) and self._seen_armed and not t.armed:
             return self._fail(self._said(f"{'takeoff' if phase is _Phase.CLIMB else 'mission'}"
                                          f": the vehicle disarmed in mode {t.mode}"))
@@ -405,6 +440,21 @@ class FlightCore:
                     why = f"mode: the vehicle left AUTO for {t.mode}"
                 return self._fault(self._said(why), now_s, command_rtl=not going_home)
             return self._check_stall(t, now_s)
+        return []
+
+    def _hold_checks(self, t: TelemetrySample, now_s: float) -> list[str]:
+        """Holding: a low battery lands at once; leaving AUTO for RTL/LAND (the operator)
+        lands too; any other mode change is a fault."""
+        if t.battery_pct is not None and t.battery_pct <= self.limits.low_battery_pct:
+            return self.grant_landing(now_s, f"battery {t.battery_pct:.0f}% while holding: "
+                                             "landing without clearance")
+        if t.mode in ("RTL", "LAND", "SMART_RTL"):
+            self._cleared = True
+            self._enter(_Phase.HOMING, now_s)
+            return [f"the vehicle left the hold for {t.mode}: landing"]
+        if t.mode != "AUTO":
+            return self._fault(self._said(f"mode: the vehicle left AUTO for {t.mode} while "
+                                          "holding"), now_s)
         return []
 
     def _next_seq(self) -> int:
@@ -452,6 +502,10 @@ class FlightCore:
                 return self._fault(self._said(
                     f"waypoint: mission item {nxt} ({what}) not reached after {waited:.0f} s"),
                     now_s)
+        elif self._phase is _Phase.HOLD:
+            if waited > m.hold_timeout_s:
+                return self.grant_landing(now_s, f"no landing clearance after {waited:.0f} s: "
+                                                 "landing anyway")
         elif self._phase in (_Phase.HOMING, _Phase.RETURNING):
             here = (self._last.lat_deg, self._last.lon_deg) if self._last else \
                 (m.home_lat_deg, m.home_lon_deg)

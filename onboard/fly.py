@@ -79,15 +79,17 @@ def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
         emit: Callable[[str], None], *, ready_timeout_s: float = 60.0,
         poll_s: float = 0.2, deadline: Callable[[], bool] = lambda: False,
         tracker: TelemetryTracker | None = None,
-        publish: Callable[[TelemetryRecord], None] = lambda _record: None) -> Outcome:
+        publish: Callable[[TelemetryRecord], None] = lambda _record: None,
+        landing_cleared: Callable[[], bool] = lambda: False) -> Outcome:
     """Run ``core``'s actions on ``autopilot`` until it has an outcome. ``clock`` gives the
     vehicle time (s) the core reasons in; ``deadline()`` True aborts (RTL, then fail), so
     does Ctrl-C. With a ``tracker``, every vehicle event also goes to it (after the core,
     so a record's ``visited`` includes that event) and each record it makes to
-    ``publish``."""
+    ``publish``. ``landing_cleared()`` True while the core holds over home grants it the
+    landing (the ground's clearance, for a ``hold_for_clearance`` mission)."""
     try:
         return _fly_loop(core, autopilot, clock, emit, ready_timeout_s, poll_s, deadline,
-                         tracker, publish)
+                         tracker, publish, landing_cleared)
     except KeyboardInterrupt:
         with contextlib.suppress(AutopilotError):
             autopilot.return_to_launch()
@@ -98,9 +100,13 @@ def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
 def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
               emit: Callable[[str], None], ready_timeout_s: float, poll_s: float,
               deadline: Callable[[], bool], tracker: TelemetryTracker | None,
-              publish: Callable[[TelemetryRecord], None]) -> Outcome:
+              publish: Callable[[TelemetryRecord], None],
+              landing_cleared: Callable[[], bool]) -> Outcome:
     mission = core.mission
     while core.outcome is None:
+        if core.holding and landing_cleared():
+            for line in core.grant_landing(clock()):
+                emit(line)
         action = core.next_action()
         if deadline():
             with contextlib.suppress(AutopilotError):

@@ -6,6 +6,7 @@ temporary folder. The good plans that several tests read are made once per modul
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import re
@@ -488,7 +489,7 @@ def test_demo_flies_scenario_2_with_a_local_fleet_over_zenoh_and_covers_every_po
         assert (out / name).stat().st_size > 0, name
     # distinct cruise altitudes: every pair at least 5 m apart
     alts = sorted(r["altitude_m"] for r in report["uavs"])
-    assert all(b - a >= 5.0 for a, b in zip(alts, alts[1:]))
+    assert all(b - a >= 5.0 for a, b in itertools.pairwise(alts))
 
 
 # --------------------------------------------------------------------------- uav-agent

@@ -22,6 +22,7 @@ from uavcov.common.planning.routing import BASE_VERTEX, DETOUR_VERTEX
 from uavcov.common.schema import (
     AGENT_STATES,
     Assignment,
+    Command,
     Progress,
     SchemaError,
     Telemetry,
@@ -58,13 +59,13 @@ def assignment(**changes: Any) -> Assignment:
     a = Assignment(
         uav=1, mission="field", mission_id="m-1", revision=0, origin_lat_deg=45.0,
         origin_lon_deg=7.6, origin_alt_m=120.0, base_enu_m=(-20.0, -10.0),
-        poi_ids=(10, 11, 12, 13, 14),
+        pad_enu_m=(-20.0, -10.0), poi_ids=(10, 11, 12, 13, 14),
         pois_enu_m=((100.0, 0.0), (100.0, 100.0), (0.0, 100.0), (300.0, 50.0),
                     (320.0, -60.0)),
         no_fly_enu_m=(((150.0, -20.0), (250.0, -20.0), (250.0, 120.0), (150.0, 120.0)),),
         altitude_m=40.0, speed_mps=10.0, endurance_s=1800.0, takeoff_delay_s=0.0,
-        ga="enhanced", population=None, generations=None, time_budget_s=0.2,
-        clearance_m=10.0, seed=7)
+        land_on_clearance=False, hold_timeout_s=600.0, ga="enhanced", population=None,
+        generations=None, time_budget_s=0.2, clearance_m=10.0, seed=7)
     return dataclasses.replace(a, **changes)
 
 
@@ -151,6 +152,67 @@ def agent_log() -> Iterator[list[logging.LogRecord]]:
 
 
 # ------------------------------------------------------------------ the whole run
+
+
+class ClearingGround(Ground):
+    """A ground that sends ``land`` (after a malformed command and one for another
+    mission) to a UAV as soon as it reports ``holding``, unless ``clear`` is False."""
+
+    def __init__(self, net: MemoryNetwork, a: Assignment, *, clear: bool = True) -> None:
+        super().__init__(net, a)
+        self.clear = clear
+
+    def _collect(self, key: str, payload: bytes) -> None:
+        super()._collect(key, payload)
+        last = self.messages[-1]
+        if self.clear and isinstance(last, Progress) and last.state == "holding" \
+                and last.event == "state":
+            put = self.bus.put
+            put(KEYS.command(1), b"\xc1 junk")
+            put(KEYS.command(1), encode(Command(uav=1, mission_id="other", seq=1,
+                                                command="land", sent_unix_s=1.0)))
+            put(KEYS.command(1), encode(Command(uav=1, mission_id="m-1", seq=2,
+                                                command="land", sent_unix_s=1.0)))
+
+
+def test_with_land_on_clearance_the_uav_holds_over_its_pad_until_the_ground_clears_it(
+        agent_log: list[logging.LogRecord]) -> None:
+    net = MemoryNetwork()
+    a = assignment(land_on_clearance=True, pad_enu_m=(-15.0, -10.0))
+    ground = ClearingGround(net, a)
+    vehicle = Vehicle()
+    status, _ = run(net, vehicle)
+
+    assert status == 0
+    states = [p.state for p in ground.of(Progress) if p.event == "state"]
+    assert tuple(states) == ("waiting", "solving", "uploading", "ready", "flying",
+                             "returning", "holding", "landing", "landed", "done")
+    assert vehicle.mission is not None
+    last = vehicle.mission.items[-1]
+    assert last.kind is ItemKind.WAYPOINT
+    assert last.poi_id is None
+    # home, take-off and the hold point are the pad, not the base
+    assert (last.lat_deg, last.lon_deg) == (vehicle.mission.home_lat_deg,
+                                            vehicle.mission.home_lon_deg)
+    pad = EnuFrame(45.0, 7.6, 120.0).to_enu(last.lat_deg, last.lon_deg, 120.0)[0]
+    assert pad[:2] == pytest.approx((-15.0, -10.0), abs=1e-3)
+    texts = [r.getMessage() for r in agent_log]
+    assert any("invalid command dropped" in t for t in texts)
+    assert any("command dropped: not for this UAV's mission" in t for t in texts)
+
+
+def test_without_clearance_the_uav_lands_after_the_hold_timeout() -> None:
+    net = MemoryNetwork()
+    a = assignment(land_on_clearance=True, hold_timeout_s=30.0)
+    ground = ClearingGround(net, a, clear=False)
+    status, _ = run(net, Vehicle())
+
+    assert status == 0
+    progress = ground.of(Progress)
+    states = [p.state for p in progress if p.event == "state"]
+    assert states[-4:] == ["holding", "landing", "landed", "done"]
+    (landing,) = [p for p in progress if p.state == "landing" and p.event == "state"]
+    assert "no landing clearance after" in landing.message
 
 
 def test_late_joiner_gets_its_assignment_by_query_and_flies_it() -> None:

@@ -186,3 +186,43 @@ def test_status_text_shows_every_uav_and_the_fleet_coverage(
     assert "90%" in lines[0]
     assert "not joined" in lines[1]
     assert "coverage   8.3 % (2/24 PoIs)" in lines[3]
+
+
+def test_each_uav_gets_its_own_pad_on_a_grid_at_the_base(
+        assignments: dict[int, Assignment]) -> None:
+    pads = [assignments[i].pad_enu_m for i in (1, 2, 3)]
+    assert pads == [(-50.0, -50.0), (-45.0, -50.0), (-50.0, -45.0)]
+    assert all(a.land_on_clearance for a in assignments.values())
+
+
+def test_a_pad_inside_a_no_fly_zone_is_refused_naming_the_uav(plan: Plan) -> None:
+    from uavcov.common.errors import InfeasibleMissionError
+
+    zone = NoFlyZone("shed", box(-47.0, -60.0, -40.0, -40.0))  # covers UAV 2's pad only
+    bad = replace(plan, mission=replace(plan.mission, no_fly=(zone,)))
+    with pytest.raises(InfeasibleMissionError, match=r"UAV 2's pad .* no-fly zone 'shed'"):
+        make_assignments(bad, "x", FleetSettings())
+
+
+def test_landings_are_cleared_one_at_a_time_in_arrival_order(
+        assignments: dict[int, Assignment]) -> None:
+    mc = MissionControl(assignments, started_s=0.0, fleet=FleetSettings(resend_s=2.0))
+    a1, a2, a3 = (assignments[i] for i in (1, 2, 3))
+    assert mc.landing_clearances(1.0) == []
+    mc.on_progress(progress(a3, 1, "holding"), 1.0)
+    mc.on_progress(progress(a1, 1, "holding"), 1.5)
+    (ev,) = mc.landing_clearances(2.0)
+    assert (ev.kind, ev.uav) == ("landing_cleared", 3)
+    mc.on_progress(progress(a2, 1, "holding"), 2.5)
+    assert mc.landing_clearances(3.0) == []          # UAV 3 has not acted on it yet
+    (again,) = mc.landing_clearances(4.0)            # ... so it is sent again
+    assert again.uav == 3
+    assert again.data["resend"] is True
+    mc.on_progress(progress(a3, 2, "landing"), 4.5)
+    assert mc.landing_clearances(9.0) == []          # one at a time
+    mc.on_progress(progress(a3, 3, "landed"), 10.0)
+    (ev,) = mc.landing_clearances(10.0)
+    assert ev.uav == 1
+    mc.on_progress(progress(a1, 2, "failed"), 11.0)  # a failure frees the base too
+    (ev,) = mc.landing_clearances(11.0)
+    assert ev.uav == 2

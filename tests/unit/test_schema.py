@@ -15,6 +15,7 @@ from uavcov.common.schema import (
     MAX_MESSAGE_BYTES,
     SCHEMA_VERSION,
     Assignment,
+    Command,
     Message,
     MissionSummary,
     Progress,
@@ -33,10 +34,11 @@ def assignment() -> Assignment:
     return Assignment(
         uav=2, mission="scenario 2", mission_id="m-20240501-1", revision=0,
         origin_lat_deg=47.397742, origin_lon_deg=8.545594, origin_alt_m=488.0,
-        base_enu_m=(0.0, 0.0), poi_ids=(3, 7, 11), pois_enu_m=((10.0, 5.5), (-20.25, 40.0),
-                                                                (100.0, -3.0)),
+        base_enu_m=(0.0, 0.0), pad_enu_m=(5.0, 0.0), poi_ids=(3, 7, 11),
+        pois_enu_m=((10.0, 5.5), (-20.25, 40.0), (100.0, -3.0)),
         no_fly_enu_m=(((50.0, 50.0), (60.0, 50.0), (55.0, 60.0)),), altitude_m=30.0,
-        speed_mps=8.0, endurance_s=1200.0, takeoff_delay_s=5.0, ga="enhanced",
+        speed_mps=8.0, endurance_s=1200.0, takeoff_delay_s=5.0, land_on_clearance=True,
+        hold_timeout_s=600.0, ga="enhanced",
         population=None, generations=200, time_budget_s=0.5, clearance_m=5.0, seed=42)
 
 
@@ -65,7 +67,12 @@ def mission() -> MissionSummary:
                           poi_count=80, state="flying", started_unix_s=1714549000.0)
 
 
-MESSAGES: list[Message] = [assignment(), tour(), telemetry(), progress(), mission()]
+def command() -> Command:
+    return Command(uav=2, mission_id="m-20240501-1", seq=3, command="land",
+                   sent_unix_s=1714550001.0)
+
+
+MESSAGES: list[Message] = [assignment(), tour(), telemetry(), progress(), mission(), command()]
 IDS = [m.KIND for m in MESSAGES]
 
 
