@@ -157,6 +157,8 @@ def _add_start_flags(start: argparse.ArgumentParser) -> None:
                      help="cruise altitudes differ by at least M metres (5)")
     run.add_argument("--takeoff-stagger", type=float, default=10.0, metavar="S",
                      help="vehicle seconds between successive take-offs (10)")
+    run.add_argument("--pad-spacing", type=float, default=5.0, metavar="M",
+                     help="each UAV's own pad at the base, on a grid M metres apart (5)")
     run.add_argument("--lost-after", type=float, default=30.0, metavar="S",
                      help="give a UAV up when its agent is gone S seconds (30)")
     fleet = start.add_argument_group("local fleet")
@@ -303,6 +305,7 @@ class _StartArgs:
     status_interval_s: float = 5.0
     altitude_separation_m: float = 5.0
     takeoff_stagger_s: float = 10.0
+    pad_spacing_m: float = 5.0
     lost_after_s: float = 30.0
     figure: bool = True
 
@@ -314,7 +317,8 @@ class _StartArgs:
             namespace=args.namespace, local_fleet=args.local_fleet, speedup=args.speedup,
             timeout_s=args.timeout, status_interval_s=args.status_interval,
             altitude_separation_m=args.altitude_separation,
-            takeoff_stagger_s=args.takeoff_stagger, lost_after_s=args.lost_after,
+            takeoff_stagger_s=args.takeoff_stagger, pad_spacing_m=args.pad_spacing,
+            lost_after_s=args.lost_after,
             figure=not args.no_figure)
 
     def check(self) -> None:
@@ -325,7 +329,8 @@ class _StartArgs:
             if value is not None and not value > 0:
                 raise InputError("command line", flag, f"{value} must be positive")
         for flag, value in (("--altitude-separation", self.altitude_separation_m),
-                            ("--takeoff-stagger", self.takeoff_stagger_s)):
+                            ("--takeoff-stagger", self.takeoff_stagger_s),
+                            ("--pad-spacing", self.pad_spacing_m)):
             if not value >= 0:
                 raise InputError("command line", flag, f"{value} must not be negative")
         if self.local_fleet is not None and self.local_fleet < 1:
@@ -368,7 +373,7 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
         state_dir=state_dir, namespace=sa.namespace, report=sa.report,
         fleet=FleetSettings(altitude_separation_m=sa.altitude_separation_m,
                             takeoff_stagger_s=sa.takeoff_stagger_s,
-                            lost_after_s=sa.lost_after_s),
+                            pad_spacing_m=sa.pad_spacing_m, lost_after_s=sa.lost_after_s),
         timeout_s=sa.timeout_s, status_interval_s=sa.status_interval_s, figure=sa.figure)
     fleet: LocalFleet | None = None
     if sa.local_fleet:

@@ -158,9 +158,11 @@ def telemetry(t_s: float) -> Telemetry:
 
 ASSIGNMENT = Assignment(
     uav=1, mission="two routers", mission_id="m1", revision=0, origin_lat_deg=47.39,
-    origin_lon_deg=8.54, origin_alt_m=400.0, base_enu_m=(0.0, 0.0), poi_ids=(4, 5),
+    origin_lon_deg=8.54, origin_alt_m=400.0, base_enu_m=(0.0, 0.0), pad_enu_m=(0.0, 0.0),
+    poi_ids=(4, 5),
     pois_enu_m=((10.0, 0.0), (0.0, 10.0)), no_fly_enu_m=(), altitude_m=30.0, speed_mps=8.0,
-    endurance_s=900.0, takeoff_delay_s=0.0, ga="enhanced", population=None, generations=None,
+    endurance_s=900.0, takeoff_delay_s=0.0, land_on_clearance=False, hold_timeout_s=600.0,
+    ga="enhanced", population=None, generations=None,
     time_budget_s=0.2, clearance_m=5.0, seed=1)
 
 
