@@ -48,7 +48,7 @@ DEFAULT_LISTEN: dict[str, tuple[str, ...]] = {
 ENCODING = "application/msgpack"
 
 #: Pause between attempts of a client that finds no router (s).
-CLIENT_RETRY_S = 0.25
+CLIENT_RETRY_S = 0.1
 
 _ENDPOINT = re.compile(r"^(?P<proto>[a-z][a-z0-9-]*)/(?P<addr>[^?#]+)(?:[?#].*)?$")
 _PORTED = ("tcp", "udp", "tls", "quic", "ws")
@@ -161,6 +161,10 @@ def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
             "period_increase_factor": retry.period_increase_factor}, "connect_retry")
     # Never multicast: it leaves loopback, is unreliable in containers and delays opening.
     _insert(config, "scouting/multicast/enabled", False, "scouting")
+    # Without multicast there is nothing to wait for at open (zenoh's default waits 500 ms);
+    # explicit endpoints and gossip work on in the background.
+    if _get(config, "scouting/delay") in (None, _get(defaults, "scouting/delay")):
+        _insert(config, "scouting/delay", 0, "scouting")
     return config
 
 

@@ -22,15 +22,17 @@ import argparse
 import contextlib
 import logging
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from types import FrameType
 from typing import TYPE_CHECKING
 
-from uavcov.common.errors import InfeasibleMissionError, InputError
+from uavcov.common.errors import InfeasibleMissionError, InputError, UavcovError
 from uavcov.common.logs import configure_logging
 
 from .plan_worker import PlanWorker
@@ -397,6 +399,10 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
     return status
 
 
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ground-station``; returns the exit status."""
     args = _parser().parse_args(argv)
@@ -404,6 +410,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     # single-threaded, so the plan worker can be forked safely.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     configure_logging(args.log_format, args.log_level)
+    # SIGTERM ends a mission like Ctrl-C: the report is written, the session closed.
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         if args.command == "plan":
             return _run_plan(lambda: _mission_from_args(args), args.out,
@@ -419,6 +427,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (InputError, InfeasibleMissionError) as exc:
         print(f"ground-station: error: {exc}", file=sys.stderr)
         return 2
+    except UavcovError as exc:  # e.g. the Zenoh session cannot open (port in use)
+        print(f"ground-station: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 130
     return 1

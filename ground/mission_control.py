@@ -145,7 +145,6 @@ class UavStatus:
     track: list[tuple[float, float, float, float, float, float, float]] = field(
         default_factory=list)  # t_s, e, n, u, lat, lon, alt
     message: str = ""
-    last_progress_seq: int = 0
 
     @property
     def uav(self) -> int:

@@ -19,7 +19,7 @@ from typing import Any
 import msgpack
 import pytest
 
-from uavcov.common.keys import KeySpace
+from uavcov.common.keys import KeySpace, UavTopic
 from uavcov.common.zenoh_bus import ZenohSettings, open_bus
 from uavcov.ground.local_fleet import free_loopback_port
 
@@ -200,10 +200,12 @@ def test_malformed_messages_on_every_key_are_dropped_and_the_mission_completes(
         agent(procs, tmp_path, 2, port)
         gs.wait_for(lambda line: "UAV 1 agent joined" in line, 60)
         gs.wait_for(lambda line: "UAV 2 agent joined" in line, 60)
+        topics: tuple[UavTopic, ...] = ("assignment", "tour", "telemetry", "progress",
+                                        "command")
         for uav in (1, 2):
-            for topic in ("assignment", "tour", "telemetry", "progress"):
+            for topic in topics:
                 for payload in junk:
-                    rogue.put(keys.uav(uav, topic), payload)  # type: ignore[arg-type]
+                    rogue.put(keys.uav(uav, topic), payload)
         assert gs.finish(150) == 0, "\n".join(gs.lines)
     finally:
         rogue.close()
