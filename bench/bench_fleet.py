@@ -4,7 +4,7 @@ Prints one JSON object; every figure carries its budget and ``ratio`` (figure / 
 <= 1 is within budget):
 
 * ``start_to_tours``: scenario 2 (4 UAVs, 80 PoIs); 4 ``uav-agent`` processes are started
-  first and wait for the ground; then ``ground-station start`` is started and the wall
+  first and are up (each logged its first attempt to reach the ground); then ``ground-station start`` is started and the wall
   time from its launch to the 4th "tour" line on its stdout is measured (planning,
   Zenoh, assignments, onboard GA and the tours back included), median of ``--repeats``
   runs, against 1.5 s. The same launch's ``ground-station plan`` time (planning alone,
@@ -97,9 +97,15 @@ class Proc:
 
 
 def _agents(n: int, port: int, cwd: Path, speedup: float) -> list[Proc]:
-    return [Proc(["-m", "uavcov.onboard", "--id", str(i), "--connect",
-                  f"tcp/127.0.0.1:{port}", "--speedup", f"{speedup:g}"], cwd,
-                 subprocess.DEVNULL) for i in range(1, n + 1)]
+    """``n`` agents, returned once each is up: it logged its first attempt to reach the
+    (not yet started) ground router."""
+    agents = [Proc(["-m", "uavcov.onboard", "--id", str(i), "--connect",
+                    f"tcp/127.0.0.1:{port}", "--speedup", f"{speedup:g}",
+                    "--log-format", "json"], cwd, subprocess.STDOUT)
+              for i in range(1, n + 1)]
+    for a in agents:
+        a.wait_count("no zenoh router yet", 1, 60.0 + 2.0 * n)
+    return agents
 
 
 def bench_start_to_tours(repeats: int, work: Path) -> dict[str, Any]:

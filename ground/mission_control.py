@@ -12,7 +12,7 @@ I/O (the shell is :mod:`uavcov.ground.station`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -23,11 +23,19 @@ from uavcov.common.geometry import EnuFrame
 from uavcov.common.schema import Assignment, Progress, Telemetry, Tour
 
 from .plan_model import Plan
+from .replan import Recipient, reallocate
 
 __all__ = ["Event", "FleetSettings", "MissionControl", "UavStatus", "make_assignments"]
 
 #: Agent states after which a UAV flies no more (``lost``: liveliness gone for too long).
 TERMINAL_STATES = frozenset({"done", "failed", "lost"})
+
+#: States in which a UAV can take over PoIs of a lost one.
+_CAN_TAKE_WORK = frozenset({"waiting", "solving", "uploading", "ready", "flying",
+                            "returning", "holding"})
+
+#: States in which a UAV is in the air and must be sending telemetry.
+_AIRBORNE = frozenset({"flying", "returning", "holding", "landing"})
 
 
 @dataclass(frozen=True)
@@ -43,8 +51,13 @@ class FleetSettings:
     tour holds over its pad at its cruise altitude until the ground clears it to land,
     one UAV at a time, in arrival order; it lands without clearance after
     ``hold_timeout_s`` vehicle seconds or on a low battery. ``lost_after_s``: wall seconds
-    an agent may be gone (no liveliness) before its UAV is given up as ``lost``;
-    ``resend_s``: wall seconds before an unanswered landing clearance is sent again.
+    an agent may be gone (no liveliness) before its UAV is given up as ``lost`` (0: at
+    once); ``telemetry_timeout_s``: wall seconds without telemetry from an airborne UAV
+    before it is given up (a frozen agent keeps its liveliness until the lease ends).
+    With ``replan`` the unvisited PoIs of a lost or aborting UAV go to the UAVs still
+    flying (:mod:`uavcov.ground.replan`). ``resend_s``: wall seconds before an unanswered
+    landing clearance is sent again; ``reserve_fraction`` of each UAV's endurance is
+    kept unused when re-planning.
     """
 
     altitude_separation_m: float = 5.0
@@ -52,8 +65,11 @@ class FleetSettings:
     pad_spacing_m: float = 5.0
     sequential_landing: bool = True
     hold_timeout_s: float = 900.0
-    lost_after_s: float = 30.0
+    lost_after_s: float = 0.0
+    telemetry_timeout_s: float = 5.0
+    replan: bool = True
     resend_s: float = 2.0
+    reserve_fraction: float = 0.2
 
 
 def pad_offsets(n: int, spacing_m: float) -> list[tuple[float, float]]:
@@ -145,6 +161,8 @@ class UavStatus:
     track: list[tuple[float, float, float, float, float, float, float]] = field(
         default_factory=list)  # t_s, e, n, u, lat, lon, alt
     message: str = ""
+    last_rx_s: float | None = None  # ground wall time of the last telemetry
+    assigned_ever: set[int] = field(default_factory=set)
 
     @property
     def uav(self) -> int:
@@ -168,8 +186,14 @@ class MissionControl:
         self.fleet = fleet
         self.started_s = started_s
         self.frame = EnuFrame(first.origin_lat_deg, first.origin_lon_deg, first.origin_alt_m)
-        self.uavs = {uid: UavStatus(a) for uid, a in sorted(assignments.items())}
+        self.uavs = {uid: UavStatus(a, assigned_ever=set(a.poi_ids))
+                     for uid, a in sorted(assignments.items())}
         self.poi_ids = frozenset(i for a in assignments.values() for i in a.poi_ids)
+        self.pois_m = {i: p for a in assignments.values()
+                       for i, p in zip(a.poi_ids, a.pois_enu_m, strict=True)}
+        self.replans: list[dict[str, Any]] = []
+        self.unassigned: list[int] = []   # orphan PoIs no UAV could take
+        self.outbox: list[Assignment] = []  # new assignments for the shell to publish
         self.ended_s: float | None = None
         self.landing_queue: list[int] = []      # holding UAVs, in arrival order
         self.landing_uav: int | None = None     # the one cleared to land now
@@ -189,18 +213,26 @@ class MissionControl:
         if alive:
             st.ever_alive = True
             st.lost_since_s = None
-            return [Event(now_s, "agent_joined", uav, f"UAV {uav} agent joined")]
+            events = [Event(now_s, "agent_joined", uav, f"UAV {uav} agent joined")]
+            if st.state == "lost":
+                events += self._rejoin(st, now_s)
+            return events
         st.lost_since_s = now_s
         if st.terminal:
             return [Event(now_s, "agent_left", uav, f"UAV {uav} agent left ({st.state})")]
-        return [Event(now_s, "agent_lost", uav,
-                      f"UAV {uav} agent lost while {st.state}; given up after "
-                      f"{self.fleet.lost_after_s:g} s unless it comes back")]
+        events = [Event(now_s, "agent_lost", uav, f"UAV {uav} agent lost while {st.state}")]
+        if self.fleet.lost_after_s <= 0:
+            events += self._lose(st, "agent lost (liveliness gone)", now_s)
+        return events
 
     def on_tour(self, tour: Tour, now_s: float) -> list[Event]:
         st = self._mine(tour.uav, tour.mission_id)
         if st is None:
             return self._stale("tour", tour.uav, tour.mission_id, now_s)
+        if tour.revision != st.assignment.revision:
+            return [Event(now_s, "dropped", tour.uav,
+                          f"tour from UAV {tour.uav} dropped: revision {tour.revision}, the "
+                          f"current assignment is revision {st.assignment.revision}")]
         expected = set(st.assignment.poi_ids)
         if set(tour.poi_order) != expected or len(tour.poi_order) != len(expected):
             return [Event(now_s, "bad_tour", tour.uav,
@@ -221,6 +253,7 @@ class MissionControl:
         if st.last is not None and t.t_s <= st.last.t_s:
             return []  # duplicate or out of order
         st.last = t
+        st.last_rx_s = now_s
         enu = self.frame.to_enu(t.lat_deg, t.lon_deg)[0]
         e, n = float(enu[0]), float(enu[1])
         if st.last_enu_m is not None:
@@ -239,6 +272,9 @@ class MissionControl:
         if p.event in ("warning", "failed"):
             st.message = p.message
             events.append(Event(now_s, p.event, p.uav, f"UAV {p.uav}: {p.message}"))
+        if p.event == "failed" and not st.terminal:
+            events += self._lose(st, f"abort: {p.message}", now_s, state="failed")
+            return events
         if p.state != st.state and not (st.terminal and p.state not in TERMINAL_STATES):
             old, st.state = st.state, p.state
             events.append(Event(now_s, "state", p.uav, f"UAV {p.uav}: {old} -> {p.state}",
@@ -275,16 +311,84 @@ class MissionControl:
 
     def tick(self, now_s: float) -> list[Event]:
         """Time passing: agents gone longer than ``lost_after_s`` are given up."""
-        events = []
+        events: list[Event] = []
         for st in self.uavs.values():
-            if (st.lost_since_s is not None and not st.alive and not st.terminal
+            if st.terminal:
+                continue
+            if (st.lost_since_s is not None and not st.alive
                     and now_s - st.lost_since_s >= self.fleet.lost_after_s):
-                st.state = "lost"
-                events.append(Event(now_s, "uav_lost", st.uav,
-                                    f"UAV {st.uav} given up: agent gone "
-                                    f"{now_s - st.lost_since_s:.0f} s; "
-                                    f"{len(self.unvisited(st.uav))} PoIs unvisited"))
+                events += self._lose(st, f"agent gone {now_s - st.lost_since_s:.0f} s", now_s)
+            elif (st.state in _AIRBORNE and st.last_rx_s is not None
+                  and now_s - st.last_rx_s > self.fleet.telemetry_timeout_s):
+                events += self._lose(st, f"no telemetry for {now_s - st.last_rx_s:.1f} s",
+                                     now_s)
         return events
+
+    # ---- loss and re-planning ---------------------------------------------------------
+
+    def _lose(self, st: UavStatus, why: str, now_s: float, state: str = "lost") -> list[Event]:
+        """Give ``st`` up (state ``lost`` or ``failed``) and re-plan its unvisited PoIs."""
+        st.state = state
+        orphans = self.unvisited(st.uav)
+        events = [Event(now_s, "uav_lost", st.uav,
+                        f"UAV {st.uav} given up ({why}); {len(orphans)} PoIs unvisited",
+                        {"reason": why, "unvisited": orphans})]
+        if orphans and self.fleet.replan:
+            events += self._replan(orphans, f"UAV {st.uav}: {why}", st.uav, now_s)
+        elif orphans:
+            self.unassigned += orphans
+        return events
+
+    def _recipient(self, st: UavStatus) -> Recipient:
+        a = st.assignment
+        pos = st.last_enu_m if st.last_enu_m is not None else a.pad_enu_m
+        elapsed = (st.last.t_s if st.last is not None else 0.0)
+        frac = (st.last.battery_pct / 100.0 if st.last is not None
+                and st.last.battery_pct is not None else 1.0 - elapsed / a.endurance_s)
+        left_s = max(0.0, a.endurance_s * (frac - self.fleet.reserve_fraction))
+        return Recipient(st.uav, pos, a.pad_enu_m, tuple(self.unvisited(st.uav)),
+                         a.speed_mps, left_s)
+
+    def _replan(self, orphans: list[int], why: str, from_uav: int,
+                now_s: float) -> list[Event]:
+        recipients = [self._recipient(st) for st in self.uavs.values()
+                      if st.alive and st.state in _CAN_TAKE_WORK]
+        result = reallocate(orphans, self.pois_m, recipients)
+        self.unassigned += list(result.unassigned)
+        for uav, gained in result.gained.items():
+            st = self.uavs[uav]
+            self._reassign(st, tuple(self.unvisited(uav)) + gained)
+        record = {"t_s": round(now_s - self.started_s, 3), "reason": why, "from_uav": from_uav,
+                  "moved": {str(u): list(g) for u, g in result.gained.items()},
+                  "unassigned": list(result.unassigned)}
+        self.replans.append(record)
+        moved = ", ".join(f"{len(g)} to UAV {u}" for u, g in result.gained.items()) or "none"
+        text = f"re-plan ({why}): {len(orphans)} PoIs moved: {moved}"
+        if result.unassigned:
+            text += f"; {len(result.unassigned)} no UAV can fly"
+        return [Event(now_s, "replan", from_uav, text, record)]
+
+    def _reassign(self, st: UavStatus, poi_ids: tuple[int, ...]) -> None:
+        old = st.assignment
+        st.assignment = replace(
+            old, revision=old.revision + 1, poi_ids=poi_ids,
+            pois_enu_m=tuple(self.pois_m[i] for i in poi_ids))
+        st.assigned_ever |= set(poi_ids)
+        st.tour = None
+        self.outbox.append(st.assignment)
+
+    def _rejoin(self, st: UavStatus, now_s: float) -> list[Event]:
+        """A lost UAV's agent is back: a fresh UAV, given the PoIs nobody could take."""
+        st.state = "waiting"
+        take, self.unassigned = self.unassigned, []
+        self._reassign(st, tuple(take))
+        return [Event(now_s, "rejoined", st.uav,
+                      f"UAV {st.uav} is back: a fresh UAV with {len(take)} PoIs")]
+
+    def take_outbox(self) -> list[Assignment]:
+        """The new assignments since the last call (to publish)."""
+        out, self.outbox = self.outbox, []
+        return out
 
     # ---- views ------------------------------------------------------------------------
 
@@ -303,8 +407,9 @@ class MissionControl:
         return len(self.visited) / len(self.poi_ids) if self.poi_ids else 1.0
 
     def unvisited(self, uav: int) -> list[int]:
+        """The UAV's current PoIs that nobody has visited yet."""
         st = self.uavs[uav]
-        seen = set(st.visited)
+        seen = set(st.visited) | self.visited
         return [i for i in st.assignment.poi_ids if i not in seen]
 
     def status_rows(self) -> list[dict[str, Any]]:
@@ -315,8 +420,8 @@ class MissionControl:
             rows.append({
                 "uav": st.uav, "state": st.state if st.alive or st.terminal else
                 (f"{st.state} (offline)" if st.ever_alive else "not joined"),
-                "visited": len(set(st.visited) & set(st.assignment.poi_ids)),
-                "assigned": len(st.assignment.poi_ids), "flown_km": st.flown_m / 1000,
+                "visited": len(set(st.visited) & st.assigned_ever),
+                "assigned": len(st.assigned_ever), "flown_km": st.flown_m / 1000,
                 "battery_pct": None if last is None else last.battery_pct,
                 "alt_m": None if last is None else last.alt_m,
                 "mode": "" if last is None else last.mode,
@@ -342,9 +447,10 @@ class MissionControl:
         uavs = []
         for st in self.uavs.values():
             a = st.assignment
-            visited = [i for i in dict.fromkeys(st.visited) if i in set(a.poi_ids)]
+            visited = [i for i in dict.fromkeys(st.visited) if i in st.assigned_ever]
             uavs.append({
-                "uav": st.uav, "state": st.state, "pois_assigned": len(a.poi_ids),
+                "uav": st.uav, "state": st.state, "pois_assigned": len(st.assigned_ever),
+                "revision": a.revision,
                 "pois_visited": len(visited), "unvisited": self.unvisited(st.uav),
                 "altitude_m": a.altitude_m, "takeoff_delay_s": a.takeoff_delay_s,
                 "planned_tour_m": None if st.tour is None else round(st.tour.length_m, 1),
@@ -361,6 +467,7 @@ class MissionControl:
             "coverage_fraction": round(self.coverage_fraction, 6),
             "complete": self.coverage_fraction >= 1.0,
             "duration_s": round(now_s - self.started_s, 3), "uavs": uavs,
+            "replans": self.replans, "unassigned": sorted(set(self.unassigned) - self.visited),
         }
 
     def tracks(self) -> dict[int, np.ndarray]:

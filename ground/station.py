@@ -54,7 +54,7 @@ FLIGHT_FIGURE_NAME = "flight.png"
 
 #: Event kinds also printed on stdout (the rest go to the log and events.jsonl only).
 _PRINTED = frozenset({"agent_joined", "agent_lost", "agent_left", "tour_received", "state",
-                      "landing_cleared",
+                      "landing_cleared", "replan", "rejoined",
                       "warning", "failed", "uav_lost", "unknown_agent", "bad_tour"})
 
 
@@ -166,6 +166,13 @@ class _Station:
     def publish_assignment(self, uav: int) -> None:
         self.bus.put(self.keys.assignment(uav), self.encoded[uav])
 
+    def _publish_new_assignments(self) -> None:
+        """Re-plans: the queryable answers the new revision from now on, and it is put."""
+        for a in self.core.take_outbox():
+            self.encoded[a.uav] = encode(a)
+            self.recorder.write("assignments", a.to_map())
+            self.publish_assignment(a.uav)
+
     def _command(self, uav: int, command: str) -> None:
         self._command_seq += 1
         self.bus.put(self.keys.command(uav), encode(Command(
@@ -179,6 +186,7 @@ class _Station:
                                             f"mission {self.mission_id} started",
                                             {"uavs": list(self.assignments)}).to_dict())
         for uid in self.assignments:
+            self.recorder.write("assignments", self.assignments[uid].to_map())
             self.publish_assignment(uid)
         self.mission_state = "flying"
         while not self.core.finished:
@@ -204,6 +212,7 @@ class _Station:
             landing = self.core.landing_clearances(now)
             for ev in landing:
                 self._command(ev.uav, "land")
+            self._publish_new_assignments()
             self._emit(events + landing)
             if now >= self._next_status_s:
                 self._next_status_s = now + self.opts.status_interval_s

@@ -155,8 +155,10 @@ def test_an_agent_gone_longer_than_lost_after_is_given_up_and_ends_the_wait(
     mc.on_alive(3, True, 4.0)  # it came back: the clock restarts
     mc.on_alive(3, False, 6.0)
     assert mc.tick(10.9) == []
-    (ev,) = mc.tick(11.0)
-    assert ev.kind == "uav_lost"
+    lost, replan = mc.tick(11.0)
+    assert lost.kind == "uav_lost"
+    assert replan.kind == "replan"  # nobody left to take the PoIs
+    assert replan.data["unassigned"] == list(assignments[3].poi_ids)
     assert mc.finished
     report = mc.report(12.0)
     assert not report["complete"]
