@@ -3,12 +3,12 @@
 Prints one JSON object; every figure carries its budget and ``ratio`` (figure / budget,
 <= 1 is within budget):
 
-* ``start_to_tours``: scenario 2 (4 UAVs, 80 PoIs); 4 ``uav-agent`` processes are started
-  first and are up (each logged its first attempt to reach the ground); then ``ground-station start`` is started and the wall
-  time from its launch to the 4th "tour" line on its stdout is measured (planning,
-  Zenoh, assignments, onboard GA and the tours back included), median of ``--repeats``
-  runs, against 1.5 s. The same launch's ``ground-station plan`` time (planning alone,
-  no network) is the reference in the same run.
+* ``start_to_tours``: scenario 2 (4 UAVs, 80 PoIs). 4 ``uav-agent`` processes are started
+  first and are up (each logged its first attempt to reach the ground); then
+  ``ground-station start`` is started, and the wall time from its launch to the 4th
+  "tour" line on its stdout is measured (planning, Zenoh, assignments, onboard GA and
+  the tours back included), median of ``--repeats`` runs, against 1.5 s. The same
+  machine's ``ground-station plan`` time (planning alone, no network) is the reference.
 * ``fleet_50``: ``--agents`` (50) agents with their simulators at speedup 1 on a
   synthetic mission with one UAV per 10 PoIs; wall time from the ground's start to every
   tour back (15 s), then for ``--window`` seconds of flight: telemetry messages per UAV per
