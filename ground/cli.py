@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import logging
 import os
 import signal
@@ -90,7 +91,72 @@ def _parser() -> argparse.ArgumentParser:
                       help="simulated seconds per wall second (50)")
     demo.add_argument("--timeout", type=float, default=600.0, metavar="S",
                       help="give up after S wall seconds (600)")
+    _add_security_parsers(sub)
     return p
+
+
+def _add_security_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``certs`` and ``acl`` (see :mod:`uavcov.ground.security` and docs/security.md)."""
+    certs = sub.add_parser(
+        "certs", help="make the operator CA, the ground's and each UAV's TLS certificates",
+        description="Write an operator CA (ca.pem, ca-key.pem; one already in --out is "
+        "reused, never overwritten), the ground router's certificate (ground.pem, CN ground) "
+        "and one client certificate per UAV (uav<N>.pem, CN uav<N>), EC P-256, keys mode 0600.")
+    certs.add_argument("--out", type=Path, required=True, help="folder for the files")
+    certs.add_argument("--uavs", required=True, metavar="IDS", help="UAV ids, e.g. 1,2,3")
+    certs.add_argument("--ground-host", action="append", default=[], metavar="NAME",
+                       help="DNS name of the ground in its certificate, repeatable or a comma "
+                       "list (default localhost and 127.0.0.1 when neither this nor "
+                       "--ground-ip is given)")
+    certs.add_argument("--ground-ip", action="append", default=[], metavar="IP",
+                       help="IP address of the ground in its certificate, repeatable")
+    certs.add_argument("--days", type=int, default=365, help="certificate validity days (365)")
+    certs.add_argument("--ca-days", type=int, default=3650, help="validity of a new CA (3650)")
+    certs.add_argument("--no-ground", action="store_true",
+                       help="skip the ground certificate (e.g. to re-issue one UAV's)")
+    certs.add_argument("--force", action="store_true",
+                       help="replace existing certificates and keys (never the CA)")
+    acl = sub.add_parser(
+        "acl", help="write the Zenoh configs: ground.json5 (TLS, access control), uav<N>.json5",
+        description="Write ready-to-use Zenoh JSON5 configs: ground.json5 for `start "
+        "--zenoh-config` (TLS listen, mutual TLS or user/password, access control: each UAV "
+        "may use its own keys only) and uav<N>.json5 for `uav-agent --zenoh-config`.")
+    acl.add_argument("--uavs", required=True, metavar="IDS", help="UAV ids, e.g. 1,2,3")
+    acl.add_argument("--out", type=Path, required=True, help="folder for the configs")
+    acl.add_argument("--namespace", default="uavcov", help="key namespace (uavcov)")
+    acl.add_argument("--tls-dir", type=Path, metavar="DIR",
+                     help="the folder written by `certs` (required; mutual TLS by default)")
+    acl.add_argument("--users", type=Path, metavar="FILE",
+                     help="user:password lines: authenticate the UAVs by user/password (over "
+                     "TLS) instead of by certificate")
+    acl.add_argument("--listen", default="tls/0.0.0.0:7447", metavar="ENDPOINT",
+                     help="the ground router's TLS endpoint (tls/0.0.0.0:7447)")
+    acl.add_argument("--connect", metavar="ENDPOINT", help="the agents' endpoint (default "
+                     "tls/<the ground certificate's first name>:<the --listen port>)")
+    acl.add_argument("--agent-tls-dir", type=Path, metavar="DIR",
+                     help="where the agents keep ca.pem and their certificate (default: "
+                     "--tls-dir)")
+    acl.add_argument("--force", action="store_true", help="replace existing configs")
+
+
+def _run_security(args: argparse.Namespace) -> int:
+    """``certs`` and ``acl``."""
+    from . import security
+
+    if args.command == "certs":
+        plan, written = security.run_certs(
+            args.out, args.uavs, hosts=args.ground_host, ips=args.ground_ip, days=args.days,
+            ca_days=args.ca_days, ground=not args.no_ground, force=args.force)
+        if not plan.new_ca:
+            print(f"using the existing CA in {args.out}")
+    else:
+        written = security.run_acl(
+            args.out, args.uavs, tls_dir=args.tls_dir, users=args.users,
+            namespace=args.namespace, listen=args.listen, connect=args.connect,
+            agent_tls_dir=args.agent_tls_dir, force=args.force)
+    for path in written:
+        print(f"  wrote {path}")
+    return 0
 
 
 def _add_plan_flags(plan: argparse.ArgumentParser, *, out: bool = True) -> None:
@@ -356,21 +422,38 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
                          f"(ids {[u.id for u in mission.fleet]})")
     state_dir = sa.state_dir or Path("uavcov-missions") / (
         f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    from .station import open_store
+
+    store, resume = open_store(state_dir)
+    if resume is not None:
+        name, pois = resume.meta.get("mission"), resume.meta.get("pois")
+        if name != mission.name or pois != str(plan.pois_m.shape[0]):
+            store.close()
+            raise InputError("command line", "--state-dir",
+                             f"{state_dir} holds the unfinished mission {name!r} ({pois} "
+                             f"PoIs), not {mission.name!r} ({plan.pois_m.shape[0]} PoIs); "
+                             "give the same mission to resume it, or another folder")
+        print(f"resuming mission {resume.meta.get('mission_id')} from {state_dir}",
+              flush=True)
     written = _write_plan(plan, state_dir, figure=False)
     _print_plan(plan, written)
 
-    from uavcov.common.zenoh_bus import ZenohSettings, open_bus
+    from uavcov.common.zenoh_bus import ZenohSettings, open_bus, zenoh_config
 
     from .local_fleet import LocalFleet, free_loopback_port
     from .mission_control import FleetSettings
     from .station import StationOptions, run_station
 
     listen = sa.listen
-    if not listen and not sa.connect:
+    # A --zenoh-config file's own listen endpoints (e.g. TLS, from `acl`) are used as they
+    # are; zenoh_config falls back to tcp/127.0.0.1:7447 when the file has none.
+    if not listen and not sa.connect and (sa.local_fleet or sa.zenoh_config is None):
         listen = (f"tcp/127.0.0.1:{free_loopback_port()}",) if sa.local_fleet else (
             "tcp/127.0.0.1:7447",)
     settings = ZenohSettings(mode="router" if not sa.connect else "peer", listen=listen,
                              connect=sa.connect, config_file=sa.zenoh_config)
+    shown = listen or sa.connect or tuple(
+        json.loads(zenoh_config(settings).get_json("listen/endpoints")))
     opts = StationOptions(
         state_dir=state_dir, namespace=sa.namespace, report=sa.report,
         fleet=FleetSettings(altitude_separation_m=sa.altitude_separation_m,
@@ -384,10 +467,11 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
                            namespace=sa.namespace, speedup=sa.speedup)
     bus = open_bus(settings, timeout_s=10.0)
     try:
-        print(f"ground station on {', '.join(listen or sa.connect)} "
+        print(f"ground station on {', '.join(shown)} "
               f"(namespace {sa.namespace})", flush=True)
         status = run_station(plan, bus, opts,
-                             on_ready=fleet.start if fleet is not None else lambda: None)
+                             on_ready=fleet.start if fleet is not None else lambda: None,
+                             store=(store, resume))
     finally:
         if fleet is not None:
             fleet.stop()
@@ -418,6 +502,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              figure=not args.no_figure)
         if args.command == "start":
             return _run_start(lambda: _mission_from_args(args), _StartArgs.from_args(args))
+        if args.command in ("certs", "acl"):
+            return _run_security(args)
         if args.command == "demo":
             if args.no_fly:
                 return _run_plan(_demo_mission, args.out, figure=not args.no_figure)

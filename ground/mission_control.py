@@ -385,6 +385,62 @@ class MissionControl:
         return [Event(now_s, "rejoined", st.uav,
                       f"UAV {st.uav} is back: a fresh UAV with {len(take)} PoIs")]
 
+    # ---- persistence ------------------------------------------------------------------
+
+    def snapshot(self) -> dict[str, Any]:
+        """The mission's state as plain data (JSON-able), without the tracks (the store
+        keeps those row by row); :meth:`restore` rebuilds it."""
+        return {
+            "version": 1, "mission_id": self.mission_id, "started_s": self.started_s,
+            "poi_ids": sorted(self.poi_ids),
+            "pois_m": {str(i): list(p) for i, p in self.pois_m.items()},
+            "replans": self.replans, "unassigned": self.unassigned,
+            "landing_queue": self.landing_queue, "landing_uav": self.landing_uav,
+            "uavs": {str(uid): {
+                "assignment": st.assignment.to_map(), "state": st.state,
+                "ever_alive": st.ever_alive, "visited": st.visited,
+                "assigned_ever": sorted(st.assigned_ever), "flown_m": st.flown_m,
+                "last_enu_m": st.last_enu_m, "message": st.message,
+                "tour": None if st.tour is None else st.tour.to_map(),
+                "last": None if st.last is None else st.last.to_map(),
+            } for uid, st in self.uavs.items()},
+        }
+
+    @classmethod
+    def restore(cls, doc: dict[str, Any], *, fleet: FleetSettings,
+                tracks: dict[int, list[tuple[float, float, float, float, float, float, float]]],
+                ) -> MissionControl:
+        """The MissionControl a :meth:`snapshot` was taken of (every agent offline until
+        its liveliness is seen again), with the recorded ``tracks``."""
+        import msgpack
+
+        from uavcov.common.schema import decode_as
+
+        def msg(kind: type[Any], m: dict[str, Any] | None) -> Any:
+            return None if m is None else decode_as(msgpack.packb(m), kind, "state")
+
+        assignments = {int(u): msg(Assignment, d["assignment"]) for u, d in doc["uavs"].items()}
+        mc = cls(assignments, started_s=float(doc["started_s"]), fleet=fleet)
+        mc.poi_ids = frozenset(int(i) for i in doc["poi_ids"])
+        mc.pois_m = {int(i): (float(p[0]), float(p[1])) for i, p in doc["pois_m"].items()}
+        mc.replans = list(doc["replans"])
+        mc.unassigned = list(doc["unassigned"])
+        mc.landing_queue = list(doc["landing_queue"])
+        mc.landing_uav = doc["landing_uav"]
+        for u, d in doc["uavs"].items():
+            st = mc.uavs[int(u)]
+            st.state = d["state"]
+            st.ever_alive = bool(d["ever_alive"])
+            st.visited = list(d["visited"])
+            st.assigned_ever = set(d["assigned_ever"])
+            st.flown_m = float(d["flown_m"])
+            st.last_enu_m = None if d["last_enu_m"] is None else tuple(d["last_enu_m"])
+            st.message = d["message"]
+            st.tour = msg(Tour, d["tour"])
+            st.last = msg(Telemetry, d["last"])
+            st.track = list(tracks.get(int(u), []))
+        return mc
+
     def take_outbox(self) -> list[Assignment]:
         """The new assignments since the last call (to publish)."""
         out, self.outbox = self.outbox, []

@@ -43,6 +43,7 @@ from uavcov.common.schema import (
 
 from .mission_control import Event, FleetSettings, MissionControl, make_assignments
 from .plan_model import Plan
+from .store import DB_NAME, MissionStore, StoredMission
 
 __all__ = ["StationOptions", "run_station"]
 
@@ -110,18 +111,36 @@ class _Station:
     """The running ground station: bus entities, the core and the recorder."""
 
     def __init__(self, plan: Plan, bus: Bus, opts: StationOptions, out: TextIO,
-                 clock: Callable[[], float]) -> None:
+                 clock: Callable[[], float], store: MissionStore,
+                 resume: StoredMission | None) -> None:
         self.plan = plan
         self.bus = bus
         self.opts = opts
         self.out = out
         self.clock = clock
         self.keys = KeySpace(opts.namespace)
-        self.mission_id = f"{plan.mission.name}-{uuid.uuid4().hex[:8]}"
-        self.assignments = make_assignments(plan, self.mission_id, opts.fleet)
+        self.store = store
+        self.resumed = resume is not None and resume.snapshot is not None
+        if resume is not None and resume.snapshot is not None:
+            self.mission_id = resume.meta["mission_id"]
+            self.started_unix_s = float(resume.meta["started_unix_s"])
+            self.core = MissionControl.restore(resume.snapshot, fleet=opts.fleet,
+                                               tracks=resume.tracks)
+            self.assignments = {uid: st.assignment for uid, st in self.core.uavs.items()}
+        else:
+            self.mission_id = f"{plan.mission.name}-{uuid.uuid4().hex[:8]}"
+            self.assignments = make_assignments(plan, self.mission_id, opts.fleet)
+            self.started_unix_s = time.time()
+            self.core = MissionControl(self.assignments, started_s=clock(), fleet=opts.fleet)
+            store.set_meta(mission_id=self.mission_id, mission=plan.mission.name,
+                           started_unix_s=repr(self.started_unix_s),
+                           pois=str(plan.pois_m.shape[0]))
+            for a in self.assignments.values():
+                store.add_assignment(a.uav, a.revision, a.to_map())
+        store.set_meta(state="flying")
+        store.set_snapshot(self.core.snapshot())
+        store.flush(force=True)
         self.encoded = {uid: encode(a) for uid, a in self.assignments.items()}
-        self.started_unix_s = time.time()
-        self.core = MissionControl(self.assignments, started_s=clock(), fleet=opts.fleet)
         self.inbox: queue.SimpleQueue[tuple[str, bytes | bool]] = queue.SimpleQueue()
         self.recorder = _Recorder(opts.state_dir)
         self.mission_state = "assigning"
@@ -171,6 +190,7 @@ class _Station:
         for a in self.core.take_outbox():
             self.encoded[a.uav] = encode(a)
             self.recorder.write("assignments", a.to_map())
+            self.store.add_assignment(a.uav, a.revision, a.to_map())
             self.publish_assignment(a.uav)
 
     def _command(self, uav: int, command: str) -> None:
@@ -182,9 +202,10 @@ class _Station:
     # ---- main thread ------------------------------------------------------------------
 
     def run(self, deadline: Callable[[], bool]) -> None:
-        self.recorder.write("events", Event(self.clock(), "mission_started", 0,
-                                            f"mission {self.mission_id} started",
-                                            {"uavs": list(self.assignments)}).to_dict())
+        kind = "mission_resumed" if self.resumed else "mission_started"
+        self._emit([Event(self.clock(), kind, 0,
+                          f"mission {self.mission_id} {kind.split('_')[1]}",
+                          {"uavs": list(self.assignments)})])
         for uid in self.assignments:
             self.recorder.write("assignments", self.assignments[uid].to_map())
             self.publish_assignment(uid)
@@ -214,6 +235,9 @@ class _Station:
                 self._command(ev.uav, "land")
             self._publish_new_assignments()
             self._emit(events + landing)
+            if events or landing:
+                self.store.set_snapshot(self.core.snapshot())
+            self.store.flush()
             if now >= self._next_status_s:
                 self._next_status_s = now + self.opts.status_interval_s
                 print(self.core.status_text(now), file=self.out, flush=True)
@@ -238,7 +262,12 @@ class _Station:
             return [Event(now, "dropped", uav, f"message on {key} dropped: {exc}")]
         if isinstance(msg, Telemetry) and topic == "telemetry" and msg.uav == uav:
             self.recorder.write("telemetry", {"rx_unix_s": time.time(), **msg.to_map()})
-            return self.core.on_telemetry(msg, now)
+            st = self.core.uavs.get(msg.uav)
+            before = len(st.track) if st is not None else 0
+            events = self.core.on_telemetry(msg, now)
+            if st is not None and len(st.track) > before:
+                self.store.add_track(msg.uav, st.track[-1])
+            return events
         if isinstance(msg, Tour) and topic == "tour" and msg.uav == uav:
             self.recorder.write("tours", msg.to_map())
             return self.core.on_tour(msg, now)
@@ -254,6 +283,8 @@ class _Station:
     def _emit(self, events: list[Event]) -> None:
         for ev in events:
             self.recorder.write("events", ev.to_dict())
+            if ev.kind != "poi_visited":
+                self.store.add_event(ev.to_dict())
             level = logging.WARNING if ev.kind in ("dropped", "agent_lost", "uav_lost",
                                                   "warning", "failed", "timeout") \
                 else logging.DEBUG if ev.kind == "poi_visited" else logging.INFO
@@ -264,13 +295,17 @@ class _Station:
 
     # ---- the end ----------------------------------------------------------------------
 
-    def finish(self) -> dict[str, Any]:
+    def finish(self, *, interrupted: bool = False) -> dict[str, Any]:
         now = self.clock()
         report = self.core.report(now)
-        report["mission_state"] = self.mission_state
+        report["mission_state"] = "interrupted" if interrupted else self.mission_state
         report["state_dir"] = str(self.opts.state_dir)
-        self.recorder.write("events", Event(now, "mission_ended", 0,
-                                            f"mission ended: {self.mission_state}").to_dict())
+        self._emit([Event(now, "mission_interrupted" if interrupted else "mission_ended", 0,
+                          "mission interrupted: resumable with the same --state-dir"
+                          if interrupted else f"mission ended: {self.mission_state}")])
+        self.store.set_snapshot(self.core.snapshot())
+        self.store.set_meta(state=report["mission_state"])
+        self.store.close()
         self.recorder.close()
         path = self.opts.report or self.opts.state_dir / REPORT_NAME
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -310,31 +345,46 @@ def _entities(station: _Station) -> Iterator[None]:
         yield
 
 
+def open_store(state_dir: Path) -> tuple[MissionStore, StoredMission | None]:
+    """The state folder's mission database and, if it holds a mission that has not ended,
+    that mission (to resume)."""
+    store = MissionStore(state_dir / DB_NAME)
+    stored = store.load()
+    return store, (stored if stored.snapshot is not None and not stored.ended else None)
+
+
 def run_station(plan: Plan, bus: Bus, opts: StationOptions, *,
                 on_ready: Callable[[], None] = lambda: None, out: TextIO = sys.stdout,
-                clock: Callable[[], float] = time.monotonic) -> int:
+                clock: Callable[[], float] = time.time,
+                store: tuple[MissionStore, StoredMission | None] | None = None) -> int:
     """Fly ``plan`` with the agents on ``bus``; 0 on full coverage, 1 otherwise.
 
     ``on_ready`` runs once the ground's entities are declared and before the assignments
-    go out (the local fleet starts its agents there).
+    go out (the local fleet starts its agents there). ``store``: the mission database
+    and the mission to resume (default: :func:`open_store` of the state folder). Ctrl-C
+    or SIGTERM writes the report and leaves the mission resumable.
     """
-    station = _Station(plan, bus, opts, out, clock)
+    db, resume = store if store is not None else open_store(opts.state_dir)
+    station = _Station(plan, bus, opts, out, clock, db, resume)
     started = clock()
 
     def deadline() -> bool:
         return opts.timeout_s is not None and clock() - started > opts.timeout_s
 
+    verb = "resuming" if station.resumed else "recording"
     print(f"mission {station.mission_id}: {plan.pois_m.shape[0]} PoIs, "
-          f"{len(station.assignments)} UAVs; recording in {opts.state_dir}", file=out,
+          f"{len(station.assignments)} UAVs; {verb} in {opts.state_dir}", file=out,
           flush=True)
+    interrupted = False
     try:
         with _entities(station):
             on_ready()
             station.run(deadline)
     except KeyboardInterrupt:
-        station.mission_state = "failed"
-        print("interrupted: writing the report", file=out, flush=True)
-    report = station.finish()
+        interrupted = True
+        print("interrupted: writing the report; the mission can be resumed", file=out,
+              flush=True)
+    report = station.finish(interrupted=interrupted)
     print(station.core.status_text(clock()), file=out, flush=True)
     total = report["pois"]
     print(f"mission {'complete' if report['complete'] else 'INCOMPLETE'}: "

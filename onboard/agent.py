@@ -250,6 +250,12 @@ class FlightReporter:
         if not self.finished:
             self._put("warning", message=message)
 
+    def resend(self, why: str) -> None:
+        """Announce the current state (and every PoI visited) again, e.g. to a ground
+        station that restarted and may have missed messages; also after the end."""
+        if self.log.seq > 0:
+            self._put("failed" if self.state == "failed" else "state", message=why)
+
     def fail(self, message: str) -> None:
         """The run failed: one ``"failed"`` event in state ``failed``, with the message."""
         if not self.finished:

@@ -172,7 +172,8 @@ def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory,
               clock: Callable[[], float] | None = None, wall: Callable[[], float] = time.time,
               monotonic: Callable[[], float] = time.monotonic,
               limits: FlightLimits | None = None, query_timeout_s: float = 2.0,
-              requery_s: float = 1.0, flush_timeout_s: float = 2.0) -> int:
+              requery_s: float = 1.0, flush_timeout_s: float = 2.0,
+              final_wait_s: float = 30.0) -> int:
     """The agent's whole run on ``bus`` (see the module docstring); the exit status.
 
     ``connect_autopilot(mission)`` gives the vehicle; ``clock`` the vehicle time (s),
@@ -213,9 +214,11 @@ def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory,
 
     reporter = FlightReporter(ProgressLog(uav, a.mission_id, a.revision), (), send,
                               vehicle_clock, wall)
+    ground = _GroundWatch()
+    watch = bus.watch_alive(keys.alive_ground(), ground.on_alive)
     try:
         status = _work(bus, keys, opts, a, reporter, connect_autopilot, vehicle_clock,
-                       expired, wall, limits)
+                       expired, wall, limits, ground)
     except KeyboardInterrupt:
         reporter.fail("interrupted")
         status = 1
@@ -224,14 +227,42 @@ def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory,
         raise
     finally:
         sub.undeclare()
+        if not ground.alive.is_set() and ground.seen:
+            log.info("waiting for the ground station to come back before exiting",
+                     extra={"uav": uav, "timeout_s": final_wait_s})
+            if ground.alive.wait(final_wait_s):
+                reporter.resend("the ground station is back")
+        watch.undeclare()
         _flush(bus, keys, uav, flush_timeout_s)
     return status
+
+
+class _GroundWatch:
+    """The ground station's liveliness: ``alive`` while its token exists; ``back`` set
+    when it reappears after having gone (a restarted ground station)."""
+
+    def __init__(self) -> None:
+        self.alive = threading.Event()
+        self.back = threading.Event()
+        self.seen = False
+        self._gone = False
+
+    def on_alive(self, key: str, alive: bool) -> None:
+        if alive:
+            self.seen = True
+            self.alive.set()
+            if self._gone:
+                self._gone = False
+                self.back.set()
+        else:
+            self.alive.clear()
+            self._gone = True
 
 
 def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter: FlightReporter,
           connect_autopilot: AutopilotFactory, clock: Callable[[], float],
           expired: Callable[[], bool], wall: Callable[[], float],
-          limits: FlightLimits | None) -> int:
+          limits: FlightLimits | None, ground: _GroundWatch) -> int:
     """Solve, publish the tour, fly; the exit status."""
     uav = opts.uav_id
     reporter.set_state("waiting", f"assignment revision {a.revision} received: "
@@ -265,6 +296,9 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
     def publish(record: TelemetryRecord) -> None:
         bus.put(keys.telemetry(uav), encode(telemetry_message(record, a.mission_id, wall())))
         reporter.on_record(record)
+        if ground.back.is_set():  # a restarted ground may have missed state changes
+            ground.back.clear()
+            reporter.resend("the ground station is back")
 
     def emit(line: str) -> None:
         log.info(line, extra={"uav": uav})
