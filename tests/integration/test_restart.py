@@ -9,14 +9,13 @@ import re
 import signal
 from pathlib import Path
 
-from test_fleet import MISSION_TOML, Proc, agent, procs  # noqa: F401  (fixture)
-
+from tests.integration.fleet_support import MISSION_TOML, Proc, agent
 from uavcov.ground.local_fleet import free_loopback_port
 
 COVERAGE = re.compile(r"fleet: coverage\s+([0-9.]+) %")
 
 
-def start_ground(procs: list[Proc], tmp_path: Path, mission: Path, port: int,  # noqa: F811
+def start_ground(procs: list[Proc], tmp_path: Path, mission: Path, port: int,
                  log: str) -> Proc:
     p = Proc(["-m", "uavcov.ground", "start", str(mission), "--listen",
               f"tcp/127.0.0.1:{port}", "--state-dir", str(tmp_path / "state"), "--timeout",
@@ -26,7 +25,7 @@ def start_ground(procs: list[Proc], tmp_path: Path, mission: Path, port: int,  #
 
 
 def test_a_killed_ground_station_resumes_the_mission_and_counts_each_poi_once(
-        procs: list[Proc], tmp_path: Path) -> None:  # noqa: F811
+        procs: list[Proc], tmp_path: Path) -> None:
     mission = tmp_path / "fleet-small.toml"
     mission.write_text(MISSION_TOML)
     port = free_loopback_port()
