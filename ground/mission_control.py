@@ -234,7 +234,10 @@ class MissionControl:
                           f"tour from UAV {tour.uav} dropped: revision {tour.revision}, the "
                           f"current assignment is revision {st.assignment.revision}")]
         expected = set(st.assignment.poi_ids)
-        if set(tour.poi_order) != expected or len(tour.poi_order) != len(expected):
+        order = set(tour.poi_order)
+        # a re-planned UAV leaves out what it visited since the ground last heard from it
+        wrong = (order != expected if tour.revision == 0 else not order <= expected)
+        if wrong or len(tour.poi_order) != len(order):
             return [Event(now_s, "bad_tour", tour.uav,
                           f"UAV {tour.uav} tour does not visit exactly its "
                           f"{len(expected)} assigned PoIs; ignored")]

@@ -137,7 +137,7 @@ def tour_message(a: Assignment, route: RouteResult) -> Tour:
 
 
 def mission_from_assignment(a: Assignment, path_enu_m: NDArray[np.float64],
-                            path_poi: NDArray[np.intp]) -> FlightMission:
+                            path_poi: NDArray[np.intp], *, takeoff: bool = True) -> FlightMission:
     """The mission flying the tour ``path_enu_m`` (m, 2) with tags ``path_poi`` (m,) (as in
     :class:`~uavcov.common.planning.routing.RouteResult`), in the assignment's frame.
 
@@ -145,7 +145,8 @@ def mission_from_assignment(a: Assignment, path_enu_m: NDArray[np.float64],
     path vertex other than the base (``poi_id`` for PoIs, None for detour points) at
     ``altitude_m``, then RETURN_TO_LAUNCH, or with ``land_on_clearance`` a last WAYPOINT
     over the pad to hold at (the landing is the ground's clearance); the fence holds the
-    no-fly zones as (lat, lon) rings.
+    no-fly zones as (lat, lon) rings. A mission amended in flight (``takeoff`` False)
+    has no TAKEOFF: it starts at the first waypoint.
     """
     frame = EnuFrame(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_m)
     path = np.asarray(path_enu_m, dtype=float).reshape(-1, 2)
@@ -157,7 +158,7 @@ def mission_from_assignment(a: Assignment, path_enu_m: NDArray[np.float64],
                                        path[inner]]))
     home_lat, home_lon = float(geo[0, 0]), float(geo[0, 1])
     alt = float(a.altitude_m)
-    items = [MissionItem(ItemKind.TAKEOFF, home_lat, home_lon, alt)]
+    items = [MissionItem(ItemKind.TAKEOFF, home_lat, home_lon, alt)] if takeoff else []
     for (lat, lon), tag in zip(geo[1:, :2].tolist(), tags[inner].tolist(), strict=True):
         items.append(MissionItem(ItemKind.WAYPOINT, float(lat), float(lon), alt,
                                  None if tag == DETOUR_VERTEX else int(tag)))

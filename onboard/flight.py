@@ -111,12 +111,19 @@ def _field(obj: Any, key: str, where: str, source: str, kind: type | tuple[type,
 def mission_from_plan(doc: Any, uav_id: int, source: str) -> FlightMission:
     """The mission of UAV ``uav_id`` in a plan.json document; InputError names the field."""
     num = (int, float)
+
+    def number(obj: Any, key: str, where: str) -> float:
+        """A number field; an integer past float range is an InputError too."""
+        try:
+            return float(_field(obj, key, where, source, num))
+        except OverflowError:  # an integer past float range
+            raise InputError(source, f"{where}.{key}", "is not a finite number") from None
+
     if not isinstance(doc, dict) or doc.get("kind") != "uavcov.plan" or doc.get("version") != 1:
         raise InputError(source, "version", "not a version-1 uavcov plan.json")
     mission = _field(doc, "mission", "plan", source, dict)
     base = _field(mission, "base", "mission", source, dict)
-    home = (float(_field(base, "lat_deg", "mission.base", source, num)),
-            float(_field(base, "lon_deg", "mission.base", source, num)))
+    home = (number(base, "lat_deg", "mission.base"), number(base, "lon_deg", "mission.base"))
     uavs = _field(doc, "uavs", "plan", source, list)
     index = next((i for i, u in enumerate(uavs) if isinstance(u, dict) and u.get("id") == uav_id),
                  None)
@@ -125,8 +132,8 @@ def mission_from_plan(doc: Any, uav_id: int, source: str) -> FlightMission:
         raise InputError(source, "uavs", f"no UAV with id {uav_id} (the plan has {ids})")
     where = f"uavs[{index}]"
     uav = uavs[index]
-    alt_m = float(_field(uav, "altitude_m", where, source, num))
-    speed = float(_field(uav, "speed_mps", where, source, num))
+    alt_m = number(uav, "altitude_m", where)
+    speed = number(uav, "speed_mps", where)
     tour = _field(uav, "tour", where, source, dict)
     waypoints = _field(tour, "waypoints", f"{where}.tour", source, list)
     if not waypoints:
@@ -137,17 +144,29 @@ def mission_from_plan(doc: Any, uav_id: int, source: str) -> FlightMission:
         poi = wp.get("poi_id") if isinstance(wp, dict) else None
         if poi is not None and (not isinstance(poi, int) or isinstance(poi, bool)):
             raise InputError(source, f"{w}.poi_id", f"{poi!r} is not a PoI id")
-        lat = float(_field(wp, "lat_deg", w, source, num))
-        lon = float(_field(wp, "lon_deg", w, source, num))
+        lat = number(wp, "lat_deg", w)
+        lon = number(wp, "lon_deg", w)
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             raise InputError(source, w, f"({lat}, {lon}) is not a WGS84 position")
         items.append(MissionItem(ItemKind.WAYPOINT, lat, lon,
-                                 float(_field(wp, "alt_m", w, source, num)), poi))
+                                 number(wp, "alt_m", w), poi))
     items.append(MissionItem(ItemKind.RETURN_TO_LAUNCH))
     fence = []
-    for k, zone in enumerate(mission.get("no_fly") or []):
+    zones = mission.get("no_fly") or []
+    if not isinstance(zones, list):
+        raise InputError(source, "mission.no_fly", "is not a list of zones")
+    for k, zone in enumerate(zones):
         ring = _field(zone, "polygon_lonlat", f"mission.no_fly[{k}]", source, list)
-        pts = [(float(p[1]), float(p[0])) for p in ring]
+        pts = []
+        for j, p in enumerate(ring):
+            where_p = f"mission.no_fly[{k}].polygon_lonlat[{j}]"
+            if not (isinstance(p, list) and len(p) >= 2
+                    and all(isinstance(c, num) and not isinstance(c, bool) for c in p[:2])):
+                raise InputError(source, where_p, "is not a [lon, lat] point")
+            try:
+                pts.append((float(p[1]), float(p[0])))
+            except OverflowError:  # an integer past float range
+                raise InputError(source, where_p, "is not a [lon, lat] point") from None
         if len(pts) > 1 and pts[0] == pts[-1]:
             pts = pts[:-1]
         if len(pts) >= 3:
@@ -248,6 +267,27 @@ class FlightCore:
     def holding(self) -> bool:
         """Over home, waiting for :meth:`grant_landing`."""
         return self._phase is _Phase.HOLD
+
+    @property
+    def amendable(self) -> bool:
+        """In the air on its mission (flying it or holding): a new mission may replace it."""
+        return self._phase in (_Phase.FLY, _Phase.HOLD) and self._failure is None
+
+    def replace_mission(self, mission: FlightMission, now_s: float) -> list[str]:
+        """The vehicle now flies ``mission`` (uploaded in flight, current item 1, no
+        TAKEOFF): PoIs visited so far stay visited, the flight goes on from its first item
+        (a re-plan). Only while :attr:`amendable`."""
+        if not self.amendable:
+            raise ValueError(f"cannot amend the mission in phase {self._phase.name}")
+        self.mission = mission
+        self._reached = set()
+        self._last_current = 0
+        self._stall = None
+        self._cleared = False
+        self._enter(_Phase.FLY, now_s)
+        left = [p for p in mission.poi_ids if p not in self._visited]
+        return [f"mission amended in flight: {len(left)} PoIs to go "
+                f"({len(mission.items)} items)"]
 
     def grant_landing(self, now_s: float, why: str = "landing clearance received") \
             -> list[str]:
@@ -382,21 +422,26 @@ class FlightCore:
         poi = m.poi_at(seq)
         if poi is None:
             if m.hold_for_clearance and seq == len(m.items) and self._phase is _Phase.FLY \
-                    and len(self._visited) == len(m.poi_ids):
+                    and self._all_visited():
                 self._enter(_Phase.HOLD, now_s)
                 line = f"holding over the base at {m.takeoff_alt_m:g} m for landing clearance"
                 return [line, *self.grant_landing(now_s)] if self._cleared else [line]
             return []
+        if poi in self._visited:
+            return []
         self._visited.append(poi)
         total = m.poi_ids
         lines = [f"PoI {len(self._visited)}/{len(total)} visited: id {poi} (mission item {seq})"]
-        if len(self._visited) == len(total) and self._phase is _Phase.FLY:
+        if self._all_visited() and self._phase is _Phase.FLY:
             if m.hold_for_clearance:
                 lines.append("every PoI visited; to the hold point over the base")
             else:
                 self._enter(_Phase.HOMING, now_s)
                 lines.append("every PoI visited; RTL")
         return lines
+
+    def _all_visited(self) -> bool:
+        return set(self.mission.poi_ids) <= set(self._visited)
 
     def _landed(self, t: TelemetrySample) -> bool:
         return not t.armed and (t.landed if t.landed is not None else t.rel_alt_m < 1.0)

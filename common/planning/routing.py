@@ -145,3 +145,56 @@ def solve_route(base_m: ArrayLike, pois_m: ArrayLike, poi_ids: Sequence[int],
     result = tour_solver(routing)(dist, rng)
     order = np.asarray(result.order[1:], dtype=np.intp) - 1
     return flyable_route(order, result, space, nodes_m, ids)
+
+
+def solve_open_route(start_m: ArrayLike, end_m: ArrayLike, pois_m: ArrayLike,
+                     poi_ids: Sequence[int],
+                     no_fly: Sequence[Polygon | Sequence[tuple[float, float]]],
+                     routing: RoutingSettings, rng: np.random.Generator) -> RouteResult:
+    """The flyable path from ``start_m`` (2,) through ``pois_m`` (n, 2) to ``end_m`` (2,),
+    e.g. from where a UAV is when it is re-planned in flight, to its pad.
+
+    Solved as a closed tour in which the edge end -> start is forced (every other edge at
+    either of them costs a constant more, so a tour without it costs more than any tour
+    with it). ``path_m`` runs start -> ... -> end; its first and last vertices are tagged
+    :data:`BASE_VERTEX`. Raises ValueError as :func:`solve_route` does.
+    """
+    start = np.asarray(start_m, dtype=np.float64).reshape(2)
+    end = np.asarray(end_m, dtype=np.float64).reshape(2)
+    pois = np.asarray(pois_m, dtype=np.float64).reshape(-1, 2)
+    ids = [int(i) for i in poi_ids]
+    if len(ids) != pois.shape[0]:
+        raise ValueError(f"{len(ids)} poi_ids for {pois.shape[0]} PoI positions")
+    zones = [z if isinstance(z, Polygon) else Polygon(z) for z in no_fly]
+    space = FlyableSpace(zones, clearance_m=routing.clearance_m)
+    nodes_m = np.vstack([start[None, :], end[None, :], pois])
+    names = ["the UAV's position", "its pad", *(f"PoI {i}" for i in ids)]
+    space.check_points(nodes_m, names)
+    if ids:
+        dist = space.distances(nodes_m, names)
+        forced = dist.copy()
+        big = float(dist.max()) * nodes_m.shape[0] + 1.0
+        forced[:2, 2:] += big
+        forced[2:, :2] += big
+        forced[0, 1] = forced[1, 0] = 0.0
+        result = tour_solver(routing)(forced, rng)
+        cycle = [int(i) for i in result.order]
+        rest = cycle[1:]
+        if rest and rest[0] == 1:  # the forced edge is first: fly the cycle the other way
+            rest = rest[::-1]
+        order = [0, *(i for i in rest if i != 1), 1]
+    else:
+        result = TourResult(np.zeros(1, dtype=np.intp), 0.0, np.zeros(0), 0, 0.0)
+        order = [0, 1]
+    path, vertex_node = space.route(nodes_m, order)
+    last = int(np.flatnonzero(vertex_node == 1)[-1])  # drop the closing leg end -> start
+    path, vertex_node = path[:last + 1], vertex_node[:last + 1]
+    ids_arr = np.asarray(ids, dtype=np.intp)
+    poi_of_node = ids_arr[np.clip(vertex_node - 2, 0, None)] if ids else vertex_node
+    path_poi = np.where(vertex_node >= 2, poi_of_node,
+                        np.where(vertex_node >= 0, BASE_VERTEX, DETOUR_VERTEX))
+    length = float(np.hypot(*np.diff(path, axis=0).T).sum()) if path.shape[0] > 1 else 0.0
+    return RouteResult(
+        poi_order=tuple(int(ids_arr[i - 2]) for i in order[1:-1]),
+        path_m=path, path_poi=np.asarray(path_poi, dtype=np.intp), length_m=length,
+        solve_s=result.seconds, generations=result.generations, history_m=result.history)

@@ -15,6 +15,7 @@ from uavcov.onboard.autopilot import (
     ItemReached,
     LinkLost,
     MissionCurrent,
+    MissionItem,
     StatusText,
     TelemetrySample,
 )
@@ -396,3 +397,67 @@ def test_the_loop_brings_a_stuck_fake_home() -> None:
     assert outcome.message.startswith("waypoint: mission item 4")
     assert outcome.visited_poi_ids == (3,)
     assert "RTL: returning to launch" in lines
+
+
+# ------------------------------------------------------------------ holding and re-plans
+
+
+def hold_mission(pois: tuple[int, ...] = (5, 6), *, takeoff: bool = True,
+                 timeout_s: float = 100.0) -> FlightMission:
+    items = [MissionItem(ItemKind.TAKEOFF, *HOME, 40.0)] if takeoff else []
+    items += [MissionItem(ItemKind.WAYPOINT, 45.001 + 0.001 * k, 7.601, 40.0, p)
+              for k, p in enumerate(pois)]
+    items.append(MissionItem(ItemKind.WAYPOINT, *HOME, 40.0, None))  # the hold point
+    fence = (((45.002, 7.603), (45.002, 7.604), (45.003, 7.604)),)
+    return FlightMission(1, *HOME, 40.0, 10.0, tuple(items), fence, hold_for_clearance=True,
+                         hold_timeout_s=timeout_s)
+
+
+def test_a_hold_mission_waits_over_home_until_the_landing_is_granted() -> None:
+    core = core_flying(hold_mission())
+    for seq in (1, 2, 3):
+        core.observe([ItemReached(seq)], 10.0 + seq)
+    assert core.visited_poi_ids == (5, 6)
+    assert not core.holding
+    lines = core.observe([ItemReached(4)], 20.0)
+    assert core.holding
+    assert lines[-1].startswith("holding over the base at 40 m")
+    assert core.next_action() is Action.POLL
+    assert core.grant_landing(25.0) == ["landing clearance received; RTL"]
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+    assert core.succeeded(Action.RETURN_TO_LAUNCH, 25.0) == ["RTL: landing"]
+    core.observe([sample(60.0, alt_m=0.0, armed=False, landed=True)], 60.0)
+    assert core.outcome is not None
+    assert core.outcome.ok
+
+
+def test_without_a_grant_the_hold_ends_at_its_timeout_or_on_a_low_battery() -> None:
+    core = core_flying(hold_mission(timeout_s=30.0))
+    for seq in (1, 2, 3, 4):
+        core.observe([ItemReached(seq)], 11.0)
+    core.observe([sample(30.0)], 30.0)
+    assert core.holding
+    lines = core.observe([sample(42.0)], 42.0)
+    assert any("no landing clearance after 31 s" in ln for ln in lines)
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+
+    core = core_flying(hold_mission())
+    for seq in (1, 2, 3, 4):
+        core.observe([ItemReached(seq)], 11.0)
+    lines = core.observe([sample(12.0, battery_pct=15.0)], 12.0)
+    assert any("battery 15% while holding" in ln for ln in lines)
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+
+
+def test_an_amended_mission_keeps_what_was_visited_and_flies_the_new_pois() -> None:
+    core = core_flying(hold_mission((5, 6)))
+    core.observe([ItemReached(1), ItemReached(2)], 12.0)  # TAKEOFF, PoI 5
+    assert core.amendable
+    lines = core.replace_mission(hold_mission((6, 9), takeoff=False), 13.0)
+    assert lines == ["mission amended in flight: 2 PoIs to go (3 items)"]
+    core.observe([ItemReached(1), ItemReached(2)], 14.0)  # PoI 6, PoI 9
+    assert core.visited_poi_ids == (5, 6, 9)
+    core.observe([ItemReached(3)], 15.0)
+    assert core.holding
+    with pytest.raises(ValueError, match="cannot amend"):
+        FlightCore(hold_mission()).replace_mission(hold_mission(), 0.0)

@@ -3,6 +3,8 @@ solve it."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import shapely
@@ -14,6 +16,7 @@ from uavcov.common.planning.routing import (
     BASE_VERTEX,
     DETOUR_VERTEX,
     flyable_route,
+    solve_open_route,
     solve_route,
     tour_solver,
 )
@@ -112,3 +115,32 @@ def test_the_planner_uses_the_shared_solver() -> None:
     from uavcov.ground import planner
 
     assert planner.tour_solver is tour_solver
+
+
+def test_an_open_route_runs_from_the_start_through_every_poi_to_the_end() -> None:
+    rng = np.random.default_rng(4)
+    pois = rng.uniform(0.0, 500.0, (12, 2))
+    ids = list(range(40, 52))
+    zone = [(200.0, 200.0), (300.0, 200.0), (300.0, 300.0), (200.0, 300.0)]
+    r = solve_open_route((-50.0, 0.0), (600.0, 600.0), pois, ids, [zone],
+                         RoutingSettings(ga="paper"), rng)
+    assert tuple(r.path_m[0]) == (-50.0, 0.0)
+    assert tuple(r.path_m[-1]) == (600.0, 600.0)
+    assert r.path_poi[0] == r.path_poi[-1] == BASE_VERTEX
+    assert sorted(r.poi_order) == ids
+    tagged = [int(t) for t in r.path_poi if t >= 0]
+    assert tagged == list(r.poi_order)
+    assert r.length_m == pytest.approx(float(np.hypot(*np.diff(r.path_m, axis=0).T).sum()))
+    # no leg crosses the zone
+    assert not LineString(r.path_m).crosses(Polygon(zone).buffer(-0.5))
+    # shorter than the closed tour from the start (which must come back)
+    closed = solve_route((-50.0, 0.0), pois, ids, [zone], RoutingSettings(ga="paper"),
+                         np.random.default_rng(4))
+    assert r.length_m < closed.length_m + math.dist((-50.0, 0.0), (600.0, 600.0))
+
+
+def test_an_open_route_without_pois_goes_straight_to_the_end() -> None:
+    r = solve_open_route((0.0, 0.0), (30.0, 40.0), np.zeros((0, 2)), [], [],
+                         RoutingSettings(), np.random.default_rng(0))
+    assert r.length_m == pytest.approx(50.0)
+    assert r.poi_order == ()
