@@ -114,7 +114,10 @@ def _kind_of(value: object) -> str:
 
 def _show(value: object) -> str:
     """A short rendering of an offending value."""
-    text = repr(value)
+    try:
+        text = repr(value)
+    except (ValueError, RecursionError):  # an int past 4300 digits, a too deep nesting
+        text = f"<{_kind_of(value)} too large to show>"
     return text if len(text) <= 60 else text[:57] + "..."
 
 
@@ -122,9 +125,12 @@ def _number(source: str, field: str, value: object) -> float:
     """A finite int or float (a bool is not a number; NaN and inf are rejected)."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise InputError(source, field, f"expected a number, got {_kind_of(value)} {_show(value)}")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:  # an integer past float range
+        number = math.inf
     if not math.isfinite(number):
-        raise InputError(source, field, f"expected a finite number, got {value!r}")
+        raise InputError(source, field, f"expected a finite number, got {_show(value)}")
     return number
 
 
@@ -147,7 +153,8 @@ def _integer(source: str, field: str, value: object, lo: int, hi: int | None = N
                          f"expected an integer, got {_kind_of(value)} {_show(value)}")
     if value < lo or (hi is not None and value > hi):
         upper = f" and <= {hi}" if hi is not None else ""
-        raise InputError(source, field, f"{value} is out of range: must be >= {lo}{upper}")
+        raise InputError(source, field,
+                         f"{_show(value)} is out of range: must be >= {lo}{upper}")
     return value
 
 
@@ -183,7 +190,11 @@ def _pois(source: str, field: str, value: object) -> int | None:
         if not re.fullmatch(r"[+-]?\d+", text):
             raise InputError(source, field,
                              f"expected a positive integer or 'auto', got {value!r}")
-        value = int(text)
+        try:
+            value = int(text)
+        except ValueError:  # past Python's 4300-digit limit
+            raise InputError(source, field, f"{_show(value)} is out of range: must be >= 1 "
+                                            f"and <= {MAX_POIS}") from None
     if isinstance(value, bool) or not isinstance(value, int):
         raise InputError(source, field, "expected a positive integer or 'auto', got "
                                         f"{_kind_of(value)} {_show(value)}")
@@ -484,7 +495,7 @@ def _pois_vs_fleet(source: str, field: str, pois: int | None, n_uavs: int) -> No
 def _read_text(source: str, path: Path) -> str:
     try:
         return path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: not UTF-8, a NUL in the path
         raise InputError(source, "file", f"cannot read the file: {exc}") from None
 
 
@@ -528,6 +539,8 @@ def _read_geojson_raw(path: Path) -> _RawGeoJson:
         raise InputError(source, "syntax", f"not valid JSON: {exc}") from None
     except ValueError as exc:
         raise InputError(source, "syntax", str(exc)) from None
+    except RecursionError:
+        raise InputError(source, "syntax", "not valid JSON: nested too deeply") from None
     if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
         got = doc.get("type") if isinstance(doc, dict) else _kind_of(doc)
         raise InputError(source, "type",
@@ -598,7 +611,19 @@ def _default_origin(raw: _RawGeoJson) -> EnuFrame:
     if raw.base is not None:
         lon, lat = raw.base[0]
         return EnuFrame(origin_lat_deg=lat, origin_lon_deg=lon)
-    polys = [Polygon(rings[0][0]) for polygons, _ in raw.areas for rings, _ in polygons]
+    polys = []
+    for polygons, _ in raw.areas:
+        for rings, _ in polygons:
+            try:
+                polys.append(Polygon(rings[0][0]))
+            except ValueError:  # under 3 points: _convert_geojson reports the ring
+                continue
+    polys = [p for p in polys if not p.is_empty]
+    if not polys:  # only degenerate rings: any origin, _convert_geojson reports them
+        points = [pt for polygons, _ in raw.areas for rings, _ in polygons
+                  for pts, _ in rings for pt in pts]
+        lon, lat = points[0] if points else (0.0, 0.0)
+        return EnuFrame(origin_lat_deg=float(lat), origin_lon_deg=float(lon))
     centre = shapely.union_all([shapely.make_valid(p) for p in polys]).centroid
     if centre.is_empty:
         centre = Point(polys[0].exterior.coords[0])
@@ -659,8 +684,10 @@ def load_mission(path: Path) -> Mission:
     text = _read_text(source, path)
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, or an integer past 4300 digits
         raise InputError(source, "syntax", f"not valid TOML: {exc}") from None
+    except RecursionError:
+        raise InputError(source, "syntax", "not valid TOML: nested too deeply") from None
     top = _Table(source, data, "")
     top.check_keys(_TOP_KEYS)
     version = top.get("version", hint="add 'version = 1' at the top of the file")

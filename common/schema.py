@@ -69,7 +69,10 @@ Check = Callable[[Any, str, str], Any]
 
 
 def _fail(source: str, name: str, value: Any, what: str) -> SchemaError:
-    text = repr(value)
+    try:
+        text = repr(value)
+    except RecursionError:  # msgpack nests up to 1024 levels, more than repr() can
+        text = f"<a {type(value).__name__} nested too deep to show>"
     if len(text) > 60:
         text = text[:57] + "..."
     return SchemaError(source, name, f"{text} {what}")

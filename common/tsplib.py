@@ -65,8 +65,10 @@ def _checked(source: str, field: str, points: FloatArray) -> FloatArray:
 def _read_json(source: str, name: str, text: str) -> TspInstance:
     try:
         doc = json.loads(text)
-    except json.JSONDecodeError as exc:
+    except ValueError as exc:  # JSONDecodeError, or an integer past 4300 digits
         raise InputError(source, "syntax", f"not valid JSON: {exc}") from None
+    except RecursionError:
+        raise InputError(source, "syntax", "not valid JSON: nested too deeply") from None
     if not isinstance(doc, list):
         raise InputError(source, "points", "expected a JSON list of [x, y] points")
     rows = []
@@ -75,7 +77,11 @@ def _read_json(source: str, name: str, text: str) -> TspInstance:
               and all(isinstance(v, int | float) and not isinstance(v, bool) for v in p))
         if not ok:
             raise InputError(source, f"points[{i}]", f"expected [x, y] numbers, got {p!r}")
-        rows.append([float(p[0]), float(p[1])])
+        try:
+            rows.append([float(p[0]), float(p[1])])
+        except OverflowError:
+            raise InputError(source, f"points[{i}]", "coordinate is not a finite number") \
+                from None
     pts = np.asarray(rows, dtype=float).reshape(-1, 2)
     return TspInstance(name, _checked(source, "points", pts), rounded=False)
 
@@ -118,13 +124,14 @@ def _read_tsplib(source: str, name: str, text: str) -> TspInstance:
     if kind not in _SUPPORTED_TYPES:
         raise InputError(source, "EDGE_WEIGHT_TYPE",
                          f"{kind!r} is not supported: only EUC_2D (planar coordinates)")
-    problem = header.get("TYPE", "TSP").split()[0]
+    problem = (header.get("TYPE", "TSP").split() or [""])[0]
     if problem != "TSP":
         raise InputError(source, "TYPE", f"{problem!r} is not supported: only TSP")
     if not coords:
         raise InputError(source, "NODE_COORD_SECTION", "missing or empty")
     dimension = header.get("DIMENSION")
-    if dimension is not None and dimension.isdigit() and int(dimension) != len(coords):
+    if dimension is not None and dimension.isascii() and dimension.isdigit() \
+            and dimension.lstrip("0") != str(len(coords)):  # no int(): 4300-digit limit
         raise InputError(source, "DIMENSION",
                          f"says {dimension} but NODE_COORD_SECTION has {len(coords)} nodes")
     coords.sort(key=lambda c: c[0])

@@ -205,6 +205,8 @@ def read_qgc_plan(path: Path | str) -> FlightPlan:
         ) from err
     except ValueError as err:  # NaN / Infinity, from _reject_constant
         raise PlanFileError(source, "(file)", str(err)) from err
+    except RecursionError as err:
+        raise PlanFileError(source, "(file)", "not JSON: nested too deeply") from err
     return _plan_from_doc(_Reader(source), doc)
 
 
@@ -391,7 +393,11 @@ class _Reader:
     def number(self, value: Any, member: str) -> float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(member, f"expected a number, found {_kind(value)}")
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:
+            raise self.fail(member, "expected a finite number, found an integer too large "
+                                    "for a float") from None
 
     def integer(self, value: Any, member: str) -> int:
         if isinstance(value, float) and value.is_integer():
