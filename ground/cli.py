@@ -227,8 +227,11 @@ def _add_start_flags(start: argparse.ArgumentParser) -> None:
                      help="vehicle seconds between successive take-offs (10)")
     run.add_argument("--pad-spacing", type=float, default=5.0, metavar="M",
                      help="each UAV's own pad at the base, on a grid M metres apart (5)")
-    run.add_argument("--lost-after", type=float, default=30.0, metavar="S",
-                     help="give a UAV up when its agent is gone S seconds (30)")
+    run.add_argument("--lost-after", type=float, default=0.0, metavar="S",
+                     help="give a UAV up (and re-plan its PoIs) when its agent has been gone "
+                     "S seconds (0: at once)")
+    run.add_argument("--telemetry-timeout", type=float, default=5.0, metavar="S",
+                     help="give an airborne UAV up when its telemetry stops for S seconds (5)")
     fleet = start.add_argument_group("local fleet")
     fleet.add_argument("--local-fleet", type=int, metavar="N",
                        help="also start N agents with built-in simulators (N = the fleet "
@@ -374,7 +377,8 @@ class _StartArgs:
     altitude_separation_m: float = 5.0
     takeoff_stagger_s: float = 10.0
     pad_spacing_m: float = 5.0
-    lost_after_s: float = 30.0
+    lost_after_s: float = 0.0
+    telemetry_timeout_s: float = 5.0
     figure: bool = True
 
     @staticmethod
@@ -386,17 +390,18 @@ class _StartArgs:
             timeout_s=args.timeout, status_interval_s=args.status_interval,
             altitude_separation_m=args.altitude_separation,
             takeoff_stagger_s=args.takeoff_stagger, pad_spacing_m=args.pad_spacing,
-            lost_after_s=args.lost_after,
+            lost_after_s=args.lost_after, telemetry_timeout_s=args.telemetry_timeout,
             figure=not args.no_figure)
 
     def check(self) -> None:
         """InputError naming the first bad flag."""
         for flag, value in (("--speedup", self.speedup), ("--timeout", self.timeout_s),
                             ("--status-interval", self.status_interval_s),
-                            ("--lost-after", self.lost_after_s)):
+                            ("--telemetry-timeout", self.telemetry_timeout_s)):
             if value is not None and not value > 0:
                 raise InputError("command line", flag, f"{value} must be positive")
-        for flag, value in (("--altitude-separation", self.altitude_separation_m),
+        for flag, value in (("--lost-after", self.lost_after_s),
+                            ("--altitude-separation", self.altitude_separation_m),
                             ("--takeoff-stagger", self.takeoff_stagger_s),
                             ("--pad-spacing", self.pad_spacing_m)):
             if not value >= 0:
@@ -458,7 +463,8 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
         state_dir=state_dir, namespace=sa.namespace, report=sa.report,
         fleet=FleetSettings(altitude_separation_m=sa.altitude_separation_m,
                             takeoff_stagger_s=sa.takeoff_stagger_s,
-                            pad_spacing_m=sa.pad_spacing_m, lost_after_s=sa.lost_after_s),
+                            pad_spacing_m=sa.pad_spacing_m, lost_after_s=sa.lost_after_s,
+                            telemetry_timeout_s=sa.telemetry_timeout_s),
         timeout_s=sa.timeout_s, status_interval_s=sa.status_interval_s, figure=sa.figure)
     fleet: LocalFleet | None = None
     if sa.local_fleet:
