@@ -15,6 +15,9 @@ messages with ArduCopter's documented behaviour:
 * **Commands** (``COMMAND_LONG`` -> ``COMMAND_ACK``) are resent with an incremented
   ``confirmation`` when unanswered; a refusal names its ``MAV_RESULT`` and the vehicle's
   last STATUSTEXT. A mode change is confirmed by the next HEARTBEATs, arming likewise.
+* **Streams**: at connect the agent asks with ``MAV_CMD_SET_MESSAGE_INTERVAL`` for the
+  messages it reads, at the rates it needs them (:data:`_STREAMS_HZ`: position at 10 Hz,
+  status at 2 Hz), and leaves every other stream at the vehicle's own rate.
 * **Link**: we send a GCS HEARTBEAT every second; a vehicle silent for ``heartbeat_s``
   gives :class:`LinkLost` from ``poll`` and an ``AutopilotError("heartbeat", ...)`` from a
   step in progress.
@@ -69,12 +72,18 @@ _MODE_NAMES = {v: k for k, v in ARDUCOPTER_MODES.items()}
 
 _MISSION = _ml.MAV_MISSION_TYPE_MISSION
 _FENCE = _ml.MAV_MISSION_TYPE_FENCE
-_STREAMS_HZ = {  # message id -> rate requested with MAV_CMD_SET_MESSAGE_INTERVAL
+#: message id -> rate requested with MAV_CMD_SET_MESSAGE_INTERVAL: only what the agent
+#: reads, each as often as it needs it. Position at 10 Hz (the published telemetry, one
+#: record per GLOBAL_POSITION_INT); the status messages at 2 Hz are plenty for a battery
+#: level, the landed state and readiness, and MISSION_ITEM_REACHED (sent on the event)
+#: carries the progress, MISSION_CURRENT only backing it up. Other streams are left at
+#: the vehicle's own rates (not switched off: on ArduPilot the rates belong to the link,
+#: which another ground station may share through a router).
+_STREAMS_HZ = {
     _ml.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
-    _ml.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
-    _ml.MAVLINK_MSG_ID_SYS_STATUS: 10.0,
-    _ml.MAVLINK_MSG_ID_MISSION_CURRENT: 10.0,
-    _ml.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 10.0,
+    _ml.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    _ml.MAVLINK_MSG_ID_MISSION_CURRENT: 2.0,
+    _ml.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
     _ml.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
     _ml.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0,
 }

@@ -9,6 +9,16 @@ Simulated time is ``speedup x`` wall time since the link came up (for TCP, since
 client connected, as ArduPilot SITL's first serial port waits for its client). Stream rates,
 mission-protocol timeouts and every fault time are in simulated time.
 
+Cheap at 1x (many simulators share a machine): every stream is scheduled in whole
+microseconds of simulated time on the grid of its own interval (a 10 Hz stream at 0.0,
+0.1, 0.2 s ..., a 2 Hz one at 0.0, 0.5 s ...), so the streams that fall due together are
+handled in one wake-up, from one model step and one position sample, and leave in one
+datagram (MAVLink allows several messages per UDP datagram; pymavlink, MAVProxy and
+ArduPilot parse them as a byte stream). The model advances on a 10 Hz grid of its own
+(:data:`MODEL_TICK_US`) when no stream is due, and to the current time before a packet
+from the ground is handled. The default rates are modest, as ArduPilot's are; a ground
+station asks for what it needs with MAV_CMD_SET_MESSAGE_INTERVAL.
+
 :attr:`SimServer.lateness` records how far behind its wall-clock schedule the loop ran:
 each time a stream message was due, how many wall milliseconds after its due time the loop
 got to it (``uav-sim`` logs its max and p99 when it stops). A loop that keeps up at its
@@ -72,18 +82,25 @@ REREQUEST_S = 1.0
 UPLOAD_TIMEOUT_S = 8.0
 #: A stream message up to this late (simulated s) is still sent, stamped with its due time.
 CATCH_UP_S = 5.0
+_CATCH_UP_US = round(CATCH_UP_S * 1e6)
+#: The model is stepped at least this often (simulated microseconds), streams or not.
+MODEL_TICK_US = 100_000
+#: Messages sent together go out in one datagram of at most this many bytes (below an
+#: Ethernet MTU, for a ground station across a real network).
+MAX_DATAGRAM_BYTES = 1400
 FORCE_ARM_MAGIC = 2989  # ArduPilot's param2 values that skip the checks
 FORCE_DISARM_MAGIC = 21196
 
-#: Default stream intervals, simulated seconds, by message id.
+#: Default stream intervals, simulated seconds, by message id (modest, as ArduPilot's: a
+#: ground station raises what it needs with MAV_CMD_SET_MESSAGE_INTERVAL).
 DEFAULT_INTERVALS_S: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
-    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 0.5,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1,
-    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 0.2,
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: 0.1,
-    mavlink.MAVLINK_MSG_ID_VFR_HUD: 0.25,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.5,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 0.5,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD: 0.5,
     mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
@@ -324,15 +341,26 @@ class _Upload:
 
 
 class _Writer:
-    """The file object pymavlink's encoder writes packed messages to."""
+    """The file object pymavlink's encoder writes packed messages to: it collects them
+    until :meth:`flush`, which hands them to the link together (one UDP datagram of up to
+    :data:`MAX_DATAGRAM_BYTES`, more if they do not fit)."""
 
     def __init__(self, link: Link) -> None:
         self.link = link
         self.sent = 0
+        self._pending = bytearray()
 
     def write(self, data: bytes) -> None:
         self.sent += 1
-        self.link.write(bytes(data))
+        if self._pending and len(self._pending) + len(data) > MAX_DATAGRAM_BYTES:
+            self.flush()
+        self._pending += data
+
+    def flush(self) -> None:
+        if self._pending:
+            data = bytes(self._pending)
+            self._pending.clear()
+            self.link.write(data)
 
 
 class SimServer:
@@ -350,8 +378,11 @@ class SimServer:
         self.parser = mavlink.MAVLink(None, srcSystem=options.sysid,
                                       srcComponent=options.compid)
         self.parser.robust_parsing = True
-        self.intervals_s = dict(DEFAULT_INTERVALS_S)
-        self.next_due_s = dict.fromkeys(self.intervals_s, 0.0)
+        #: stream interval and next due time by message id, simulated microseconds; each
+        #: due time is a multiple of its interval (see the module docstring)
+        self.intervals_us = {mid: _to_us(s) for mid, s in DEFAULT_INTERVALS_S.items()}
+        self.next_due_us = dict.fromkeys(self.intervals_us, 0)
+        self._next_model_us = 0
         self.upload: _Upload | None = None
         self.gcs = (255, 0)
         self._wall0: float | None = None
@@ -375,6 +406,11 @@ class SimServer:
             return 0.0
         return (self.clock() - self._wall0) * self.options.speedup
 
+    def start_clock(self) -> None:
+        """Simulated time 0 is now (:meth:`run` calls it when the link comes up)."""
+        self._wall0 = self.clock()
+        log.info("simulation started", extra={"speedup": self.options.speedup})
+
     def stop(self) -> None:
         self._stopping = True
 
@@ -385,8 +421,7 @@ class SimServer:
         extra = [wakeup] if wakeup is not None else []
         while not self._stopping:
             if self._wall0 is None and self.link.connected():
-                self._wall0 = self.clock()
-                log.info("simulation started", extra={"speedup": self.options.speedup})
+                self.start_clock()
             timeout = self.tick() if self._wall0 is not None else None
             readers = self.link.readers() + extra
             try:
@@ -407,39 +442,51 @@ class SimServer:
                     self._receive(data)
 
     def tick(self) -> float:
-        """Advance the model to now, send what is due; the wall seconds until the next event."""
+        """Step the model to the events due by now, send the streams due then; the wall
+        seconds until the next event."""
         now = self.sim_now_s()
-        due = min(self.next_due_s.values(), default=math.inf)
-        if due <= now:
-            self.lateness.add((now - due) / self.options.speedup * 1000.0)
-        self._catch_up(now)
-        dt = now - self.vehicle.time_s
-        if dt > 0:
-            self.vehicle.step(dt)
-        self._flush_events()
-        self._streams(now)
+        now_us = _to_us(now)
+        due = min(self.next_due_us.values(), default=None)
+        if due is not None and due <= now_us:
+            self.lateness.add((now - due * 1e-6) / self.options.speedup * 1000.0)
+        self._catch_up(now_us)
         self._upload_timers(now)
-        nxt = min(self.next_due_s.values(), default=now + 1.0)
+        self.writer.flush()
+        nxt = min(min(self.next_due_us.values(), default=self._next_model_us),
+                  self._next_model_us) * 1e-6
         if self.upload is not None:
             nxt = min(nxt, self.upload.last_request_s + REREQUEST_S)
-        nxt = min(nxt, now + 1.0)
         return max(0.0, (nxt - self.sim_now_s()) / self.options.speedup)
 
-    def _catch_up(self, now: float) -> None:
-        """Send the stream messages that fell due before ``now`` at their own simulated
-        times (the model stepped there first): a late wake-up (at 50x a few wall ms are a
-        whole 10 Hz interval) then delays them in wall time without losing any. Messages
-        more than ``CATCH_UP_S`` late (a stalled process) are left to :meth:`_streams`,
-        which drops them rather than sending a burst."""
+    def _catch_up(self, now_us: int) -> None:
+        """Handle every event due by ``now_us`` at its own simulated time, oldest first: the
+        model steps there, then the streams due then are sent (one sample for all). A late
+        wake-up (at 50x a few wall ms are a whole 10 Hz interval) then delays them in wall
+        time without losing any. Events more than ``CATCH_UP_S`` late (a stalled process)
+        are not replayed: the model steps to now and each stream due is sent once, then
+        resumes on its grid after now, rather than sending a burst."""
         v = self.vehicle
-        while self.next_due_s:
-            due = min(self.next_due_s.values())
-            if due >= now or due < now - CATCH_UP_S:
+        while True:
+            due = min(min(self.next_due_us.values(), default=self._next_model_us),
+                      self._next_model_us)
+            if due > now_us:
                 return
-            if due > v.time_s:
-                v.step(due - v.time_s)
+            if due < now_us - _CATCH_UP_US:
+                due = now_us
+            v.step_to(due * 1e-6)
             self._flush_events()
             self._streams(due)
+            if self._next_model_us <= due:
+                self._next_model_us = _after(due, MODEL_TICK_US)
+
+    def _advance(self) -> None:
+        """Step the model to the current simulated time (before handling a packet)."""
+        if self._wall0 is None:
+            return
+        now = self.sim_now_s()
+        if now > self.vehicle.time_s:
+            self.vehicle.step_to(now)
+            self._flush_events()
 
     # ---- outgoing -------------------------------------------------------------------------
 
@@ -462,19 +509,19 @@ class SimServer:
         log.info("statustext: %s", text)
         self.mav.statustext_send(severity, text.encode()[:50])
 
-    def _streams(self, now: float) -> None:
-        for msg_id, due in self.next_due_s.items():
-            if due > now:
+    def _streams(self, now_us: int) -> None:
+        """Send every stream due by ``now_us``; each is due next on its grid after it."""
+        due_now = self.next_due_us
+        for msg_id, due in due_now.items():
+            if due > now_us:
                 continue
-            interval = self.intervals_s[msg_id]
             self._send(msg_id)
             # Keep the phase, but do not burst to catch up after a stall.
-            nxt = due + interval
-            self.next_due_s[msg_id] = nxt if nxt > now else now + interval
+            due_now[msg_id] = _after(now_us, self.intervals_us[msg_id])
 
     def _send(self, msg_id: int) -> None:
         v = self.vehicle
-        t_ms = int(v.time_s * 1000) & 0xFFFFFFFF
+        t_ms = round(v.time_s * 1000) & 0xFFFFFFFF
         if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             stop_at = self.options.heartbeat_stop_at_s
             if stop_at is not None and v.time_s >= stop_at:
@@ -516,7 +563,7 @@ class SimServer:
             fix = mavlink.GPS_FIX_TYPE_3D_FIX if v.ready else mavlink.GPS_FIX_TYPE_NO_FIX
             speed = math.hypot(*t.vel_en_mps)
             self.mav.gps_raw_int_send(
-                int(v.time_s * 1e6), fix, int(t.lat_deg * 1e7), int(t.lon_deg * 1e7),
+                round(v.time_s * 1e6), fix, int(t.lat_deg * 1e7), int(t.lon_deg * 1e7),
                 int(t.alt_amsl_m * 1000), 70 if v.ready else 9999, 110 if v.ready else 9999,
                 int(speed * 100), int(t.heading_deg * 100) % 36000, 12 if v.ready else 3)
         elif msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
@@ -560,6 +607,8 @@ class SimServer:
         except mavlink.MAVError as exc:
             log.warning("dropped a malformed packet: %s", exc)
             return
+        if any(msg.get_type() not in ("BAD_DATA", "HEARTBEAT") for msg in msgs):
+            self._advance()  # a command acts on the vehicle as it is now
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
                 continue
@@ -567,6 +616,7 @@ class SimServer:
                 self._handle(msg)
             except Exception:  # a bad message must not kill the vehicle
                 log.exception("error handling %s", msg.get_type())
+        self.writer.flush()
 
     def _for_us(self, msg: Any) -> bool:
         target = getattr(msg, "target_system", 0)
@@ -663,15 +713,18 @@ class SimServer:
         log.info("command", extra={"command": command, "result": result})
 
     def _set_interval(self, msg_id: int, interval_s: float) -> None:
-        self.intervals_s[msg_id] = interval_s
-        self.next_due_s[msg_id] = self.sim_now_s()
+        """``msg_id`` every ``interval_s``, from the next multiple of it on."""
+        interval_us = max(1, _to_us(interval_s))
+        self.intervals_us[msg_id] = interval_us
+        now_us = _to_us(self.sim_now_s())
+        self.next_due_us[msg_id] = -(-now_us // interval_us) * interval_us
 
     def _message_interval(self, msg_id: int, interval_us: float) -> int:
         if msg_id not in DEFAULT_INTERVALS_S:
             return _DENIED
         if interval_us < 0:  # disable
-            self.intervals_s.pop(msg_id, None)
-            self.next_due_s.pop(msg_id, None)
+            self.intervals_us.pop(msg_id, None)
+            self.next_due_us.pop(msg_id, None)
         elif interval_us == 0:
             self._set_interval(msg_id, DEFAULT_INTERVALS_S[msg_id])
         else:
@@ -813,3 +866,13 @@ class SimServer:
                 *self.gcs, it.seq, it.frame, it.command, current, it.autocontinue,
                 it.param1, it.param2, it.param3, it.param4, it.x_lat_deg, it.y_lon_deg,
                 it.z_m, msg.mission_type)
+
+
+def _to_us(seconds: float) -> int:
+    """Simulated seconds as whole microseconds (rounded)."""
+    return round(seconds * 1e6)
+
+
+def _after(t_us: int, interval_us: int) -> int:
+    """The first multiple of ``interval_us`` after ``t_us``."""
+    return (t_us // interval_us + 1) * interval_us

@@ -546,10 +546,17 @@ class Vehicle:
 
     def step(self, dt_s: float) -> None:
         """Advance the simulation by ``dt_s`` simulated seconds (sub-stepped at 0.05 s)."""
-        while dt_s > 1e-9:
-            h = min(dt_s, 0.05)
-            self._step(h)
-            dt_s -= h
+        self.step_to(self.time_s + dt_s)
+
+    def step_to(self, t_s: float) -> None:
+        """Advance the simulation to simulated time ``t_s`` (sub-stepped at 0.05 s; ends
+        with ``time_s == t_s`` exactly, so stamps on a schedule's grid stay on it). A time
+        not after ``time_s`` leaves the vehicle as it is."""
+        if not t_s > self.time_s:
+            return
+        while t_s - self.time_s > 1e-9:
+            self._step(min(t_s - self.time_s, 0.05))
+        self.time_s = t_s
 
     def _step(self, dt: float) -> None:
         self.time_s += dt

@@ -1,16 +1,21 @@
 """The simulator's pure vehicle model: flight physics and ArduCopter's state machine.
 
-No sockets, no clock: each test builds a ``Vehicle`` with a seeded generator and steps it.
+No sockets, no clock: each test builds a ``Vehicle`` with a seeded generator and steps it;
+the last ones drive the I/O shell's schedule with a fake link and a fake clock.
 """
 
 from __future__ import annotations
 
 import math
+import socket
+from typing import Any
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uavcov.common.geometry import EnuFrame
+from uavcov.onboard.sim.mavlink_server import ServerOptions, SimServer
 from uavcov.onboard.sim.model import (
     CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
     CMD_NAV_RETURN_TO_LAUNCH,
@@ -390,3 +395,95 @@ def test_fault_fence_enable_refuse() -> None:
     assert refusal is not None
     assert "Fence" in refusal.text
     assert not v.fence_enabled
+
+
+
+# ---- the I/O shell's schedule (a fake link and clock: no socket) ------------------------------
+
+
+class _FakeLink:
+    """A :class:`~uavcov.onboard.sim.mavlink_server.Link` that keeps each datagram written."""
+
+    def __init__(self) -> None:
+        self.datagrams: list[bytes] = []
+
+    def readers(self) -> list[socket.socket]:
+        return []
+
+    def writers(self) -> list[socket.socket]:
+        return []
+
+    def on_readable(self, sock: socket.socket) -> list[bytes]:
+        return []
+
+    def on_writable(self, sock: socket.socket) -> None:
+        return None
+
+    def write(self, data: bytes) -> None:
+        self.datagrams.append(data)
+
+    def connected(self) -> bool:
+        return True
+
+    def close(self) -> None:
+        return None
+
+
+def _server(clock: list[float]) -> tuple[SimServer, _FakeLink]:
+    link = _FakeLink()
+    server = SimServer(make(), link, ServerOptions(), clock=lambda: clock[0])
+    server.start_clock()
+    return server, link
+
+
+def _messages(datagram: bytes) -> list[Any]:
+    return list(mavlink.MAVLink(None).parse_buffer(datagram) or [])
+
+
+def _gpi_stamps(datagram: bytes) -> list[int]:
+    return [m.time_boot_ms for m in _messages(datagram)
+            if m.get_type() == "GLOBAL_POSITION_INT"]
+
+
+def test_streams_due_together_leave_in_one_datagram_per_tick() -> None:
+    clock = [1000.0]
+    server, link = _server(clock)
+    wait_s = server.tick()
+    assert len(link.datagrams) == 1  # every stream is due at 0: one datagram
+    first = {m.get_type() for m in _messages(link.datagrams[0])}
+    assert {"HEARTBEAT", "SYS_STATUS", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED",
+            "GPS_RAW_INT", "ATTITUDE", "EXTENDED_SYS_STATE", "MISSION_CURRENT"} <= first
+    assert wait_s == pytest.approx(0.1)
+    stamps: list[int] = []
+    for k in range(1, 101):  # 10 simulated seconds, woken on time
+        clock[0] = 1000.0 + 0.1 * k
+        before = len(link.datagrams)
+        server.tick()
+        assert len(link.datagrams) == before + 1  # one wake-up, one datagram
+        stamps += _gpi_stamps(link.datagrams[-1])
+    assert stamps == [100 * k for k in range(1, 101)]  # 10 Hz, on the grid, none lost
+
+
+def test_a_late_wakeup_sends_each_missed_tick_at_its_own_time() -> None:
+    clock = [50.0]
+    server, link = _server(clock)
+    server.tick()
+    clock[0] = 50.35  # 3.5 intervals late
+    server.tick()
+    assert [t for d in link.datagrams[1:] for t in _gpi_stamps(d)] == [100, 200, 300]
+
+
+def test_set_message_interval_puts_the_stream_on_its_own_grid() -> None:
+    clock = [0.0]
+    server, link = _server(clock)
+    for k in range(11):
+        clock[0] = 0.1 * k
+        server.tick()
+        if k == 2:
+            clock[0] = 0.234
+            server._message_interval(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 500_000)
+    together = [set(_gpi_stamps(d)) for d in link.datagrams[1:]
+                if any(m.get_type() == "SYS_STATUS" for m in _messages(d))]
+    # 2 Hz from the next multiple of 0.5 s (not at once, not 0.5 s after the command),
+    # in the datagram of the 10 Hz position tick of the same instant
+    assert together == [{500}, {1000}]
