@@ -361,7 +361,7 @@ class MissionControl:
         for uav, gained in result.gained.items():
             st = self.uavs[uav]
             self._reassign(st, tuple(self.unvisited(uav)) + gained)
-        record = {"t_s": round(now_s - self.started_s, 3), "reason": why, "from_uav": from_uav,
+        record = {"at_s": round(now_s - self.started_s, 3), "reason": why, "from_uav": from_uav,
                   "moved": {str(u): list(g) for u, g in result.gained.items()},
                   "unassigned": list(result.unassigned)}
         self.replans.append(record)

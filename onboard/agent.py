@@ -358,7 +358,8 @@ class ReportingAutopilot:
                 break
 
     def upload_mission(self, items: Sequence[MissionItem]) -> None:
-        self.reporter.set_state("uploading")
+        if self.reporter.state in ("waiting", "solving"):  # not a re-plan in flight
+            self.reporter.set_state("uploading")
         self.inner.upload_mission(items)
 
     def upload_fence(self, polygons: Sequence[FencePolygon]) -> None:
@@ -373,6 +374,9 @@ class ReportingAutopilot:
 
     def start_mission(self) -> None:
         self.inner.start_mission()
+
+    def set_current(self, seq: int) -> None:
+        self.inner.set_current(seq)
 
     def return_to_launch(self) -> None:
         if self.reporter.state in ("ready", "flying"):

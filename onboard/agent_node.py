@@ -45,9 +45,12 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from uavcov.common.bus import Bus
 from uavcov.common.errors import InputError, UavcovError
 from uavcov.common.keys import DEFAULT_NAMESPACE, KeySpace
+from uavcov.common.planning.routing import solve_open_route
 from uavcov.common.schema import Assignment, Command, Progress, SchemaError, decode_as, encode
 
 from .agent import (
@@ -57,6 +60,7 @@ from .agent import (
     decode_assignment,
     mission_from_assignment,
     route_rng,
+    routing_settings,
     solve_assignment,
     telemetry_message,
     tour_message,
@@ -129,6 +133,14 @@ class _Inbox:
         self.uav_id = uav_id
         self.queue: queue.Queue[Assignment] = queue.Queue()
         self.taken: Assignment | None = None
+        self._lock = threading.Lock()
+        self._newer: Assignment | None = None  # the latest re-plan not yet flown
+
+    def take_newer(self) -> Assignment | None:
+        """The newest revision of the current mission received since the last call."""
+        with self._lock:
+            newer, self._newer = self._newer, None
+        return newer
 
     def offer(self, key: str, payload: bytes) -> None:
         try:
@@ -140,9 +152,16 @@ class _Inbox:
             return
         taken = self.taken
         if taken is not None:
-            log.info("assignment ignored: already working on one", extra={
+            with self._lock:
+                latest = self._newer or taken
+                if a.mission_id == taken.mission_id and a.revision > latest.revision:
+                    self._newer = a
+                    log.info("re-plan received", extra={
+                        "uav": self.uav_id, "revision": a.revision, "pois": len(a.poi_ids)})
+                    return
+            log.info("assignment ignored: not newer than the one flown", extra={
                 "uav": self.uav_id, "key": key, "mission_id": a.mission_id,
-                "revision": a.revision, "current_revision": taken.revision})
+                "revision": a.revision, "current_revision": latest.revision})
             return
         self.queue.put(a)
 
@@ -218,7 +237,7 @@ def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory,
     watch = bus.watch_alive(keys.alive_ground(), ground.on_alive)
     try:
         status = _work(bus, keys, opts, a, reporter, connect_autopilot, vehicle_clock,
-                       expired, wall, limits, ground)
+                       expired, wall, limits, ground, inbox)
     except KeyboardInterrupt:
         reporter.fail("interrupted")
         status = 1
@@ -262,8 +281,9 @@ class _GroundWatch:
 def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter: FlightReporter,
           connect_autopilot: AutopilotFactory, clock: Callable[[], float],
           expired: Callable[[], bool], wall: Callable[[], float],
-          limits: FlightLimits | None, ground: _GroundWatch) -> int:
-    """Solve, publish the tour, fly; the exit status."""
+          limits: FlightLimits | None, ground: _GroundWatch, inbox: _Inbox) -> int:
+    """Solve, publish the tour, fly (amending the mission in flight on a re-plan); the
+    exit status."""
     uav = opts.uav_id
     reporter.set_state("waiting", f"assignment revision {a.revision} received: "
                                   f"{len(a.poi_ids)} PoIs")
@@ -292,9 +312,12 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
 
     tracker = TelemetryTracker(EnuFrame(mission.home_lat_deg, mission.home_lon_deg),
                                telemetry_filter(), uav=uav, mission=a.mission)
+    frame = EnuFrame(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_m)
+    last_fix: list[TelemetryRecord] = []
 
     def publish(record: TelemetryRecord) -> None:
         bus.put(keys.telemetry(uav), encode(telemetry_message(record, a.mission_id, wall())))
+        last_fix[:] = [record]
         reporter.on_record(record)
         if ground.back.is_set():  # a restarted ground may have missed state changes
             ground.back.clear()
@@ -325,6 +348,33 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
             log.info("landing clearance received", extra={"uav": uav, "seq": command.seq})
             cleared.set()
 
+    def amend() -> FlightMission | None:
+        """A re-plan received: the mission from here through its PoIs not yet visited to
+        the pad (its Tour published), or None."""
+        newer = inbox.take_newer()
+        if newer is None:
+            return None
+        todo = [(i, p) for i, p in zip(newer.poi_ids, newer.pois_enu_m, strict=True)
+                if i not in reporter.visited]
+        here = (frame.to_enu(last_fix[0].lat_deg, last_fix[0].lon_deg)[0, :2]
+                if last_fix else np.asarray(newer.pad_enu_m))
+        try:
+            route = solve_open_route(here, newer.pad_enu_m, [p for _, p in todo],
+                                     [i for i, _ in todo], newer.no_fly_enu_m,
+                                     routing_settings(newer), route_rng(newer))
+        except ValueError as exc:
+            reporter.warning(f"re-plan revision {newer.revision} not flown: {exc}")
+            return None
+        bus.put(keys.tour(uav), encode(tour_message(newer, route)))
+        reporter.log.revision = newer.revision
+        reporter.poi_ids = tuple(reporter.visited) + route.poi_order
+        reporter.set_state("flying", f"re-plan revision {newer.revision}: "
+                                     f"{len(route.poi_order)} PoIs to go")
+        log.info("re-plan solved", extra={"uav": uav, "revision": newer.revision,
+                                          "pois": len(route.poi_order),
+                                          "length_m": round(route.length_m, 1)})
+        return mission_from_assignment(newer, route.path_m, route.path_poi, takeoff=False)
+
     commands = bus.subscribe(keys.command(uav), on_command)
     try:
         with connect_autopilot(mission) as vehicle:
@@ -333,7 +383,8 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
                                        speedup=opts.speedup, deadline=expired)
             outcome = fly(FlightCore(mission, limits), proxy, clock, emit,
                           ready_timeout_s=max(10.0, 120.0 / opts.speedup), deadline=expired,
-                          tracker=tracker, publish=publish, landing_cleared=cleared.is_set)
+                          tracker=tracker, publish=publish, landing_cleared=cleared.is_set,
+                          amend=amend)
     except AutopilotError as exc:
         emit(f"flight failed: {exc}")
         outcome = Outcome(False, str(exc), ())

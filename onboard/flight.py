@@ -289,6 +289,11 @@ class FlightCore:
         return [f"mission amended in flight: {len(left)} PoIs to go "
                 f"({len(mission.items)} items)"]
 
+    def amend_failed(self, error: AutopilotError, now_s: float) -> list[str]:
+        """Replacing the mission in flight failed: the vehicle's mission is unknown now
+        (uploads are not atomic), so it goes home."""
+        return self._fault(f"re-plan: {error}", now_s)
+
     def grant_landing(self, now_s: float, why: str = "landing clearance received") \
             -> list[str]:
         """The ground's landing clearance: while holding, RTL now; earlier, remembered

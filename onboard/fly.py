@@ -80,16 +80,20 @@ def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
         poll_s: float = 0.2, deadline: Callable[[], bool] = lambda: False,
         tracker: TelemetryTracker | None = None,
         publish: Callable[[TelemetryRecord], None] = lambda _record: None,
-        landing_cleared: Callable[[], bool] = lambda: False) -> Outcome:
+        landing_cleared: Callable[[], bool] = lambda: False,
+        amend: Callable[[], FlightMission | None] = lambda: None) -> Outcome:
     """Run ``core``'s actions on ``autopilot`` until it has an outcome. ``clock`` gives the
     vehicle time (s) the core reasons in; ``deadline()`` True aborts (RTL, then fail), so
     does Ctrl-C. With a ``tracker``, every vehicle event also goes to it (after the core,
     so a record's ``visited`` includes that event) and each record it makes to
     ``publish``. ``landing_cleared()`` True while the core holds over home grants it the
-    landing (the ground's clearance, for a ``hold_for_clearance`` mission)."""
+    landing (the ground's clearance, for a ``hold_for_clearance`` mission). ``amend()``,
+    asked while the core can take a new mission in the air, may return one (a re-plan):
+    it is uploaded, the vehicle is sent to its item 1, and the core flies it on; if that
+    fails the vehicle goes home."""
     try:
         return _fly_loop(core, autopilot, clock, emit, ready_timeout_s, poll_s, deadline,
-                         tracker, publish, landing_cleared)
+                         tracker, publish, landing_cleared, amend)
     except KeyboardInterrupt:
         with contextlib.suppress(AutopilotError):
             autopilot.return_to_launch()
@@ -101,12 +105,33 @@ def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float]
               emit: Callable[[str], None], ready_timeout_s: float, poll_s: float,
               deadline: Callable[[], bool], tracker: TelemetryTracker | None,
               publish: Callable[[TelemetryRecord], None],
-              landing_cleared: Callable[[], bool]) -> Outcome:
-    mission = core.mission
+              landing_cleared: Callable[[], bool],
+              amend: Callable[[], FlightMission | None]) -> Outcome:
     while core.outcome is None:
+        mission = core.mission
         if core.holding and landing_cleared():
             for line in core.grant_landing(clock()):
                 emit(line)
+        if core.amendable:
+            new = amend()
+            if new is not None:
+                try:
+                    try:
+                        autopilot.upload_mission(new.items)
+                    except AutopilotError as first:  # a busy link: one more go
+                        emit(f"warning: re-plan upload failed ({first}); trying again")
+                        autopilot.upload_mission(new.items)
+                    autopilot.set_current(1)
+                    # what the vehicle said until now is about the old mission (items
+                    # reached during the upload): the core sees it before the swap
+                    lines = _observe(core, autopilot.poll(0.0), clock(), tracker, publish)
+                    if core.amendable:
+                        lines += core.replace_mission(new, clock())
+                except AutopilotError as exc:
+                    lines = core.amend_failed(exc, clock())
+                for line in lines:
+                    emit(line)
+                continue
         action = core.next_action()
         if deadline():
             with contextlib.suppress(AutopilotError):

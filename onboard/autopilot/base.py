@@ -144,6 +144,10 @@ class Autopilot(Protocol):
     def start_mission(self) -> None:
         """Fly the uploaded mission (AUTO)."""
 
+    def set_current(self, seq: int) -> None:
+        """Fly mission item ``seq`` next (MISSION_SET_CURRENT, confirmed by the vehicle's
+        MISSION_CURRENT); used after a mission is replaced in flight."""
+
     def return_to_launch(self) -> None:
         """Fly home and land (RTL, LAND if RTL is refused)."""
 

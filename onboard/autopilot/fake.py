@@ -113,6 +113,13 @@ class FakeAutopilot:
                                                   "'Auto: Missing Takeoff Cmd'")
         self._set_mode("AUTO")
 
+    def set_current(self, seq: int) -> None:
+        self._check_link("set current item")
+        if not 1 <= seq <= len(self.mission):
+            raise AutopilotError("set current item", f"no mission item {seq}")
+        self.current_seq = seq
+        self._queue.append(MissionCurrent(seq))
+
     def return_to_launch(self) -> None:
         try:
             self._set_mode("RTL")

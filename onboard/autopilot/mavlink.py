@@ -240,6 +240,20 @@ class MavlinkAutopilot:
     def start_mission(self) -> None:
         self._set_mode("AUTO")
 
+    def set_current(self, seq: int) -> None:
+        step = "set current item"
+        started = self._clock()
+        for _ in range(self.t.command_retries):
+            self._conn.mav.mission_set_current_send(*self._target, seq)
+            deadline = self._clock() + self.t.command_s
+            while self._clock() < deadline:
+                msg = self._recv(step, deadline)
+                if msg is not None and msg.get_type() == "MISSION_CURRENT" and msg.seq == seq:
+                    return
+        raise AutopilotError(step, self._with_text(
+            f"MISSION_CURRENT never showed item {seq} after {self.t.command_retries} tries",
+            started))
+
     def return_to_launch(self) -> None:
         now = self._clock()
         if self._link_silent(now):  # the uplink may still work: ask once, blind

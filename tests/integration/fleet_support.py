@@ -4,6 +4,9 @@ start a ground station or an agent on loopback."""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
 import subprocess
 import sys
 import threading
@@ -61,7 +64,9 @@ class Proc:
 
     def __init__(self, args: list[str], cwd: Path, log: Path) -> None:
         self._log = log.open("wb")
+        # its own process group: killing it (killpg) takes its simulator child along
         self.proc = subprocess.Popen([sys.executable, "-u", *args], cwd=cwd,
+                                     start_new_session=True,
                                      stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=self._log, text=True)
         self.lines: list[str] = []
@@ -100,7 +105,13 @@ class Proc:
             output = "\n".join(self.lines)
             raise AssertionError(f"did not finish in time; output:\n{output}") from None
 
+    def kill_group(self) -> None:
+        """SIGKILL the process and its children (an agent and its simulator: a UAV lost)."""
+        os.killpg(self.proc.pid, signal.SIGKILL)
+        self.proc.wait(timeout=10)
+
     def stop(self) -> None:
+        """Terminate (then kill) the process, then anything left in its group."""
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
@@ -108,6 +119,8 @@ class Proc:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.proc.pid, signal.SIGKILL)
         self._log.close()
 
 
@@ -121,9 +134,10 @@ def ground(procs: list[Proc], tmp_path: Path, mission: Path, port: int,
     return p
 
 
-def agent(procs: list[Proc], tmp_path: Path, uav: int, port: int) -> Proc:
+def agent(procs: list[Proc], tmp_path: Path, uav: int, port: int,
+          speedup: str = SPEEDUP) -> Proc:
     p = Proc(["-m", "uavcov.onboard", "--id", str(uav), "--connect",
-              f"tcp/127.0.0.1:{port}", "--speedup", SPEEDUP, "--timeout", "150"],
+              f"tcp/127.0.0.1:{port}", "--speedup", speedup, "--timeout", "150"],
              tmp_path, tmp_path / f"agent-{uav}.err")
     procs.append(p)
     return p
