@@ -57,7 +57,8 @@ class FleetSettings:
     With ``replan`` the unvisited PoIs of a lost or aborting UAV go to the UAVs still
     flying (:mod:`uavcov.ground.replan`). ``resend_s``: wall seconds before an unanswered
     landing clearance is sent again; ``reserve_fraction`` of each UAV's endurance is
-    kept unused when re-planning.
+    kept unused when re-planning; ``rejoin_grace_s``: after a ground restart, wall seconds
+    an agent has to reappear before it is given up.
     """
 
     altitude_separation_m: float = 5.0
@@ -70,6 +71,7 @@ class FleetSettings:
     replan: bool = True
     resend_s: float = 2.0
     reserve_fraction: float = 0.2
+    rejoin_grace_s: float = 20.0
 
 
 def pad_offsets(n: int, spacing_m: float) -> list[tuple[float, float]]:
@@ -162,6 +164,7 @@ class UavStatus:
         default_factory=list)  # t_s, e, n, u, lat, lon, alt
     message: str = ""
     last_rx_s: float | None = None  # ground wall time of the last telemetry
+    rejoin_by_s: float | None = None  # after a ground restart: give up if not back by then
     assigned_ever: set[int] = field(default_factory=set)
 
     @property
@@ -213,6 +216,7 @@ class MissionControl:
         if alive:
             st.ever_alive = True
             st.lost_since_s = None
+            st.rejoin_by_s = None
             events = [Event(now_s, "agent_joined", uav, f"UAV {uav} agent joined")]
             if st.state == "lost":
                 events += self._rejoin(st, now_s)
@@ -321,6 +325,8 @@ class MissionControl:
             if (st.lost_since_s is not None and not st.alive
                     and now_s - st.lost_since_s >= self.fleet.lost_after_s):
                 events += self._lose(st, f"agent gone {now_s - st.lost_since_s:.0f} s", now_s)
+            elif not st.alive and st.rejoin_by_s is not None and now_s >= st.rejoin_by_s:
+                events += self._lose(st, "not back after the ground station restarted", now_s)
             elif (st.state in _AIRBORNE and st.last_rx_s is not None
                   and now_s - st.last_rx_s > self.fleet.telemetry_timeout_s):
                 events += self._lose(st, f"no telemetry for {now_s - st.last_rx_s:.1f} s",
@@ -412,9 +418,10 @@ class MissionControl:
     @classmethod
     def restore(cls, doc: dict[str, Any], *, fleet: FleetSettings,
                 tracks: dict[int, list[tuple[float, float, float, float, float, float, float]]],
-                ) -> MissionControl:
+                now_s: float) -> MissionControl:
         """The MissionControl a :meth:`snapshot` was taken of (every agent offline until
-        its liveliness is seen again), with the recorded ``tracks``."""
+        its liveliness is seen again; one not back within ``fleet.rejoin_grace_s`` of
+        ``now_s`` is given up), with the recorded ``tracks``."""
         import msgpack
 
         from uavcov.common.schema import decode_as
@@ -442,6 +449,8 @@ class MissionControl:
             st.tour = msg(Tour, d["tour"])
             st.last = msg(Telemetry, d["last"])
             st.track = list(tracks.get(int(u), []))
+            if not st.terminal:
+                st.rejoin_by_s = now_s + fleet.rejoin_grace_s
         return mc
 
     def take_outbox(self) -> list[Assignment]:

@@ -125,7 +125,7 @@ class _Station:
             self.mission_id = resume.meta["mission_id"]
             self.started_unix_s = float(resume.meta["started_unix_s"])
             self.core = MissionControl.restore(resume.snapshot, fleet=opts.fleet,
-                                               tracks=resume.tracks)
+                                               tracks=resume.tracks, now_s=clock())
             self.assignments = {uid: st.assignment for uid, st in self.core.uavs.items()}
         else:
             self.mission_id = f"{plan.mission.name}-{uuid.uuid4().hex[:8]}"

@@ -80,9 +80,10 @@ _UNSUPPORTED: int = mavlink.MAV_RESULT_UNSUPPORTED
 #: ``UPLOAD_TIMEOUT_S`` without an item (both simulated seconds).
 REREQUEST_S = 1.0
 UPLOAD_TIMEOUT_S = 8.0
-#: A stream message up to this late (simulated s) is still sent, stamped with its due time.
+#: A stream message up to this late (simulated s; or ``CATCH_UP_WALL_S`` wall seconds at a
+#: speedup, whichever is longer) is still sent, stamped with its due time.
 CATCH_UP_S = 5.0
-_CATCH_UP_US = round(CATCH_UP_S * 1e6)
+CATCH_UP_WALL_S = 1.0
 #: The model is stepped at least this often (simulated microseconds), streams or not.
 MODEL_TICK_US = 100_000
 #: Messages sent together go out in one datagram of at most this many bytes (below an
@@ -372,6 +373,7 @@ class SimServer:
         self.link = link
         self.options = options
         self.clock = clock
+        self._catch_up_us = round(max(CATCH_UP_S, CATCH_UP_WALL_S * options.speedup) * 1e6)
         self.writer = _Writer(link)
         self.mav = mavlink.MAVLink(self.writer, srcSystem=options.sysid,
                                    srcComponent=options.compid)
@@ -462,16 +464,17 @@ class SimServer:
         """Handle every event due by ``now_us`` at its own simulated time, oldest first: the
         model steps there, then the streams due then are sent (one sample for all). A late
         wake-up (at 50x a few wall ms are a whole 10 Hz interval) then delays them in wall
-        time without losing any. Events more than ``CATCH_UP_S`` late (a stalled process)
-        are not replayed: the model steps to now and each stream due is sent once, then
-        resumes on its grid after now, rather than sending a burst."""
+        time without losing any. Events later than that (a stalled process: ``CATCH_UP_S``
+        or ``CATCH_UP_WALL_S`` x speedup) are not replayed: the model steps to now and each
+        stream due is sent once, then resumes on its grid after now, rather than sending a
+        burst."""
         v = self.vehicle
         while True:
             due = min(min(self.next_due_us.values(), default=self._next_model_us),
                       self._next_model_us)
             if due > now_us:
                 return
-            if due < now_us - _CATCH_UP_US:
+            if due < now_us - self._catch_up_us:
                 due = now_us
             v.step_to(due * 1e-6)
             self._flush_events()

@@ -6,8 +6,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-
-from tests.integration.fleet_support import MISSION_TOML, Proc
+from fleet_support import MISSION_TOML, Proc
 
 
 @pytest.fixture

@@ -12,8 +12,8 @@ from pathlib import Path
 from typing import Any
 
 import msgpack
+from fleet_support import Proc, agent, ground
 
-from tests.integration.fleet_support import Proc, agent, ground
 from uavcov.common.keys import KeySpace, UavTopic
 from uavcov.common.zenoh_bus import ZenohSettings, open_bus
 from uavcov.ground.local_fleet import free_loopback_port

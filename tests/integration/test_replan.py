@@ -10,7 +10,8 @@ import re
 from importlib import resources
 from pathlib import Path
 
-from tests.integration.fleet_support import Proc, agent
+from fleet_support import Proc, agent
+
 from uavcov.ground.local_fleet import free_loopback_port
 
 COVERAGE = re.compile(r"fleet: coverage\s+([0-9.]+) %")

@@ -9,7 +9,8 @@ import re
 import signal
 from pathlib import Path
 
-from tests.integration.fleet_support import MISSION_TOML, Proc, agent
+from fleet_support import MISSION_TOML, Proc, agent
+
 from uavcov.ground.local_fleet import free_loopback_port
 
 COVERAGE = re.compile(r"fleet: coverage\s+([0-9.]+) %")

@@ -143,3 +143,32 @@ def test_an_abort_replans_and_a_returning_agent_is_a_fresh_uav() -> None:
     assert set(new.poi_ids) == set(range(9))
     assert mc.uavs[2].state == "waiting"
     assert not math.isnan(mc.coverage_fraction)
+
+
+def test_a_snapshot_restores_the_mission_and_absent_agents_are_given_up_after_a_grace(
+) -> None:
+    import json
+
+    settings = FleetSettings(rejoin_grace_s=10.0)
+    mc = MissionControl(fleet(), started_s=0.0, fleet=settings)
+    flying(mc, 1.0)
+    mc.on_telemetry(telemetry(mc.uavs[1].assignment, 5.0, -100.0, visited=(0, 1)), 2.0)
+    mc.on_alive(3, False, 3.0)  # lost: re-planned onto 1 and 2
+    doc = json.loads(json.dumps(mc.snapshot()))  # as stored
+    back = MissionControl.restore(doc, fleet=settings, tracks={1: [(5.0,) * 7]}, now_s=100.0)
+
+    assert back.mission_id == mc.mission_id
+    assert back.visited == mc.visited == frozenset({0, 1})
+    assert back.replans == mc.replans
+    assert back.poi_ids == mc.poi_ids
+    for uid in (1, 2, 3):
+        assert back.uavs[uid].state == mc.uavs[uid].state
+        assert back.uavs[uid].assignment == mc.uavs[uid].assignment
+        assert not back.uavs[uid].alive
+    assert len(back.uavs[1].track) == 1
+    back.on_alive(1, True, 101.0)
+    assert back.tick(109.0) == []
+    events = back.tick(110.5)  # UAV 2 never came back; UAV 3 was already lost
+    assert [e.kind for e in events] == ["uav_lost", "replan"]
+    assert events[0].uav == 2
+    assert "restarted" in events[0].text
