@@ -11,7 +11,8 @@ Prints one JSON object; every figure carries its budget and ``ratio`` (figure / 
   machine's ``ground-station plan`` time (planning alone, no network) is the reference.
 * ``fleet_50``: ``--agents`` (50) agents with their simulators at speedup 1 on a
   synthetic mission with one UAV per 10 PoIs; wall time from the ground's start to every
-  tour back (15 s), then for ``--window`` seconds of flight: telemetry messages per UAV per
+  tour back (15 s), then over ``--window`` seconds of flight starting 2 s after the last
+  UAV took off (the start-up burst of 50 simulators excluded): telemetry messages per UAV per
   wall second (10 Hz), messages lost (gaps in the agents' 10 Hz vehicle-time sequence)
   and the p99 latency from the agent's ``sent_unix_s`` to the ground's receive time in
   telemetry.jsonl (20 ms).
@@ -182,8 +183,10 @@ def bench_fleet(n: int, window_s: float, work: Path) -> dict[str, Any]:
                    "--status-interval", "1"], run_dir, subprocess.DEVNULL)
         t_tours = gs.wait_count(" tour: ", n, 300.0) - gs.t0
         t_fly = gs.wait_count("-> flying", n, 300.0)
-        t_end = t_fly + window_s
-        while time.monotonic() < t_end:
+        wall_offset = time.time() - time.monotonic()
+        # the steady window: every UAV airborne, start-up bursts over
+        window = (t_fly + 2.0 + wall_offset, t_fly + 2.0 + window_s + wall_offset)
+        while time.time() < window[1]:
             with gs.cond:
                 gs.cond.wait(0.5)
     finally:
@@ -191,7 +194,8 @@ def bench_fleet(n: int, window_s: float, work: Path) -> dict[str, Any]:
             gs.stop()
         for a in agents:
             a.stop()
-    rows = [json.loads(line) for line in (state / "telemetry.jsonl").open()]
+    rows = [r for r in (json.loads(line) for line in (state / "telemetry.jsonl").open())
+            if window[0] <= r["rx_unix_s"] <= window[1]]
     by_uav: dict[int, list[dict[str, Any]]] = {}
     for r in rows:
         by_uav.setdefault(r["uav"], []).append(r)
@@ -226,11 +230,13 @@ def main() -> None:
     p.add_argument("--agents", type=int, default=50)
     p.add_argument("--window", type=float, default=20.0, help="telemetry window, wall s")
     p.add_argument("--skip-fleet", action="store_true")
+    p.add_argument("--skip-start", action="store_true")
     args = p.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         work = Path(tmp)
         out: dict[str, Any] = {"bench": "fleet", "cpus": os.cpu_count()}
-        out["start_to_tours"] = bench_start_to_tours(args.repeats, work)
+        if not args.skip_start:
+            out["start_to_tours"] = bench_start_to_tours(args.repeats, work)
         if not args.skip_fleet:
             out["fleet"] = bench_fleet(args.agents, args.window, work)
     print(json.dumps(out, indent=2))

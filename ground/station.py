@@ -50,6 +50,9 @@ __all__ = ["StationOptions", "run_station"]
 log = logging.getLogger("uavcov.ground.station")
 
 REPORT_NAME = "report.json"
+#: The mission state is written at most this often (s); the agents' telemetry repeats
+#: every PoI visited, so a crash loses nothing that matters.
+SNAPSHOT_EVERY_S = 0.5
 TRACKS_NAME = "tracks.geojson"
 FLIGHT_FIGURE_NAME = "flight.png"
 
@@ -141,11 +144,14 @@ class _Station:
         store.set_snapshot(self.core.snapshot())
         store.flush(force=True)
         self.encoded = {uid: encode(a) for uid, a in self.assignments.items()}
-        self.inbox: queue.SimpleQueue[tuple[str, bytes | bool]] = queue.SimpleQueue()
+        # (key, payload or liveliness, Unix time the bus delivered it)
+        self.inbox: queue.SimpleQueue[tuple[str, bytes | bool, float]] = queue.SimpleQueue()
         self.recorder = _Recorder(opts.state_dir)
         self.mission_state = "assigning"
         self._next_status_s = 0.0
         self._command_seq = 0
+        self._next_snapshot_s = 0.0
+        self._dirty = False
 
     # ---- bus side (callbacks on bus threads: enqueue only) ----------------------------
 
@@ -154,10 +160,11 @@ class _Station:
         topics: tuple[UavTopic, ...] = ("tour", "telemetry", "progress")
         for topic in topics:
             ent = self.bus.subscribe(k.every_uav(topic),
-                                     lambda key, payload: self.inbox.put((key, payload)))
+                                     lambda key, payload: self.inbox.put(
+                                         (key, payload, time.time())))
             stack.callback(ent.undeclare)
         watch = self.bus.watch_alive(k.every_alive_uav(),
-                                     lambda key, alive: self.inbox.put((key, alive)))
+                                     lambda key, alive: self.inbox.put((key, alive, time.time())))
         stack.callback(watch.undeclare)
         serve = self.bus.serve(k.every_uav("assignment"), self._answer_assignment)
         stack.callback(serve.undeclare)
@@ -235,7 +242,10 @@ class _Station:
                 self._command(ev.uav, "land")
             self._publish_new_assignments()
             self._emit(events + landing)
-            if events or landing:
+            self._dirty = self._dirty or bool(events or landing)
+            if self._dirty and now >= self._next_snapshot_s:
+                self._next_snapshot_s = now + SNAPSHOT_EVERY_S
+                self._dirty = False
                 self.store.set_snapshot(self.core.snapshot())
             self.store.flush()
             if now >= self._next_status_s:
@@ -244,7 +254,7 @@ class _Station:
                 self.recorder.flush()
         self.mission_state = "complete" if self.core.coverage_fraction >= 1.0 else "failed"
 
-    def _handle(self, key: str, payload: bytes | bool) -> list[Event]:
+    def _handle(self, key: str, payload: bytes | bool, rx_unix_s: float) -> list[Event]:
         now = self.clock()
         parsed = self.keys.parse_uav(key)
         if parsed is None:
@@ -261,7 +271,7 @@ class _Station:
             log.warning("message dropped", extra={"key": key, "error": str(exc)})
             return [Event(now, "dropped", uav, f"message on {key} dropped: {exc}")]
         if isinstance(msg, Telemetry) and topic == "telemetry" and msg.uav == uav:
-            self.recorder.write("telemetry", {"rx_unix_s": time.time(), **msg.to_map()})
+            self.recorder.write("telemetry", {"rx_unix_s": rx_unix_s, **msg.to_map()})
             st = self.core.uavs.get(msg.uav)
             before = len(st.track) if st is not None else 0
             events = self.core.on_telemetry(msg, now)
