@@ -13,7 +13,6 @@ import dataclasses
 import json
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
@@ -21,6 +20,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from fleet_support import MISSION_TOML as FLEET_MISSION_TOML
+from fleet_support import Proc
 
 from uavcov.common.bus import Entity
 from uavcov.common.errors import UavcovError
@@ -40,111 +41,7 @@ from uavcov.ground.security import issue_uav, make_ca
 
 SPEEDUP = "60"
 KEYS = KeySpace()
-MISSION_TOML = """\
-version = 1
-name = "secure-small"
-seed = 5
-
-[frame]
-coordinates = "local"
-origin_lat_deg = 45.0
-origin_lon_deg = 7.6
-
-[region]
-outer = [[0.0, 0.0], [500.0, 0.0], [500.0, 400.0], [0.0, 400.0]]
-
-[[no_fly]]
-name = "mast"
-polygon = [[200.0, 150.0], [260.0, 150.0], [260.0, 210.0], [200.0, 210.0]]
-
-[base]
-position = [-40.0, -40.0]
-
-[sensor]
-footprint = "circle:70"
-
-[meshing]
-pois = 12
-max_iterations = 30
-
-[routing]
-ga = "paper"
-
-[[uav]]
-id = 1
-speed_mps = 10.0
-endurance_s = 1500.0
-altitude_m = 30.0
-
-[[uav]]
-id = 2
-speed_mps = 10.0
-endurance_s = 1500.0
-altitude_m = 30.0
-"""
-
-
-class Proc:
-    """A child process whose stdout lines are collected; ``wait_for`` a line with a deadline."""
-
-    def __init__(self, args: list[str], cwd: Path, log: Path) -> None:
-        self._log = log.open("wb")
-        self.proc = subprocess.Popen([sys.executable, "-u", *args], cwd=cwd,
-                                     stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=self._log, text=True)
-        self.lines: list[str] = []
-        self._cond = threading.Condition()
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            with self._cond:
-                self.lines.append(line.rstrip("\n"))
-                self._cond.notify_all()
-        with self._cond:
-            self._cond.notify_all()
-
-    def wait_for(self, pred: Callable[[str], bool], timeout_s: float) -> str:
-        deadline = time.monotonic() + timeout_s
-        seen = 0
-        with self._cond:
-            while True:
-                for line in self.lines[seen:]:
-                    if pred(line):
-                        return line
-                seen = len(self.lines)
-                left = deadline - time.monotonic()
-                if left <= 0 or (self.proc.poll() is not None and seen == len(self.lines)):
-                    raise AssertionError("no such line; output so far:\n" +
-                                         "\n".join(self.lines))
-                self._cond.wait(min(left, 0.5))
-
-    def finish(self, timeout_s: float) -> int:
-        try:
-            return self.proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            self.stop()
-            output = "\n".join(self.lines)
-            raise AssertionError(f"did not finish in time; output:\n{output}") from None
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self._log.close()
-
-
-@pytest.fixture
-def procs() -> Iterator[list[Proc]]:
-    started: list[Proc] = []
-    yield started
-    for p in started:
-        p.stop()
+MISSION_TOML = FLEET_MISSION_TOML.replace('name = "fleet-small"', 'name = "secure-small"')
 
 
 @pytest.fixture
