@@ -17,12 +17,14 @@ Prints one JSON object; every figure carries its budget and ``ratio`` (figure / 
   and the p99 latency from the agent's ``sent_unix_s`` to the ground's receive time in
   telemetry.jsonl (20 ms).
 
-Runs outside the test suite: ``python bench/bench_fleet.py [--agents 50] [--repeats 3]``.
+Runs outside the test suite: ``python bench/bench_fleet.py [--agents 50] [--repeats 3]``;
+``--keep DIR`` keeps each run's folder (the ground's state folder and ``ground.log``).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -97,6 +99,16 @@ class Proc:
                 self.proc.wait()
 
 
+def _stop_all(procs: list[Proc]) -> None:
+    """SIGTERM every process first, then wait for each (not one after another)."""
+    for p in procs:
+        if p.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.proc.pid, signal.SIGTERM)
+    for p in procs:
+        p.stop()
+
+
 def _agents(n: int, port: int, cwd: Path, speedup: float) -> list[Proc]:
     """``n`` agents, returned once each is up: it logged its first attempt to reach the
     (not yet started) ground router."""
@@ -167,20 +179,18 @@ ga = "paper"
 {uavs}""")
 
 
-def bench_fleet(n: int, window_s: float, work: Path) -> dict[str, Any]:
-    run_dir = work / f"fleet-{n}"
-    run_dir.mkdir()
-    mission = run_dir / "mission.toml"
-    _fleet_mission(n, mission)
-    port = free_loopback_port()
-    agents = _agents(n, port, run_dir, 1.0)
+def _fly_fleet(n: int, mission: Path, port: int, state: Path, run_dir: Path,
+               window_s: float, agents: list[Proc],
+               ground_log: IO[bytes]) -> tuple[float, tuple[float, float]]:
+    """Start the ground station on the ``agents``' mission; once the steady window has
+    passed, the wall s from its start to every tour back and that window (Unix s). Stops
+    every process."""
     gs: Proc | None = None
-    state = run_dir / "state"
     try:
         gs = Proc(["-m", "uavcov.ground", "start", str(mission), "--listen",
                    f"tcp/127.0.0.1:{port}", "--state-dir", str(state), "--no-figure",
                    "--takeoff-stagger", "0", "--altitude-separation", "1",
-                   "--status-interval", "1"], run_dir, subprocess.DEVNULL)
+                   "--status-interval", "1"], run_dir, ground_log)
         t_tours = gs.wait_count(" tour: ", n, 300.0) - gs.t0
         t_fly = gs.wait_count("-> flying", n, 300.0)
         wall_offset = time.time() - time.monotonic()
@@ -192,8 +202,20 @@ def bench_fleet(n: int, window_s: float, work: Path) -> dict[str, Any]:
     finally:
         if gs is not None:
             gs.stop()
-        for a in agents:
-            a.stop()
+        _stop_all(agents)
+    return t_tours, window
+
+
+def bench_fleet(n: int, window_s: float, work: Path) -> dict[str, Any]:
+    run_dir = work / f"fleet-{n}"
+    run_dir.mkdir()
+    mission = run_dir / "mission.toml"
+    _fleet_mission(n, mission)
+    port = free_loopback_port()
+    agents = _agents(n, port, run_dir, 1.0)
+    state = run_dir / "state"
+    with (run_dir / "ground.log").open("wb") as ground_log:
+        t_tours, window = _fly_fleet(n, mission, port, state, run_dir, window_s, agents, ground_log)
     rows = [r for r in (json.loads(line) for line in (state / "telemetry.jsonl").open())
             if window[0] <= r["rx_unix_s"] <= window[1]]
     by_uav: dict[int, list[dict[str, Any]]] = {}
@@ -231,9 +253,11 @@ def main() -> None:
     p.add_argument("--window", type=float, default=20.0, help="telemetry window, wall s")
     p.add_argument("--skip-fleet", action="store_true")
     p.add_argument("--skip-start", action="store_true")
+    p.add_argument("--keep", type=Path, help="keep the runs' folders here")
     args = p.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
-        work = Path(tmp)
+        work = Path(tmp) if args.keep is None else args.keep
+        work.mkdir(parents=True, exist_ok=True)
         out: dict[str, Any] = {"bench": "fleet", "cpus": os.cpu_count()}
         if not args.skip_start:
             out["start_to_tours"] = bench_start_to_tours(args.repeats, work)

@@ -10,7 +10,8 @@ a ceiling, budget / figure for a floor, so a ratio <= 1 is within budget for bot
   over a fixed wall window that starts when the mission is started (AUTO), as % of one
   core, against 15 %; the ground phase (connected -> AUTO) is reported beside it. The
   agent is then stopped with SIGINT (it sends RTL and stops its simulator);
-* ``speedup_50x``: the whole tour at ``--speedup 50``: wall seconds from starting the
+* ``speedup_50x``: the whole tour at ``--speedup 50``, median of ``--repeats`` (3) runs by
+  wall time (every run's wall time in ``runs_wall_s``): wall seconds from starting the
   agent to its exit 0, against 10 s, and the simulated seconds per wall second achieved
   (the simulator's own clock at its end over that wall time, start-up included), against
   50; ``keeps_up`` beside them: the simulator's lateness (how many wall ms after its due
@@ -453,6 +454,17 @@ def fly_50x(plan: Path, telemetry: Path | None, timeout_s: float, *, cruise_m: f
     return out
 
 
+def fly_50x_median(repeats: int, **kwargs: Any) -> dict[str, Any]:
+    """:func:`fly_50x` ``repeats`` times: the figures of the median run (by wall time),
+    with every run's wall time beside them (a 2-core machine's noise is tenths of a s)."""
+    runs = [fly_50x(**kwargs) for _ in range(repeats)]
+    runs.sort(key=lambda r: r["wall_s"])
+    median = dict(runs[len(runs) // 2])
+    median["runs_wall_s"] = [r["wall_s"] for r in runs]
+    median["runs_failed"] = sum(r["exit_status"] != 0 for r in runs)
+    return median
+
+
 def _keeps_up(stderr: str, phases: dict[str, float | None], cruise_m: float,
               speed_mps: float) -> dict[str, Any]:
     """The simulator's lateness behind its wall-clock schedule, and the cruise wall time."""
@@ -521,6 +533,8 @@ def main() -> int:
     ap.add_argument("--window", type=float, default=20.0,
                     help="CPU window at 1x, wall seconds (20)")
     ap.add_argument("--skip-1x", action="store_true", help="leave out the 1x CPU run")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="runs of each 50x flight; the median is reported (3)")
     args = ap.parse_args()
     started = time.monotonic()
     result: dict[str, Any] = {"bench": "flight", "python": sys.version.split()[0],
@@ -534,12 +548,14 @@ def main() -> int:
         tel_50 = folder / "telemetry-50x.jsonl" if has_telemetry else None
         tel_1 = folder / "telemetry-1x.jsonl" if has_telemetry else None
         cruise_m = float(result["plan"]["cruise_m"])
-        result["speedup_50x"] = fly_50x(plan, tel_50, timeout_s=120.0, cruise_m=cruise_m,
-                                        speed_mps=float(result["plan"]["speed_mps"]))
+        result["speedup_50x"] = fly_50x_median(
+            args.repeats, plan=plan, telemetry=tel_50, timeout_s=120.0, cruise_m=cruise_m,
+            speed_mps=float(result["plan"]["speed_mps"]))
         tel_fast = folder / "telemetry-50x-12mps.jsonl" if has_telemetry else None
-        result["speedup_50x_12mps"] = fly_50x(
-            plan_at_speed(plan, FAST_SPEED_MPS), tel_fast, timeout_s=120.0, cruise_m=cruise_m,
-            speed_mps=FAST_SPEED_MPS, sim_speed_mps=FAST_SPEED_MPS)
+        result["speedup_50x_12mps"] = fly_50x_median(
+            args.repeats, plan=plan_at_speed(plan, FAST_SPEED_MPS), telemetry=tel_fast,
+            timeout_s=120.0, cruise_m=cruise_m, speed_mps=FAST_SPEED_MPS,
+            sim_speed_mps=FAST_SPEED_MPS)
         if not args.skip_1x:
             result["cpu_1x"] = cpu_1x(plan, args.window, tel_1)
         result["filter_step"] = filter_step()

@@ -51,6 +51,13 @@ class EnuFrame:
         e, n, u = self._transformer.transform(lat, lon, alt)
         return np.column_stack([e, n, u])
 
+    def point_to_enu(self, lat_deg: float, lon_deg: float,
+                     alt_m: float = 0.0) -> tuple[float, float, float]:
+        """One WGS84 point -> (east, north, up) metres; :meth:`to_enu` without the arrays
+        (several times faster for the ground station's 500 telemetry fixes a second)."""
+        e, n, u = self._transformer.transform(float(lat_deg), float(lon_deg), float(alt_m))
+        return float(e), float(n), float(u)
+
     def to_geodetic(self, enu_m: ArrayLike) -> FloatArray:
         """ENU metres (n, 2) or (n, 3) -> (n, 3) columns lat_deg, lon_deg, alt_m.
 

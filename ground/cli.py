@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import json
 import logging
 import os
@@ -48,6 +49,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("uavcov.ground")
 
 DEMO_SCENARIO = "paper_scenario_2.toml"
+SWITCH_INTERVAL_S = 0.0005  # the ground station's GIL switch interval (see _run_start)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -471,6 +473,15 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
         endpoint = (listen or sa.connect)[0]
         fleet = LocalFleet([u.id for u in mission.fleet], endpoint, state_dir / "agents",
                            namespace=sa.namespace, speedup=sa.speedup)
+    # Bus callbacks (Zenoh's threads) only stamp and enqueue, but each needs the GIL: with
+    # Python's default 5 ms switch interval, 50 of them queued behind a busy main thread
+    # wait up to 5 ms each. 0.5 ms keeps their delivery stamps within a few ms of arrival.
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    # The libraries and the plan are hundreds of thousands of long-lived objects; left to
+    # the collector, each full collection walks them all (60-80 ms with the GIL held, every
+    # UAV's telemetry waiting). Frozen, a collection walks only what the mission adds.
+    gc.collect()
+    gc.freeze()
     bus = open_bus(settings, timeout_s=10.0)
     try:
         print(f"ground station on {', '.join(shown)} "

@@ -261,8 +261,7 @@ class MissionControl:
             return []  # duplicate or out of order
         st.last = t
         st.last_rx_s = now_s
-        enu = self.frame.to_enu(t.lat_deg, t.lon_deg)[0]
-        e, n = float(enu[0]), float(enu[1])
+        e, n, _ = self.frame.point_to_enu(t.lat_deg, t.lon_deg)
         if st.last_enu_m is not None:
             st.flown_m += math.hypot(e - st.last_enu_m[0], n - st.last_enu_m[1])
         st.last_enu_m = (e, n)

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import logging
 import queue
 import signal
@@ -192,12 +193,14 @@ def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory,
               monotonic: Callable[[], float] = time.monotonic,
               limits: FlightLimits | None = None, query_timeout_s: float = 2.0,
               requery_s: float = 1.0, flush_timeout_s: float = 2.0,
-              final_wait_s: float = 30.0) -> int:
+              final_wait_s: float = 30.0,
+              on_flight_start: Callable[[], None] = lambda: None) -> int:
     """The agent's whole run on ``bus`` (see the module docstring); the exit status.
 
     ``connect_autopilot(mission)`` gives the vehicle; ``clock`` the vehicle time (s),
     default wall seconds since the start x ``opts.speedup``; ``wall`` the Unix time of the
-    messages' ``sent_unix_s``. Raises InputError for bad options; the caller closes ``bus``.
+    messages' ``sent_unix_s``; ``on_flight_start`` runs once the vehicle is connected.
+    Raises InputError for bad options; the caller closes ``bus``.
     """
     keys = check_options(opts)
     uav = opts.uav_id
@@ -237,7 +240,7 @@ def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory,
     watch = bus.watch_alive(keys.alive_ground(), ground.on_alive)
     try:
         status = _work(bus, keys, opts, a, reporter, connect_autopilot, vehicle_clock,
-                       expired, wall, limits, ground, inbox)
+                       expired, wall, limits, ground, inbox, on_flight_start)
     except KeyboardInterrupt:
         reporter.fail("interrupted")
         status = 1
@@ -281,7 +284,8 @@ class _GroundWatch:
 def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter: FlightReporter,
           connect_autopilot: AutopilotFactory, clock: Callable[[], float],
           expired: Callable[[], bool], wall: Callable[[], float],
-          limits: FlightLimits | None, ground: _GroundWatch, inbox: _Inbox) -> int:
+          limits: FlightLimits | None, ground: _GroundWatch, inbox: _Inbox,
+          on_flight_start: Callable[[], None]) -> int:
     """Solve, publish the tour, fly (amending the mission in flight on a re-plan); the
     exit status."""
     uav = opts.uav_id
@@ -378,6 +382,7 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
     commands = bus.subscribe(keys.command(uav), on_command)
     try:
         with connect_autopilot(mission) as vehicle:
+            on_flight_start()
             proxy = ReportingAutopilot(vehicle, reporter, clock,
                                        takeoff_delay_s=a.takeoff_delay_s,
                                        speedup=opts.speedup, deadline=expired)
@@ -460,6 +465,15 @@ def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
 
+def freeze_heap() -> None:
+    """Exempt every object alive now (the libraries, the plan, the tour) from the cyclic
+    garbage collector. Identical agents started together collect at the same moments; on
+    a shared machine, 50 full collections over all their imports at once starve the
+    ground station. Frozen, a collection walks only what the flight adds."""
+    gc.collect()
+    gc.freeze()
+
+
 def main_agent(opts: AgentOptions) -> int:
     """The process: bus, vehicle, :func:`run_agent`; closes the session in ``finally`` (an
     open Zenoh session would hang the interpreter at exit). SIGTERM is handled as Ctrl-C."""
@@ -488,7 +502,7 @@ def main_agent(opts: AgentOptions) -> int:
             max(1e-3, opts.timeout_s - (time.monotonic() - started))
         try:
             return run_agent(bus, dataclasses.replace(opts, timeout_s=remaining),
-                             vehicle_factory(opts))
+                             vehicle_factory(opts), on_flight_start=freeze_heap)
         except KeyboardInterrupt:  # a second one, while finishing
             return 1
     finally:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import json
 import logging
 import signal
@@ -254,6 +255,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                                          "sysid": settings["sysid"]})
     print(json.dumps({"ready": True, "listen": listen, "sysid": int(settings["sysid"]),
                       "speedup": float(settings["speedup"])}), flush=True)
+    # The libraries are long-lived: keep the collector off them, as the agent does
+    # (uavcov.onboard.agent_node.freeze_heap).
+    gc.collect()
+    gc.freeze()
     try:
         server.run(wakeup=wake_r)
     except (UavcovError, OSError) as exc:

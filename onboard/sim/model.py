@@ -245,6 +245,7 @@ class Vehicle:
         self._took_off = False
         self._target: np.ndarray | None = None  # where it flies to (e, n, up)
         self._goal = np.zeros(3)  # the current waypoint (differs from _target if stuck)
+        self._corner_mps = 0.0  # the speed at which the current waypoint is passed
         self._climb_first = False
         self._phase = ""  # RTL: climb / return / land; AUTO nav: takeoff / goto / land
         self._hold_until_s: float | None = None
@@ -505,6 +506,7 @@ class Vehicle:
             self._phase = "goto"
             self._goal = self._item_target(item)
             self._target = self._stuck_short(item, self._goal.copy())
+            self._corner_mps = self._corner_speed(seq, self._goal)
         elif item.command == CMD_NAV_LAND:
             self._phase = "land_goto"
             if item.x_lat_deg == 0 and item.y_lon_deg == 0:
@@ -515,6 +517,30 @@ class Vehicle:
         else:  # RETURN_TO_LAUNCH inside AUTO
             self._phase = "climb"
             self._target = None
+
+    def _corner_speed(self, seq: int, goal: np.ndarray) -> float:
+        """The speed (m/s) at which waypoint ``seq`` at ``goal`` may be passed.
+
+        Like ArduCopter's S-curve navigation, the vehicle does not stop at a waypoint that
+        has no hold time and is followed by another waypoint: it passes it at a speed that
+        falls with the turn angle theta between the two legs, ``speed x (1 + cos theta) /
+        2`` (full speed straight on, half at a right angle, a stop for a reversal), and
+        its acceleration limit rounds the turn. Otherwise (a hold, the last waypoint, a
+        stuck-waypoint fault) it stops there, as before."""
+        item = self.mission[seq]
+        if item.param1 > 0 or seq + 1 >= len(self.mission) or \
+                self.config.faults.stuck_waypoint_seq == seq:
+            return 0.0
+        nxt = self.mission[seq + 1]
+        if nxt.command != CMD_NAV_WAYPOINT:
+            return 0.0
+        leg_in = goal[:2] - self.pos_m[:2]
+        leg_out = self._item_target(nxt)[:2] - goal[:2]
+        n_in, n_out = float(np.hypot(*leg_in)), float(np.hypot(*leg_out))
+        if n_in < 1e-6 or n_out < 1e-6:
+            return 0.0
+        cos_turn = float(np.dot(leg_in, leg_out)) / (n_in * n_out)
+        return self.config.speed_mps * max(0.0, (1.0 + cos_turn) / 2.0)
 
     def _item_alt_m(self, item: MissionItem) -> float:
         if item.frame in FRAMES_ABSOLUTE:
@@ -643,7 +669,8 @@ class Vehicle:
             if self._descend(dt):
                 self._reached(seq)
             return
-        self._move_towards(self._target, dt)
+        self._move_towards(self._target, dt,
+                           self._corner_mps if self._phase == "goto" else 0.0)
         if self._phase == "takeoff":
             if self._target[2] - self.pos_m[2] < _TAKEOFF_TOLERANCE_M:
                 self.landed_state = LandedState.IN_AIR
@@ -708,8 +735,9 @@ class Vehicle:
             self.vel_h_mps *= new / speed
             self.pos_m[:2] += self.vel_h_mps * dt
 
-    def _move_towards(self, target: np.ndarray, dt: float) -> None:
-        """Limited-acceleration horizontal approach and limited-rate climb towards ``target``."""
+    def _move_towards(self, target: np.ndarray, dt: float, pass_mps: float = 0.0) -> None:
+        """Limited-acceleration horizontal approach and limited-rate climb towards ``target``,
+        arriving there at ``pass_mps`` (0: stopping at it)."""
         c = self.config
         delta = target[:2] - self.pos_m[:2]
         dist = float(np.hypot(*delta))
@@ -717,8 +745,10 @@ class Vehicle:
         if dist < 1e-6:
             desired = np.zeros(2)
         else:
-            # Fast as allowed, slowing down to stop at the target.
-            v_max = min(c.speed_mps, math.sqrt(2.0 * c.accel_mps2 * dist), dist / dt)
+            # Fast as allowed, slowing down to pass_mps at the target.
+            v_max = min(c.speed_mps, math.sqrt(pass_mps ** 2 + 2.0 * c.accel_mps2 * dist))
+            if pass_mps == 0.0:
+                v_max = min(v_max, dist / dt)
             desired = delta / dist * v_max
         dv = desired - self.vel_h_mps
         dv_norm = float(np.hypot(*dv))

@@ -182,6 +182,61 @@ def test_horizontal_speed_never_exceeds_the_limit_without_wind() -> None:
     assert 7.5 < top <= 8.0 + 1e-9
 
 
+def _speed_when_reaching(items: list[MissionItem], seq: int) -> float:
+    """Horizontal speed (m/s) at the moment mission item ``seq`` is reported reached."""
+    v = make(speed_mps=10.0)
+    v.set_mission(items)
+    ready_and_armed_in_guided(v)
+    v.set_mode(Mode.AUTO)
+    for _ in range(20000):
+        v.step(0.05)
+        if any(e.kind == "reached" and e.seq == seq for e in v.drain_events()):
+            return float(np.hypot(*v.vel_h_mps))
+    raise AssertionError(f"item {seq} never reached")
+
+
+def test_a_waypoint_followed_by_another_is_passed_without_stopping() -> None:
+    # straight on: nearly full speed; a right angle: about half; as ArduCopter's S-curves
+    straight = _speed_when_reaching(mission([(200.0, 0.0), (400.0, 0.0)]), 2)
+    right_angle = _speed_when_reaching(mission([(200.0, 0.0), (200.0, 200.0)]), 2)
+    assert straight > 9.0
+    assert 4.5 < right_angle < 7.0
+
+
+def test_the_vehicle_stops_at_a_reversal_a_hold_and_the_last_waypoint() -> None:
+    reversal = _speed_when_reaching(mission([(200.0, 0.0), (0.0, 0.0)]), 2)
+    last = _speed_when_reaching(mission([(200.0, 0.0)]), 2)
+    held = mission([(200.0, 0.0), (400.0, 0.0)])
+    held[2] = MissionItem(**{**held[2].__dict__, "param1": 5.0})  # hold 5 s
+    hold = _speed_when_reaching(held, 2)
+    # braking to a stop at 2.5 m/s^2, the vehicle is 2 m (the acceptance radius) short of
+    # the point at sqrt(2 x 2.5 x 2) = 3.2 m/s
+    assert reversal < 3.5
+    assert last < 3.5
+    assert hold < 3.5
+
+
+def test_passing_waypoints_shortens_a_zigzag_mission() -> None:
+    def flight_s(hold_s: float) -> float:
+        points = [(100.0 * (k + 1), 60.0 * (k % 2)) for k in range(8)]
+        items = mission(points)
+        items = [MissionItem(**{**it.__dict__, "param1": hold_s})
+                 if it.command == CMD_NAV_WAYPOINT and it.seq > 0 else it for it in items]
+        v = make(speed_mps=10.0)
+        v.set_mission(items)
+        ready_and_armed_in_guided(v)
+        v.set_mode(Mode.AUTO)
+        start = v.time_s
+        run(v, 2000.0, until=lambda veh: veh.mission_current == len(items) - 1)
+        return v.time_s - start
+
+    # any hold time makes it brake to the point (it is 3.2 m/s at 2 m when reached); the
+    # turns cost the passing vehicle too (its acceleration limit bends the velocity), so
+    # the saving on 60-degree turns is a few per cent, not the whole braking time
+    passing, stopping = flight_s(0.0), flight_s(0.01)
+    assert passing < 0.97 * stopping
+
+
 def test_waypoint_is_reached_within_its_acceptance_radius() -> None:
     v = make(acceptance_radius_m=2.0)
     frame = EnuFrame(*HOME)
