@@ -50,12 +50,13 @@ SCENARIO = Path(__file__).resolve().parents[1] / "ground" / "scenarios" / \
     "paper_scenario_2.toml"
 
 
-def _ratio(value: float, budget: float) -> float:
+def ratio(value: float, budget: float) -> float:
     return round(value / budget, 3)
 
 
 class Proc:
-    """A child process; its stdout lines are kept with their wall arrival times."""
+    """A child process in its own process group; its stdout lines are kept with their
+    wall arrival times."""
 
     def __init__(self, args: list[str], cwd: Path, err: IO[bytes] | int) -> None:
         self.t0 = time.monotonic()
@@ -90,16 +91,19 @@ class Proc:
                 self.cond.wait(min(left, 0.5))
 
     def stop(self) -> None:
+        """SIGTERM its process group; SIGKILL it if still there after 10 s."""
         if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGTERM)
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.proc.pid, signal.SIGTERM)
             try:
                 self.proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait()
 
 
-def _stop_all(procs: list[Proc]) -> None:
+def stop_all(procs: list[Proc]) -> None:
     """SIGTERM every process first, then wait for each (not one after another)."""
     for p in procs:
         if p.proc.poll() is None:
@@ -147,12 +151,12 @@ def bench_start_to_tours(repeats: int, work: Path) -> dict[str, Any]:
         plans.append(time.monotonic() - t0)
     median = statistics.median(walls)
     return {"runs": [round(w, 3) for w in walls], "median_s": round(median, 3),
-            "budget_s": START_BUDGET_S, "ratio": _ratio(median, START_BUDGET_S),
+            "budget_s": START_BUDGET_S, "ratio": ratio(median, START_BUDGET_S),
             "reference_plan_only_median_s": round(statistics.median(plans), 3),
             "network_overhead_ratio": round(median / statistics.median(plans), 3)}
 
 
-def _fleet_mission(n: int, path: Path) -> None:
+def fleet_mission(n: int, path: Path) -> None:
     side = 300.0 * np.sqrt(n)
     uavs = "\n".join(f"[[uav]]\nid = {i}\nspeed_mps = 8.0\nendurance_s = 3000.0\n"
                      f"altitude_m = 30.0\n" for i in range(1, n + 1))
@@ -202,7 +206,7 @@ def _fly_fleet(n: int, mission: Path, port: int, state: Path, run_dir: Path,
     finally:
         if gs is not None:
             gs.stop()
-        _stop_all(agents)
+        stop_all(agents)
     return t_tours, window
 
 
@@ -210,7 +214,7 @@ def bench_fleet(n: int, window_s: float, work: Path) -> dict[str, Any]:
     run_dir = work / f"fleet-{n}"
     run_dir.mkdir()
     mission = run_dir / "mission.toml"
-    _fleet_mission(n, mission)
+    fleet_mission(n, mission)
     port = free_loopback_port()
     agents = _agents(n, port, run_dir, 1.0)
     state = run_dir / "state"
@@ -235,14 +239,14 @@ def bench_fleet(n: int, window_s: float, work: Path) -> dict[str, Any]:
     p99 = float(np.percentile(latencies, 99)) if latencies else float("nan")
     return {
         "agents": n, "tours_back_s": round(t_tours, 2), "budget_tours_s": FLEET_BUDGET_S,
-        "ratio_tours": _ratio(t_tours, FLEET_BUDGET_S),
+        "ratio_tours": ratio(t_tours, FLEET_BUDGET_S),
         "uavs_reporting": len(by_uav), "messages": len(rows),
         "telemetry_hz_min": round(min(rates), 2) if rates else 0.0,
         "telemetry_hz_median": round(statistics.median(rates), 2) if rates else 0.0,
         "budget_hz": TELEMETRY_HZ, "lost_messages": lost,
         "latency_p50_ms": round(float(np.percentile(latencies, 50)), 2) if latencies else None,
         "latency_p99_ms": round(p99, 2), "budget_latency_ms": LATENCY_BUDGET_MS,
-        "ratio_latency": _ratio(p99, LATENCY_BUDGET_MS),
+        "ratio_latency": ratio(p99, LATENCY_BUDGET_MS),
     }
 
 

@@ -38,6 +38,14 @@ _CAN_TAKE_WORK = frozenset({"waiting", "solving", "uploading", "ready", "flying"
 _AIRBORNE = frozenset({"flying", "returning", "holding", "landing"})
 
 
+#: Telemetry this many vehicle seconds older than the last accepted is a new vehicle clock
+#: (a new simulator or a rebooted autopilot), not a late message.
+VEHICLE_CLOCK_RESET_S = 5.0
+#: The flown track keeps a position every this many vehicle seconds per UAV (5 m at
+#: 10 m/s: enough for the figures and GeoJSON; telemetry.jsonl keeps every message, and
+#: 50 UAVs x 10 Hz kept whole were the ground's memory growth and a fifth of its CPU).
+TRACK_PERIOD_S = 0.5
+
 @dataclass(frozen=True)
 class FleetSettings:
     """How UAVs sharing one base keep apart.
@@ -214,12 +222,20 @@ class MissionControl:
             return []
         st.alive = alive
         if alive:
+            gone_since, st.lost_since_s = st.lost_since_s, None
             st.ever_alive = True
-            st.lost_since_s = None
             st.rejoin_by_s = None
             events = [Event(now_s, "agent_joined", uav, f"UAV {uav} agent joined")]
             if st.state == "lost":
                 events += self._rejoin(st, now_s)
+            elif gone_since is not None and not st.terminal:
+                # back within lost_after_s (a restarted agent): same UAV, same assignment;
+                # its telemetry clock starts again
+                st.last_rx_s = now_s
+                events.append(Event(now_s, "rejoined", uav,
+                                    f"UAV {uav} agent is back after {now_s - gone_since:.1f} s "
+                                    f"({st.state}): it resumes its assignment",
+                                    {"gone_s": round(now_s - gone_since, 3)}))
             return events
         st.lost_since_s = now_s
         if st.terminal:
@@ -258,14 +274,19 @@ class MissionControl:
         if st is None:
             return []  # stale telemetry is frequent: dropped without an event
         if st.last is not None and t.t_s <= st.last.t_s:
-            return []  # duplicate or out of order
+            if st.last.t_s - t.t_s <= VEHICLE_CLOCK_RESET_S:
+                return []  # duplicate or out of order
+            # far back: a new vehicle clock (an agent restarted with a new simulator, a
+            # rebooted autopilot): a new life of this UAV, not stale messages
+            st.last_enu_m = None
         st.last = t
         st.last_rx_s = now_s
         e, n, _ = self.frame.point_to_enu(t.lat_deg, t.lon_deg)
         if st.last_enu_m is not None:
             st.flown_m += math.hypot(e - st.last_enu_m[0], n - st.last_enu_m[1])
         st.last_enu_m = (e, n)
-        st.track.append((t.t_s, e, n, t.alt_m, t.lat_deg, t.lon_deg, t.alt_m))
+        if not st.track or t.t_s - st.track[-1][0] >= TRACK_PERIOD_S or t.t_s < st.track[-1][0]:
+            st.track.append((t.t_s, e, n, t.alt_m, t.lat_deg, t.lon_deg, t.alt_m))
         return self._merge_visited(st, t.visited, now_s)
 
     def on_progress(self, p: Progress, now_s: float) -> list[Event]:
@@ -326,7 +347,7 @@ class MissionControl:
                 events += self._lose(st, f"agent gone {now_s - st.lost_since_s:.0f} s", now_s)
             elif not st.alive and st.rejoin_by_s is not None and now_s >= st.rejoin_by_s:
                 events += self._lose(st, "not back after the ground station restarted", now_s)
-            elif (st.state in _AIRBORNE and st.last_rx_s is not None
+            elif (st.alive and st.state in _AIRBORNE and st.last_rx_s is not None
                   and now_s - st.last_rx_s > self.fleet.telemetry_timeout_s):
                 events += self._lose(st, f"no telemetry for {now_s - st.last_rx_s:.1f} s",
                                      now_s)
@@ -386,8 +407,10 @@ class MissionControl:
         self.outbox.append(st.assignment)
 
     def _rejoin(self, st: UavStatus, now_s: float) -> list[Event]:
-        """A lost UAV's agent is back: a fresh UAV, given the PoIs nobody could take."""
+        """A lost UAV's agent is back: a fresh UAV, given the PoIs nobody could take
+        (its last telemetry is forgotten: a new vehicle clock, position and battery)."""
         st.state = "waiting"
+        st.last, st.last_enu_m, st.last_rx_s = None, None, now_s
         take, self.unassigned = self.unassigned, []
         self._reassign(st, tuple(take))
         return [Event(now_s, "rejoined", st.uav,
@@ -395,24 +418,41 @@ class MissionControl:
 
     # ---- persistence ------------------------------------------------------------------
 
-    def snapshot(self) -> dict[str, Any]:
+    def snapshot(self, *, whole: bool = True) -> dict[str, Any]:
         """The mission's state as plain data (JSON-able), without the tracks (the store
-        keeps those row by row); :meth:`restore` rebuilds it."""
-        return {
-            "version": 1, "mission_id": self.mission_id, "started_s": self.started_s,
-            "poi_ids": sorted(self.poi_ids),
-            "pois_m": {str(i): list(p) for i, p in self.pois_m.items()},
-            "replans": self.replans, "unassigned": self.unassigned,
-            "landing_queue": self.landing_queue, "landing_uav": self.landing_uav,
-            "uavs": {str(uid): {
-                "assignment": st.assignment.to_map(), "state": st.state,
+        keeps those row by row); :meth:`restore` rebuilds it. ``whole=False`` leaves out
+        what does not change between re-plans, for a store that keeps it apart (the PoIs,
+        each UAV's assignment and tour: a UAV's ``revision`` and ``tour_revision`` say
+        which; :meth:`~uavcov.ground.store.MissionStore.load` puts them back), and each
+        UAV's last telemetry (its agent's next message, after a restart, brings it)."""
+        uavs: dict[str, dict[str, Any]] = {}
+        for uid, st in self.uavs.items():
+            d: dict[str, Any] = {
+                "revision": st.assignment.revision, "state": st.state,
                 "ever_alive": st.ever_alive, "visited": st.visited,
                 "assigned_ever": sorted(st.assigned_ever), "flown_m": st.flown_m,
                 "last_enu_m": st.last_enu_m, "message": st.message,
-                "tour": None if st.tour is None else st.tour.to_map(),
-                "last": None if st.last is None else st.last.to_map(),
-            } for uid, st in self.uavs.items()},
+                "tour_revision": None if st.tour is None else st.tour.revision,
+            }
+            if whole:
+                d["last"] = None if st.last is None else st.last.to_map()
+                d["assignment"] = st.assignment.to_map()
+                d["tour"] = None if st.tour is None else st.tour.to_map()
+            uavs[str(uid)] = d
+        doc: dict[str, Any] = {
+            "version": 1, "mission_id": self.mission_id, "started_s": self.started_s,
+            "replans": self.replans, "unassigned": self.unassigned,
+            "landing_queue": self.landing_queue, "landing_uav": self.landing_uav,
+            "uavs": uavs,
         }
+        if whole:
+            doc.update(self.static())
+        return doc
+
+    def static(self) -> dict[str, Any]:
+        """The part of :meth:`snapshot` fixed for the whole mission: the PoIs."""
+        return {"poi_ids": sorted(self.poi_ids),
+                "pois_m": {str(i): list(p) for i, p in self.pois_m.items()}}
 
     @classmethod
     def restore(cls, doc: dict[str, Any], *, fleet: FleetSettings,
@@ -446,7 +486,7 @@ class MissionControl:
             st.last_enu_m = None if d["last_enu_m"] is None else tuple(d["last_enu_m"])
             st.message = d["message"]
             st.tour = msg(Tour, d["tour"])
-            st.last = msg(Telemetry, d["last"])
+            st.last = msg(Telemetry, d.get("last"))
             st.track = list(tracks.get(int(u), []))
             if not st.terminal:
                 st.rejoin_by_s = now_s + fleet.rejoin_grace_s

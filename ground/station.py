@@ -51,8 +51,9 @@ log = logging.getLogger("uavcov.ground.station")
 
 REPORT_NAME = "report.json"
 #: The mission state is written at most this often (s); the agents' telemetry repeats
-#: every PoI visited, so a crash loses nothing that matters.
-SNAPSHOT_EVERY_S = 0.5
+#: every PoI visited, so a crash loses nothing that matters. (With 50 UAVs a snapshot is
+#: ~1 ms to build and as much to serialise: every 0.5 s it was a third of persistence.)
+SNAPSHOT_EVERY_S = 2.0
 TRACKS_NAME = "tracks.geojson"
 FLIGHT_FIGURE_NAME = "flight.png"
 
@@ -140,8 +141,9 @@ class _Station:
                            pois=str(plan.pois_m.shape[0]))
             for a in self.assignments.values():
                 store.add_assignment(a.uav, a.revision, a.to_map())
+            store.set_static(self.core.static())
         store.set_meta(state="flying")
-        store.set_snapshot(self.core.snapshot())
+        store.set_snapshot(self.core.snapshot(whole=False))
         store.flush(force=True)
         self.encoded = {uid: encode(a) for uid, a in self.assignments.items()}
         # (key, payload or liveliness, Unix time the bus delivered it)
@@ -192,13 +194,17 @@ class _Station:
     def publish_assignment(self, uav: int) -> None:
         self.bus.put(self.keys.assignment(uav), self.encoded[uav])
 
-    def _publish_new_assignments(self) -> None:
-        """Re-plans: the queryable answers the new revision from now on, and it is put."""
+    def _publish_new_assignments(self) -> set[int]:
+        """Re-plans: the queryable answers the new revision from now on, and it is put;
+        the UAVs whose assignment was published."""
+        published = set()
         for a in self.core.take_outbox():
+            published.add(a.uav)
             self.encoded[a.uav] = encode(a)
             self.recorder.write("assignments", a.to_map())
             self.store.add_assignment(a.uav, a.revision, a.to_map())
             self.publish_assignment(a.uav)
+        return published
 
     def _command(self, uav: int, command: str) -> None:
         self._command_seq += 1
@@ -246,7 +252,7 @@ class _Station:
             if self._dirty and now >= self._next_snapshot_s:
                 self._next_snapshot_s = now + SNAPSHOT_EVERY_S
                 self._dirty = False
-                self.store.set_snapshot(self.core.snapshot())
+                self.store.set_snapshot(self.core.snapshot(whole=False))
             self.store.flush()
             if now >= self._next_status_s:
                 self._next_status_s = now + self.opts.status_interval_s
@@ -262,7 +268,10 @@ class _Station:
         uav, topic = parsed
         if isinstance(payload, bool):
             events = self.core.on_alive(uav, payload, now)
-            if payload and uav in self.encoded:
+            # a re-plan on its return (a lost UAV back as a fresh one) goes out first, so
+            # the (re)joining agent gets its current revision, never a stale one
+            published = self._publish_new_assignments()
+            if payload and uav in self.encoded and uav not in published:
                 self.publish_assignment(uav)  # a (re)joining agent gets its work again
             return events
         try:
@@ -280,7 +289,11 @@ class _Station:
             return events
         if isinstance(msg, Tour) and topic == "tour" and msg.uav == uav:
             self.recorder.write("tours", msg.to_map())
-            return self.core.on_tour(msg, now)
+            events = self.core.on_tour(msg, now)
+            st = self.core.uavs.get(msg.uav)
+            if st is not None and st.tour is msg:
+                self.store.add_tour(msg.uav, msg.revision, msg.to_map())
+            return events
         if isinstance(msg, Progress) and topic == "progress" and msg.uav == uav:
             self.recorder.write("progress", msg.to_map())
             return self.core.on_progress(msg, now)

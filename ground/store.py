@@ -1,13 +1,14 @@
 """The ground station's mission database: SQLite in WAL mode under the state folder.
 
-What is stored, as it happens: the mission's identity (``meta``), the latest
-:meth:`~uavcov.ground.mission_control.MissionControl.snapshot` (one row, replaced), every
-accepted telemetry position (the flown tracks), every assignment revision and every
-event. Writes are batched: :meth:`MissionStore.flush` commits at most every
-``commit_every_s`` (the main loop calls it after each batch of messages), so a SIGKILL
-loses at most that much, and the agents' next telemetry (each carries every PoI visited
-so far) fills the gap. :meth:`MissionStore.load` gives a restarted ground station
-what it needs to resume the same mission.
+What is stored, as it happens: the mission's identity and its fixed part, the PoIs
+(``meta``); the latest :meth:`~uavcov.ground.mission_control.MissionControl.snapshot`
+without that part nor the assignments and tours (one row, replaced: a few kB for 50
+UAVs); every assignment revision and every tour (their own tables); the flown tracks (as
+MissionControl keeps them) and every event. Writes are batched: :meth:`MissionStore.flush`
+commits at most every ``commit_every_s`` (the main loop calls it after each batch of
+messages), so a SIGKILL loses at most that much, and the agents' next telemetry (each
+carries every PoI visited so far) fills the gap. :meth:`MissionStore.load` gives a
+restarted ground station what it needs to resume the same mission, the snapshot whole.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ CREATE TABLE IF NOT EXISTS snapshot (id INTEGER PRIMARY KEY CHECK (id = 1), doc 
 CREATE TABLE IF NOT EXISTS track (uav INTEGER NOT NULL, t_s REAL NOT NULL, e_m REAL, n_m REAL,
     u_m REAL, lat_deg REAL, lon_deg REAL, alt_m REAL, PRIMARY KEY (uav, t_s));
 CREATE TABLE IF NOT EXISTS assignment (uav INTEGER NOT NULL, revision INTEGER NOT NULL,
+    doc TEXT NOT NULL, PRIMARY KEY (uav, revision));
+CREATE TABLE IF NOT EXISTS tour (uav INTEGER NOT NULL, revision INTEGER NOT NULL,
     doc TEXT NOT NULL, PRIMARY KEY (uav, revision));
 CREATE TABLE IF NOT EXISTS event (id INTEGER PRIMARY KEY AUTOINCREMENT, doc TEXT NOT NULL);
 """
@@ -55,7 +58,7 @@ class StoredMission:
 class MissionStore:
     """One mission's database (created if missing)."""
 
-    def __init__(self, path: Path, *, commit_every_s: float = 0.2,
+    def __init__(self, path: Path, *, commit_every_s: float = 2.0,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.path = path
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -68,6 +71,7 @@ class MissionStore:
         self._every = commit_every_s
         self._last_commit = clock()
         self._snapshot: dict[str, Any] | None = None
+        self._tracks: list[tuple[int, float, float, float, float, float, float, float]] = []
 
     # ---- writing ----------------------------------------------------------------------
 
@@ -76,12 +80,21 @@ class MissionStore:
                              list(values.items()))
 
     def add_track(self, uav: int, row: TrackRow) -> None:
-        self._db.execute("INSERT OR IGNORE INTO track VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                         (uav, *row))
+        """Queue one track row, written with the others at the next commit by one
+        ``executemany`` (row-by-row inserts at 50 UAVs were a fifth of the ground's CPU)."""
+        self._tracks.append((uav, *row))
 
     def add_assignment(self, uav: int, revision: int, doc: dict[str, Any]) -> None:
         self._db.execute("INSERT OR REPLACE INTO assignment VALUES (?, ?, ?)",
                          (uav, revision, json.dumps(doc, default=list)))
+
+    def add_tour(self, uav: int, revision: int, doc: dict[str, Any]) -> None:
+        self._db.execute("INSERT OR REPLACE INTO tour VALUES (?, ?, ?)",
+                         (uav, revision, json.dumps(doc, default=list)))
+
+    def set_static(self, doc: dict[str, Any]) -> None:
+        """The mission's fixed part (:meth:`MissionControl.static`), stored once."""
+        self.set_meta(static=json.dumps(doc, default=list))
 
     def add_event(self, doc: dict[str, Any]) -> None:
         self._db.execute("INSERT INTO event (doc) VALUES (?)", (json.dumps(doc, default=list),))
@@ -95,6 +108,10 @@ class MissionStore:
         now = self._clock()
         if not force and now - self._last_commit < self._every:
             return False
+        if self._tracks:
+            self._db.executemany("INSERT OR IGNORE INTO track VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                                 self._tracks)
+            self._tracks.clear()
         if self._snapshot is not None:
             self._db.execute("INSERT OR REPLACE INTO snapshot (id, doc) VALUES (1, ?)",
                              (json.dumps(self._snapshot, default=list),))
@@ -117,4 +134,24 @@ class MissionStore:
                 "SELECT uav, t_s, e_m, n_m, u_m, lat_deg, lon_deg, alt_m FROM track "
                 "ORDER BY uav, t_s"):
             tracks.setdefault(int(uav), []).append(tuple(rest))
-        return StoredMission(meta, None if row is None else json.loads(row[0]), tracks)
+        snapshot = None if row is None else self._whole(json.loads(row[0]), meta)
+        return StoredMission(meta, snapshot, tracks)
+
+    def _whole(self, doc: dict[str, Any], meta: dict[str, str]) -> dict[str, Any]:
+        """A snapshot stored without its fixed parts (``snapshot(whole=False)``) with them
+        put back: the PoIs from ``meta``, each UAV's assignment and tour (the revisions it
+        names) from their tables."""
+        if "static" in meta and "pois_m" not in doc:
+            doc.update(json.loads(meta["static"]))
+        for u, d in doc["uavs"].items():
+            if "assignment" not in d:
+                row = self._db.execute("SELECT doc FROM assignment WHERE uav = ? AND "
+                                       "revision = ?", (int(u), d["revision"])).fetchone()
+                d["assignment"] = None if row is None else json.loads(row[0])
+            if "tour" not in d:
+                rev = d.get("tour_revision")
+                row = None if rev is None else self._db.execute(
+                    "SELECT doc FROM tour WHERE uav = ? AND revision = ?",
+                    (int(u), rev)).fetchone()
+                d["tour"] = None if row is None else json.loads(row[0])
+        return doc

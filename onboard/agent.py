@@ -30,6 +30,7 @@ run. Nothing here reads a clock (they are injected) or does I/O.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Literal
@@ -49,8 +50,10 @@ from .autopilot.base import (
     ItemKind,
     LinkLost,
     MissionItem,
+    StoredMission,
     TelemetrySample,
     VehicleEvent,
+    VehicleStatus,
 )
 from .flight import FlightMission, Outcome
 
@@ -59,12 +62,15 @@ if TYPE_CHECKING:  # the module loads the filter (filterpy, scipy)
 
 __all__ = [
     "MAX_HISTORY_POINTS",
+    "RESUME_TOLERANCE_M",
     "FlightReporter",
     "ProgressLog",
     "ReportingAutopilot",
     "decode_assignment",
     "downsample",
     "mission_from_assignment",
+    "mission_from_vehicle",
+    "resumed_tour_message",
     "route_rng",
     "routing_settings",
     "solve_assignment",
@@ -136,6 +142,15 @@ def tour_message(a: Assignment, route: RouteResult) -> Tour:
         history_m=downsample(route.history_m))
 
 
+def _fence(a: Assignment, frame: EnuFrame) -> tuple[tuple[tuple[float, float], ...], ...]:
+    """The assignment's no-fly zones as (lat_deg, lon_deg) rings."""
+    fence: list[tuple[tuple[float, float], ...]] = []
+    for ring in a.no_fly_enu_m:
+        pts = frame.to_geodetic(np.asarray(ring, dtype=float))
+        fence.append(tuple((float(lat), float(lon)) for lat, lon in pts[:, :2].tolist()))
+    return tuple(fence)
+
+
 def mission_from_assignment(a: Assignment, path_enu_m: NDArray[np.float64],
                             path_poi: NDArray[np.intp], *, takeoff: bool = True) -> FlightMission:
     """The mission flying the tour ``path_enu_m`` (m, 2) with tags ``path_poi`` (m,) (as in
@@ -166,13 +181,84 @@ def mission_from_assignment(a: Assignment, path_enu_m: NDArray[np.float64],
         items.append(MissionItem(ItemKind.WAYPOINT, home_lat, home_lon, alt, None))
     else:
         items.append(MissionItem(ItemKind.RETURN_TO_LAUNCH))
-    fence: list[tuple[tuple[float, float], ...]] = []
-    for ring in a.no_fly_enu_m:
-        pts = frame.to_geodetic(np.asarray(ring, dtype=float))
-        fence.append(tuple((float(lat), float(lon)) for lat, lon in pts[:, :2].tolist()))
     return FlightMission(a.uav, home_lat, home_lon, alt, float(a.speed_mps), tuple(items),
-                         tuple(fence), hold_for_clearance=a.land_on_clearance,
+                         _fence(a, frame), hold_for_clearance=a.land_on_clearance,
                          hold_timeout_s=a.hold_timeout_s)
+
+
+#: A downloaded waypoint within this of a PoI (m, horizontal) is that PoI.
+RESUME_TOLERANCE_M = 1.0
+
+
+def mission_from_vehicle(a: Assignment, stored: StoredMission,
+                         tolerance_m: float = RESUME_TOLERANCE_M) -> FlightMission:
+    """The mission the vehicle already flies (read back by an agent restarted mid-flight)
+    as this assignment's :class:`~uavcov.onboard.flight.FlightMission`: each WAYPOINT
+    within ``tolerance_m`` of one of the assignment's PoIs measures that PoI, any other is
+    a detour point (or the hold point over the pad). ValueError saying what differs when
+    it is not this assignment's mission: a PoI twice, a mission with a TAKEOFF (the tour
+    as first uploaded) that misses some of the PoIs, an amended one (no TAKEOFF) with
+    none of them, or an end that is not the assignment's (RETURN_TO_LAUNCH, or with
+    ``land_on_clearance`` the hold waypoint over the pad)."""
+    frame = EnuFrame(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_m)
+    pois = np.asarray(a.pois_enu_m, dtype=float).reshape(-1, 2)
+    pad = np.asarray(a.pad_enu_m, dtype=float)
+    home = frame.to_geodetic(pad[None, :])
+    items = list(stored.items)
+    if not items:
+        raise ValueError("the vehicle holds no mission")
+    wps = [i for i, it in enumerate(items) if it.kind is ItemKind.WAYPOINT]
+    enu = (frame.to_enu([items[i].lat_deg for i in wps], [items[i].lon_deg for i in wps],
+                        a.origin_alt_m)[:, :2] if wps else np.zeros((0, 2)))
+    matched: dict[int, int] = {}  # PoI id -> mission seq
+    for i, xy in zip(wps, enu, strict=True):
+        if pois.shape[0] == 0:
+            break
+        d = np.hypot(*(pois - xy).T)
+        j = int(np.argmin(d))
+        if d[j] > tolerance_m:
+            continue
+        poi = int(a.poi_ids[j])
+        if poi in matched:
+            raise ValueError(f"items {matched[poi]} and {i + 1} both measure PoI {poi}")
+        matched[poi] = i + 1
+        items[i] = MissionItem(ItemKind.WAYPOINT, items[i].lat_deg, items[i].lon_deg,
+                               items[i].alt_m, poi)
+    missing = sorted(set(a.poi_ids) - set(matched))
+    if items[0].kind is ItemKind.TAKEOFF and missing:
+        raise ValueError(f"{len(missing)} of the assignment's {len(a.poi_ids)} PoIs are not "
+                         f"on it (e.g. PoI {missing[0]})")
+    if not matched:
+        raise ValueError(f"none of its {len(wps)} waypoints is one of the assignment's "
+                         f"{len(a.poi_ids)} PoIs")
+    last = items[-1]
+    if a.land_on_clearance:
+        if last.kind is not ItemKind.WAYPOINT or last.poi_id is not None or \
+                float(np.hypot(*(enu[-1] - pad))) > tolerance_m:
+            raise ValueError("it does not end at the hold point over the UAV's pad")
+    elif last.kind is not ItemKind.RETURN_TO_LAUNCH:
+        raise ValueError("it does not end with RETURN_TO_LAUNCH")
+    return FlightMission(a.uav, float(home[0, 0]), float(home[0, 1]), float(a.altitude_m),
+                         float(a.speed_mps), tuple(items), _fence(a, frame),
+                         hold_for_clearance=a.land_on_clearance,
+                         hold_timeout_s=a.hold_timeout_s)
+
+
+def resumed_tour_message(a: Assignment, mission: FlightMission) -> Tour:
+    """The Tour of a mission read back from the vehicle (no GA run: ``solve_s`` 0, no
+    generations): its PoIs in the vehicle's order, the path pad -> waypoints -> pad."""
+    frame = EnuFrame(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_m)
+    wps = [it for it in mission.items if it.kind is ItemKind.WAYPOINT]
+    pad = (float(a.pad_enu_m[0]), float(a.pad_enu_m[1]))
+    inner = [(float(e), float(n)) for e, n, _ in frame.to_enu(
+        [w.lat_deg for w in wps], [w.lon_deg for w in wps], a.origin_alt_m).tolist()] \
+        if wps else []
+    path = (pad, *inner, pad)
+    length = sum(math.hypot(q[0] - p[0], q[1] - p[1]) for p, q in itertools.pairwise(path))
+    return Tour(uav=a.uav, mission_id=a.mission_id, revision=a.revision,
+                poi_order=mission.poi_ids, path_enu_m=path, length_m=length,
+                flight_time_s=length / a.speed_mps, solve_s=0.0, generations=0,
+                history_m=())
 
 
 def telemetry_message(record: TelemetryRecord, mission_id: str, sent_unix_s: float) -> Telemetry:
@@ -361,6 +447,12 @@ class ReportingAutopilot:
         if self.reporter.state in ("waiting", "solving"):  # not a re-plan in flight
             self.reporter.set_state("uploading")
         self.inner.upload_mission(items)
+
+    def status(self) -> VehicleStatus:
+        return self.inner.status()
+
+    def download_mission(self) -> StoredMission:
+        return self.inner.download_mission()
 
     def upload_fence(self, polygons: Sequence[FencePolygon]) -> None:
         self.inner.upload_fence(polygons)

@@ -12,7 +12,12 @@ until the ground's router answers), then :func:`run_agent` does the work over an
    but ``--timeout``;
 3. publishes Progress ``waiting`` (assignment received) and ``solving``, solves the tour
    onboard (:func:`~uavcov.onboard.agent.solve_assignment`) and publishes the Tour;
-4. flies it with :func:`~uavcov.onboard.fly.fly` on the built-in simulator (home at the
+4. connects to the vehicle; an armed one (this agent restarted mid-flight) is resumed:
+   its mission is read back, mapped to the assignment's PoIs
+   (:func:`~uavcov.onboard.agent.mission_from_vehicle`) and flown on from its current
+   item, without an upload (docs/flight.md, "Agent restart"); a disarmed one gets the
+   solved tour. Then the Tour goes out and it flies with
+   :func:`~uavcov.onboard.fly.fly` on the built-in simulator (home at the
    base) or ``--mavlink URL``, through :class:`~uavcov.onboard.agent.ReportingAutopilot`
    (states, take-off stagger); every telemetry record goes out as a Telemetry message,
    every state change, visited PoI and warning as a Progress message;
@@ -60,6 +65,8 @@ from .agent import (
     ReportingAutopilot,
     decode_assignment,
     mission_from_assignment,
+    mission_from_vehicle,
+    resumed_tour_message,
     route_rng,
     routing_settings,
     solve_assignment,
@@ -67,7 +74,7 @@ from .agent import (
     tour_message,
 )
 from .autopilot.base import Autopilot, AutopilotError
-from .flight import FlightCore, FlightLimits, FlightMission, Outcome
+from .flight import Action, FlightCore, FlightLimits, FlightMission, Outcome
 
 if TYPE_CHECKING:
     from .telemetry import TelemetryRecord
@@ -170,7 +177,8 @@ class _Inbox:
 def _wait_assignment(bus: Bus, keys: KeySpace, inbox: _Inbox, expired: Callable[[], bool],
                      monotonic: Callable[[], float], query_timeout_s: float,
                      requery_s: float) -> Assignment | None:
-    """The first valid assignment (None once ``expired()``); queries now and then."""
+    """The first valid assignment, or the newest of those received together (None once
+    ``expired()``); queries now and then."""
     key = keys.assignment(inbox.uav_id)
     next_query = monotonic()
     logged = False
@@ -180,12 +188,28 @@ def _wait_assignment(bus: Bus, keys: KeySpace, inbox: _Inbox, expired: Callable[
                 inbox.offer(reply_key, payload)
             next_query = monotonic() + requery_s
         try:
-            return inbox.queue.get(timeout=0.2)
+            first = inbox.queue.get(timeout=0.2)
         except queue.Empty:
             if not logged:
                 log.info("waiting for an assignment", extra={"uav": inbox.uav_id, "key": key})
                 logged = True
+            continue
+        return _newest(first, inbox.queue)
     return None
+
+
+def _newest(first: Assignment, more: queue.Queue[Assignment]) -> Assignment:
+    """The assignment to fly among ``first`` and those queued behind it: the highest
+    revision of the latest mission received (a ground station may put a UAV's old
+    revision and its re-plan back to back, e.g. when a lost UAV's agent returns)."""
+    best = first
+    while True:
+        try:
+            a = more.get_nowait()
+        except queue.Empty:
+            return best
+        if a.mission_id != best.mission_id or a.revision >= best.revision:
+            best = a
 
 
 def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory, *,
@@ -298,13 +322,13 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
         warm_up()  # loads the compiled kernels, so solve_s measures the solve only
     route = solve_assignment(a, route_rng(a), keys.assignment(uav))
     tour = tour_message(a, route)
-    bus.put(keys.tour(uav), encode(tour))
     log.info("tour solved", extra={"uav": uav, "pois": len(tour.poi_order),
                                    "length_m": round(tour.length_m, 1),
                                    "solve_s": round(tour.solve_s, 4),
                                    "generations": tour.generations})
     reporter.poi_ids = route.poi_order
     if not route.poi_order:
+        bus.put(keys.tour(uav), encode(tour))
         reporter.set_state("done", "no PoI assigned: nothing to fly")
         return 0
     mission = mission_from_assignment(a, route.path_m, route.path_poi)
@@ -380,13 +404,24 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
         return mission_from_assignment(newer, route.path_m, route.path_poi, takeoff=False)
 
     commands = bus.subscribe(keys.command(uav), on_command)
+    flown = mission
     try:
         with connect_autopilot(mission) as vehicle:
             on_flight_start()
+            core = _start_or_resume(vehicle, a, mission, limits, clock(), emit)
+            flown = core.mission
+            if core.outcome is None and core.next_action() is not Action.UPLOAD_MISSION:
+                if flown.poi_ids != tour.poi_order:  # the vehicle's order, not the GA's
+                    tour = resumed_tour_message(a, flown)
+                reporter.poi_ids = flown.poi_ids
+                reporter.set_state("flying", f"resumed in flight: {len(core.visited_poi_ids)}"
+                                             f"/{len(flown.poi_ids)} PoIs already visited")
+                reporter.merge_visited(core.visited_poi_ids)
+            bus.put(keys.tour(uav), encode(tour))
             proxy = ReportingAutopilot(vehicle, reporter, clock,
                                        takeoff_delay_s=a.takeoff_delay_s,
                                        speedup=opts.speedup, deadline=expired)
-            outcome = fly(FlightCore(mission, limits), proxy, clock, emit,
+            outcome = fly(core, proxy, clock, emit,
                           ready_timeout_s=max(10.0, 120.0 / opts.speedup), deadline=expired,
                           tracker=tracker, publish=publish, landing_cleared=cleared.is_set,
                           amend=amend)
@@ -397,11 +432,35 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
         commands.undeclare()
     reporter.finish(outcome)
     if outcome.ok:
-        emit(f"done: {len(outcome.visited_poi_ids)}/{len(mission.poi_ids)} PoIs visited, "
+        emit(f"done: {len(outcome.visited_poi_ids)}/{len(flown.poi_ids)} PoIs visited, "
              "landed and disarmed")
         return 0
     log.error("flight failed: %s", outcome.message, extra={"uav": uav})
     return 1
+
+
+def _start_or_resume(vehicle: Autopilot, a: Assignment, mission: FlightMission,
+                     limits: FlightLimits | None, now_s: float,
+                     emit: Callable[[str], None]) -> FlightCore:
+    """The flight's core: a normal start (upload, arm, take off) for a disarmed vehicle;
+    for an armed one (this agent restarted mid-flight), the mission read back from the
+    vehicle, resumed at its current item without re-uploading. AutopilotError
+    (``resume: ...``) when the vehicle flies another mission: it is left alone."""
+    status = vehicle.status()
+    if not status.armed:
+        return FlightCore(mission, limits)
+    emit(f"the vehicle is already armed ({status.mode}): reading its mission back")
+    stored = vehicle.download_mission()
+    try:
+        onboard = mission_from_vehicle(a, stored)
+    except ValueError as exc:
+        raise AutopilotError("resume", f"the vehicle (armed, {status.mode}) flies a mission "
+                                       f"that is not this assignment's: {exc}; not touching "
+                                       "it") from None
+    core = FlightCore(onboard, limits)
+    for line in core.resume_in_flight(stored.current_seq, status.mode, now_s):
+        emit(line)
+    return core
 
 
 def _flush(bus: Bus, keys: KeySpace, uav: int, timeout_s: float) -> None:

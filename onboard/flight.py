@@ -18,6 +18,9 @@ or LAND by itself (a battery or fence failsafe) is left to fly home, and the fai
 quotes what it said (``fence: ...`` after a fence breach). A lost link ends it at once. Time is
 the caller's ``now_s`` (vehicle seconds: wall seconds x the simulator's speedup); the core
 reads no clock and does no I/O.
+
+An agent restarted mid-flight starts its core in the air instead, with
+:meth:`FlightCore.resume_in_flight` (the vehicle's own mission, already at item k).
 """
 
 from __future__ import annotations
@@ -224,6 +227,7 @@ class FlightLimits:
     home_margin_s: float = 180.0
     low_battery_pct: float = 20.0
     took_off_fraction: float = 0.9
+    hold_reached_m: float = 5.0  # resumed at the hold point: within this of it = reached
 
 
 @dataclass(frozen=True)
@@ -255,6 +259,7 @@ class FlightCore:
         self._seen_auto = False
         self._stall: tuple[int, float, float] | None = None  # (seq, closest m, at s)
         self._cleared = False  # landing clearance received (hold_for_clearance)
+        self._resumed = False  # started in the air by resume_in_flight
         self.outcome: Outcome | None = None
 
     # ----------------------------------------------------------------- queries
@@ -293,6 +298,54 @@ class FlightCore:
         """Replacing the mission in flight failed: the vehicle's mission is unknown now
         (uploads are not atomic), so it goes home."""
         return self._fault(f"re-plan: {error}", now_s)
+
+    def resume_in_flight(self, current_seq: int, mode: str, now_s: float) -> list[str]:
+        """Start in the air instead of on the ground: the vehicle already flies this
+        mission (an agent restarted mid-flight read it back) and is at item
+        ``current_seq`` (MISSION_CURRENT) in flight mode ``mode``. Items below it count as
+        reached and their PoIs as visited (in tour order); nothing is uploaded, armed or
+        taken off. AUTO: the flight goes on from there (every PoI visited: to the hold
+        point, or homing on the mission's RTL); GUIDED: still climbing, AUTO next;
+        RTL/LAND/SMART_RTL: wait for the landing (a failure if PoIs are left); any other
+        mode fails (the vehicle is someone else's now). Only before the first action."""
+        if self._phase is not _Phase.UPLOAD or self.outcome is not None:
+            raise ValueError(f"cannot resume in phase {self._phase.name}")
+        m = self.mission
+        k = max(1, min(current_seq, len(m.items)))
+        self._reached = set(range(1, k))
+        self._visited = [p for p in (m.poi_at(q) for q in range(1, k)) if p is not None]
+        self._last_current = k
+        self._seen_armed = True
+        self._resumed = True
+        total = len(m.poi_ids)
+        lines = [f"resumed in flight at mission item {k} of {len(m.items)} ({mode}): "
+                 f"{len(self._visited)}/{total} PoIs already visited; mission not "
+                 "re-uploaded"]
+        if mode == "AUTO":
+            self._seen_auto = True
+            self._enter(_Phase.FLY, now_s)
+            if self._all_visited():
+                if m.hold_for_clearance:
+                    lines.append("every PoI visited; to the hold point over the base")
+                else:
+                    self._enter(_Phase.HOMING, now_s)
+                    lines.append("every PoI visited; RTL")
+        elif mode == "GUIDED":
+            self._enter(_Phase.CLIMB, now_s)
+        elif mode in ("RTL", "LAND", "SMART_RTL"):
+            if self._all_visited():
+                self._cleared = True
+                self._enter(_Phase.HOMING, now_s)
+                lines.append(f"the vehicle is already landing ({mode})")
+            else:
+                lines += self._fault(f"resume: the vehicle was already going home in {mode} "
+                                     f"with {total - len(self._visited)} PoIs unvisited",
+                                     now_s, command_rtl=False)
+        else:
+            lines += self._fail(f"resume: the vehicle is armed in mode {mode}, neither AUTO "
+                                "nor GUIDED nor going home: take it over, or switch it to "
+                                "AUTO and restart the agent")
+        return lines
 
     def grant_landing(self, now_s: float, why: str = "landing clearance received") \
             -> list[str]:
@@ -482,6 +535,8 @@ class FlightCore:
                 going_home = t.mode in ("RTL", "LAND", "SMART_RTL")
                 return self._fault(self._said(f"battery: {t.battery_pct:.0f}% remaining"),
                                    now_s, command_rtl=not going_home)
+            if self._resumed and self._at_hold_point(t):  # reached while no agent ran
+                return self._reach(len(self.mission.items), now_s)
             if self._seen_auto and t.mode != "AUTO":
                 going_home = t.mode in ("RTL", "LAND", "SMART_RTL")
                 if self._last_text is not None and _is_fence_breach(self._last_text):
@@ -506,6 +561,17 @@ class FlightCore:
             return self._fault(self._said(f"mode: the vehicle left AUTO for {t.mode} while "
                                           "holding"), now_s)
         return []
+
+    def _at_hold_point(self, t: TelemetrySample) -> bool:
+        """Every PoI visited and ``t`` within ``hold_reached_m`` of the hold waypoint (its
+        MISSION_ITEM_REACHED may have gone out while no agent listened)."""
+        m = self.mission
+        last = m.items[-1]
+        if not (m.hold_for_clearance and last.kind is ItemKind.WAYPOINT
+                and self._next_seq() == len(m.items) and self._all_visited()):
+            return False
+        return _distance_m((t.lat_deg, t.lon_deg), (last.lat_deg, last.lon_deg)) \
+            <= self.limits.hold_reached_m
 
     def _next_seq(self) -> int:
         n = len(self.mission.items)

@@ -218,7 +218,7 @@ def simulator(mission: FlightMission, speedup: float, extra_args: tuple[str, ...
     cmd = [sys.executable, "-m", "uavcov.onboard.sim", "--listen", "udp:127.0.0.1:0",
            "--speedup", repr(speedup),
            "--home", f"{mission.home_lat_deg},{mission.home_lon_deg},0",
-           "--log-level", "warning", *extra_args]
+           "--log-level", "warning", "--parent-pid", str(os.getpid()), *extra_args]
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
     try:
         while_booting()

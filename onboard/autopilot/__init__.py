@@ -12,8 +12,10 @@ from .base import (
     MissionCurrent,
     MissionItem,
     StatusText,
+    StoredMission,
     TelemetrySample,
     VehicleEvent,
+    VehicleStatus,
 )
 from .fake import FakeAutopilot, FakeFaults
 
@@ -29,6 +31,8 @@ __all__ = [
     "MissionCurrent",
     "MissionItem",
     "StatusText",
+    "StoredMission",
     "TelemetrySample",
     "VehicleEvent",
+    "VehicleStatus",
 ]

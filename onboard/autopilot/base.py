@@ -28,8 +28,10 @@ __all__ = [
     "MissionCurrent",
     "MissionItem",
     "StatusText",
+    "StoredMission",
     "TelemetrySample",
     "VehicleEvent",
+    "VehicleStatus",
 ]
 
 
@@ -117,6 +119,27 @@ class LinkLost:
     silence_s: float
 
 
+@dataclass(frozen=True)
+class VehicleStatus:
+    """What the vehicle last said about itself: ``armed`` and ``mode`` (HEARTBEAT),
+    ``landed`` (None while it has not reported a landed state)."""
+
+    armed: bool
+    mode: str
+    landed: bool | None
+
+
+@dataclass(frozen=True)
+class StoredMission:
+    """The mission read back from the vehicle: ``items[i]`` is stored at seq ``i + 1``
+    (``poi_id`` is always None: the vehicle knows positions, not PoIs; TAKEOFF and
+    RETURN_TO_LAUNCH carry no position); ``current_seq`` is the item it flies to
+    (MISSION_CURRENT)."""
+
+    items: tuple[MissionItem, ...]
+    current_seq: int
+
+
 VehicleEvent = TelemetrySample | MissionCurrent | ItemReached | StatusText | LinkLost
 
 
@@ -130,6 +153,13 @@ class Autopilot(Protocol):
 
     def upload_mission(self, items: Sequence[MissionItem]) -> None:
         """Replace the mission by ``items`` (at seq 1..n) and verify it was stored."""
+
+    def status(self) -> VehicleStatus:
+        """Armed, mode and landed state as last reported (no waiting, no traffic)."""
+
+    def download_mission(self) -> StoredMission:
+        """Read the stored mission (seq 1..n) and the current item back from the vehicle
+        (an agent restarted mid-flight); raises naming ``mission download``."""
 
     def upload_fence(self, polygons: Sequence[FencePolygon]) -> None:
         """Replace the geofence by these exclusion polygons; raises if not accepted."""

@@ -21,8 +21,10 @@ from .base import (
     MissionCurrent,
     MissionItem,
     StatusText,
+    StoredMission,
     TelemetrySample,
     VehicleEvent,
+    VehicleStatus,
 )
 
 __all__ = ["FakeAutopilot", "FakeFaults"]
@@ -79,6 +81,19 @@ class FakeAutopilot:
             raise AutopilotError("mission upload", "MAV_MISSION_DENIED")
         self.mission = list(items)
         self.current_seq = 1 if items else 0
+
+    def status(self) -> VehicleStatus:
+        return VehicleStatus(armed=self.armed, mode=self.mode, landed=self.alt_m <= 0.0)
+
+    def download_mission(self) -> StoredMission:
+        self._check_link("mission download")
+        stored = []
+        for it in self.mission:  # what a vehicle stores: positions, no PoI ids
+            positioned = it.kind is ItemKind.WAYPOINT
+            stored.append(MissionItem(it.kind, it.lat_deg if positioned else 0.0,
+                                      it.lon_deg if positioned else 0.0,
+                                      0.0 if it.kind is ItemKind.RETURN_TO_LAUNCH else it.alt_m))
+        return StoredMission(tuple(stored), self.current_seq)
 
     def upload_fence(self, polygons: Sequence[FencePolygon]) -> None:
         self._check_link("fence upload")

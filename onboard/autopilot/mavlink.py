@@ -12,6 +12,10 @@ messages with ArduCopter's documented behaviour:
   vehicle's ``MISSION_ACK``): seq 0 is a home placeholder; ``MISSION_COUNT`` is resent when
   the vehicle stays silent; a NACK names its ``MAV_MISSION_RESULT``. The upload is then
   read back and compared, since uploads are not atomic.
+* **Mission download** (an agent restarted mid-flight): ``MISSION_REQUEST_LIST`` ->
+  ``MISSION_COUNT`` -> ``MISSION_REQUEST_INT`` per seq -> ``MISSION_ITEM_INT``, each request
+  resent when unanswered; ``MISSION_ACK`` ends it; then a fresh ``MISSION_CURRENT`` (asked
+  for with ``MAV_CMD_REQUEST_MESSAGE`` when the stream is slow).
 * **Commands** (``COMMAND_LONG`` -> ``COMMAND_ACK``) are resent with an incremented
   ``confirmation`` when unanswered; a refusal names its ``MAV_RESULT`` and the vehicle's
   last STATUSTEXT. A mode change is confirmed by the next HEARTBEATs, arming likewise.
@@ -48,8 +52,10 @@ from .base import (
     MissionCurrent,
     MissionItem,
     StatusText,
+    StoredMission,
     TelemetrySample,
     VehicleEvent,
+    VehicleStatus,
 )
 
 # pymavlink picks MAVLink 1 or 2 framing from this variable when it loads a dialect; the
@@ -160,6 +166,8 @@ class _State:
     prearm_ok: bool | None = None
     battery_pct: float | None = None
     landed: bool | None = None
+    current_seq: int | None = None   # last MISSION_CURRENT
+    current_at: float = -math.inf    # when it came (wall s)
     texts: list[tuple[float, int, str]] = field(default_factory=list)  # (wall s, sev, text)
 
 
@@ -215,6 +223,19 @@ class MavlinkAutopilot:
         wire = [self._home_item(), *(self._wire_item(it) for it in items)]
         self._upload("mission upload", _MISSION, wire, self.t.mission_retries)
         self._verify("mission verify", _MISSION, wire, skip_home=True)
+
+    def status(self) -> VehicleStatus:
+        s = self._s
+        return VehicleStatus(armed=s.armed, mode=s.mode, landed=s.landed)
+
+    def download_mission(self) -> StoredMission:
+        step = "mission download"
+        started = self._clock()
+        count = self._read_count(step, _MISSION)
+        items = tuple(self._domain_item(step, self._read_item(step, _MISSION, seq))
+                      for seq in range(1, count))  # seq 0 is home
+        self._conn.mav.mission_ack_send(*self._target, _ml.MAV_MISSION_ACCEPTED, _MISSION)
+        return StoredMission(items, self._fresh_current(step, started))
 
     def upload_fence(self, polygons: Sequence[FencePolygon]) -> None:
         wire: list[tuple[int, int, int, float, int, int, float]] = []
@@ -383,6 +404,7 @@ class MavlinkAutopilot:
             if msg.landed_state != _ml.MAV_LANDED_STATE_UNDEFINED:
                 s.landed = msg.landed_state == _ml.MAV_LANDED_STATE_ON_GROUND
         elif kind == "MISSION_CURRENT":
+            s.current_seq, s.current_at = int(msg.seq), self._clock()
             self._events.append(MissionCurrent(msg.seq))
         elif kind == "MISSION_ITEM_REACHED":
             self._events.append(ItemReached(msg.seq))
@@ -544,6 +566,34 @@ class MavlinkAutopilot:
                                            f"at ({got.x}, {got.y}, {got.z:.2f}), sent "
                                            f"{command} at ({x}, {y}, {z:.2f})")
         self._conn.mav.mission_ack_send(*self._target, _ml.MAV_MISSION_ACCEPTED, mission_type)
+
+    def _fresh_current(self, step: str, since: float) -> int:
+        """The seq of a MISSION_CURRENT received after ``since`` (wall s): the stream's
+        next one, or asked for with MAV_CMD_REQUEST_MESSAGE when it is slow."""
+        for _ in range(self.t.command_retries):
+            deadline = self._clock() + self.t.command_s
+            while self._s.current_at < since and self._clock() < deadline:
+                self._recv(step, deadline)
+            if self._s.current_at >= since and self._s.current_seq is not None:
+                return self._s.current_seq
+            self._conn.mav.command_long_send(*self._target, _ml.MAV_CMD_REQUEST_MESSAGE, 0,
+                                             _ml.MAVLINK_MSG_ID_MISSION_CURRENT,
+                                             0, 0, 0, 0, 0, 0)
+        raise AutopilotError(step, self._with_text(
+            f"no MISSION_CURRENT within {self.t.command_retries * self.t.command_s:g} s",
+            since))
+
+    @staticmethod
+    def _domain_item(step: str, msg: Any) -> MissionItem:
+        """A downloaded MISSION_ITEM_INT as a mission item (altitudes as stored)."""
+        if msg.command == _ml.MAV_CMD_NAV_WAYPOINT:
+            return MissionItem(ItemKind.WAYPOINT, msg.x / 1e7, msg.y / 1e7, float(msg.z))
+        if msg.command == _ml.MAV_CMD_NAV_TAKEOFF:
+            return MissionItem(ItemKind.TAKEOFF, alt_m=float(msg.z))
+        if msg.command == _ml.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return MissionItem(ItemKind.RETURN_TO_LAUNCH)
+        raise AutopilotError(step, f"item {msg.seq} is {_enum_name('MAV_CMD', msg.command)}, "
+                                   "not a TAKEOFF, WAYPOINT or RETURN_TO_LAUNCH this agent flies")
 
     def _read_count(self, step: str, mission_type: int) -> int:
         for _ in range(self.t.mission_retries):

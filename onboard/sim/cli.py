@@ -63,6 +63,7 @@ _KEYS: dict[str, Any] = {
     "fault_stuck_waypoint": None,
     "fault_low_battery_at": None,
     "fault_fence_enable_refuse": False,
+    "parent_pid": None,
     "log_format": "text",
     "log_level": "info",
 }
@@ -103,6 +104,9 @@ def _parser() -> argparse.ArgumentParser:
       help="battery drops to 10%% at S simulated seconds")
     a("--fault-fence-enable-refuse", action="store_const", const=True,
       help="refuse MAV_CMD_DO_FENCE_ENABLE")
+    a("--parent-pid", type=int, metavar="PID",
+      help="exit once process PID is no longer the parent (the agent that started the "
+      "simulator died): no orphan simulator keeps flying")
     a("--log-format", choices=("text", "json"), help="stderr log format (text)")
     a("--log-level", help="log level (info)")
     return p
@@ -260,7 +264,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     gc.collect()
     gc.freeze()
     try:
-        server.run(wakeup=wake_r)
+        parent = settings["parent_pid"]
+        server.run(wakeup=wake_r, parent_pid=None if parent is None else int(parent))
     except (UavcovError, OSError) as exc:
         log.error("uav-sim failed: %s", exc)
         return 1

@@ -31,6 +31,7 @@ import contextlib
 import errno
 import logging
 import math
+import os
 import select
 import socket
 import time
@@ -89,6 +90,8 @@ MODEL_TICK_US = 100_000
 #: Messages sent together go out in one datagram of at most this many bytes (below an
 #: Ethernet MTU, for a ground station across a real network).
 MAX_DATAGRAM_BYTES = 1400
+#: With a parent to watch, how often (wall s) the loop checks it is still alive.
+PARENT_CHECK_S = 0.25
 FORCE_ARM_MAGIC = 2989  # ArduPilot's param2 values that skip the checks
 FORCE_DISARM_MAGIC = 21196
 
@@ -418,13 +421,23 @@ class SimServer:
 
     # ---- main loop ------------------------------------------------------------------------
 
-    def run(self, wakeup: socket.socket | None = None) -> None:
-        """Serve until :meth:`stop` is called or ``wakeup`` becomes readable (a signal)."""
+    def run(self, wakeup: socket.socket | None = None, parent_pid: int | None = None) -> None:
+        """Serve until :meth:`stop` is called or ``wakeup`` becomes readable (a signal);
+        with ``parent_pid``, also once that process is no longer this one's parent (it
+        died: the simulator is reparented), checked every :data:`PARENT_CHECK_S` wall s."""
         extra = [wakeup] if wakeup is not None else []
+        next_check = -math.inf
         while not self._stopping:
+            if parent_pid is not None and self.clock() >= next_check:
+                next_check = self.clock() + PARENT_CHECK_S
+                if os.getppid() != parent_pid:
+                    log.warning("parent process %d is gone: stopping", parent_pid)
+                    return
             if self._wall0 is None and self.link.connected():
                 self.start_clock()
             timeout = self.tick() if self._wall0 is not None else None
+            if parent_pid is not None:
+                timeout = PARENT_CHECK_S if timeout is None else min(timeout, PARENT_CHECK_S)
             readers = self.link.readers() + extra
             try:
                 readable, writable, _ = select.select(readers, self.link.writers(), [], timeout)

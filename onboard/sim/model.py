@@ -522,11 +522,13 @@ class Vehicle:
         """The speed (m/s) at which waypoint ``seq`` at ``goal`` may be passed.
 
         Like ArduCopter's S-curve navigation, the vehicle does not stop at a waypoint that
-        has no hold time and is followed by another waypoint: it passes it at a speed that
-        falls with the turn angle theta between the two legs, ``speed x (1 + cos theta) /
-        2`` (full speed straight on, half at a right angle, a stop for a reversal), and
-        its acceleration limit rounds the turn. Otherwise (a hold, the last waypoint, a
-        stuck-waypoint fault) it stops there, as before."""
+        has no hold time and is followed by another waypoint: it passes it as fast as its
+        acceleration limit ``a`` can still bend it onto the next leg within half the
+        waypoint's acceptance radius ``r`` of the corner, ``sqrt(a r / 2 / (1 - cos
+        theta))`` for a turn of theta (full speed for a gentle turn, 1.6 m/s at a right
+        angle), so a turn swings out at most about a metre more than stopping does and the
+        planner's no-fly clearance holds. Otherwise (a hold, the last waypoint, a stuck-waypoint
+        fault) it stops there, as before."""
         item = self.mission[seq]
         if item.param1 > 0 or seq + 1 >= len(self.mission) or \
                 self.config.faults.stuck_waypoint_seq == seq:
@@ -540,7 +542,11 @@ class Vehicle:
         if n_in < 1e-6 or n_out < 1e-6:
             return 0.0
         cos_turn = float(np.dot(leg_in, leg_out)) / (n_in * n_out)
-        return self.config.speed_mps * max(0.0, (1.0 + cos_turn) / 2.0)
+        c = self.config
+        if cos_turn >= 1.0 - 1e-9:
+            return c.speed_mps
+        return min(c.speed_mps,
+                   math.sqrt(c.accel_mps2 * self._radius(item) / 2.0 / (1.0 - cos_turn)))
 
     def _item_alt_m(self, item: MissionItem) -> float:
         if item.frame in FRAMES_ABSOLUTE:

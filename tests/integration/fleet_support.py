@@ -5,6 +5,7 @@ start a ground station or an agent on loopback."""
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import subprocess
@@ -15,48 +16,38 @@ from collections.abc import Callable
 from pathlib import Path
 
 SPEEDUP = "60"
-MISSION_TOML = """\
-version = 1
-name = "fleet-small"
-seed = 5
 
-[frame]
-coordinates = "local"
-origin_lat_deg = 45.0
-origin_lon_deg = 7.6
 
-[region]
-outer = [[0.0, 0.0], [500.0, 0.0], [500.0, 400.0], [0.0, 400.0]]
+def mission_toml(name: str, *, seed: int, outer_m: tuple[float, float],
+                 base_m: tuple[float, float], footprint_m: float, pois: int, uavs: int,
+                 no_fly: tuple[tuple[float, float, float, float], ...] = (),
+                 origin: tuple[float, float] = (45.0, 7.6), speed_mps: float = 10.0,
+                 endurance_s: float = 1500.0, altitude_m: float = 30.0) -> str:
+    """A mission file: the rectangle (0, 0)-``outer_m`` (m, local frame at ``origin``
+    lat/lon deg), rectangular no-fly zones (e0, n0, e1, n1), the base at ``base_m``, a
+    circular footprint of radius ``footprint_m``, ``uavs`` identical UAVs 1..N."""
+    w, h = outer_m
+    zones = "".join(
+        f'[[no_fly]]\nname = "zone-{k}"\n'
+        f"polygon = [[{e0}, {n0}], [{e1}, {n0}], [{e1}, {n1}], [{e0}, {n1}]]\n\n"
+        for k, (e0, n0, e1, n1) in enumerate(no_fly, start=1))
+    fleet = "".join(f"[[uav]]\nid = {i}\nspeed_mps = {speed_mps}\n"
+                    f"endurance_s = {endurance_s}\naltitude_m = {altitude_m}\n\n"
+                    for i in range(1, uavs + 1))
+    return (f'version = 1\nname = "{name}"\nseed = {seed}\n\n'
+            f'[frame]\ncoordinates = "local"\norigin_lat_deg = {origin[0]}\n'
+            f"origin_lon_deg = {origin[1]}\n\n"
+            f"[region]\nouter = [[0.0, 0.0], [{w}, 0.0], [{w}, {h}], [0.0, {h}]]\n\n"
+            f"{zones}[base]\nposition = [{base_m[0]}, {base_m[1]}]\n\n"
+            f'[sensor]\nfootprint = "circle:{footprint_m:g}"\n\n'
+            f"[meshing]\npois = {pois}\nmax_iterations = 30\n\n"
+            f'[routing]\nga = "paper"\n\n{fleet}')
 
-[[no_fly]]
-name = "mast"
-polygon = [[200.0, 150.0], [260.0, 150.0], [260.0, 210.0], [200.0, 210.0]]
 
-[base]
-position = [-40.0, -40.0]
-
-[sensor]
-footprint = "circle:70"
-
-[meshing]
-pois = 12
-max_iterations = 30
-
-[routing]
-ga = "paper"
-
-[[uav]]
-id = 1
-speed_mps = 10.0
-endurance_s = 1500.0
-altitude_m = 30.0
-
-[[uav]]
-id = 2
-speed_mps = 10.0
-endurance_s = 1500.0
-altitude_m = 30.0
-"""
+#: the small two-UAV mission most fleet tests fly: 12 PoIs around a no-fly "mast"
+MISSION_TOML = mission_toml("fleet-small", seed=5, outer_m=(500.0, 400.0),
+                            base_m=(-40.0, -40.0), footprint_m=70.0, pois=12, uavs=2,
+                            no_fly=((200.0, 150.0, 260.0, 210.0),))
 
 
 class Proc:
@@ -141,3 +132,34 @@ def agent(procs: list[Proc], tmp_path: Path, uav: int, port: int,
              tmp_path, tmp_path / f"agent-{uav}.err")
     procs.append(p)
     return p
+
+
+def wait_for_file_line(path: Path, pred: Callable[[str], bool], timeout_s: float,
+                       alive: Callable[[], bool] = lambda: True) -> str:
+    """The first line of the file at ``path`` (a child's stderr log, still being written)
+    satisfying ``pred``; AssertionError with the file's text after ``timeout_s`` or once
+    ``alive()`` is False and no such line came."""
+    deadline = time.monotonic() + timeout_s
+    done = 0  # complete lines already checked
+    while True:
+        text = path.read_text(encoding="utf-8", errors="replace") if path.exists() else ""
+        lines = text.split("\n")[:-1]  # the last one may be half written
+        for line in lines[done:]:
+            if pred(line):
+                return line
+        done = len(lines)
+        running = alive()
+        if time.monotonic() > deadline or not running:
+            raise AssertionError(f"no such line in {path}:\n{text}")
+        time.sleep(0.02)  # polling a file: a condition check, not a readiness sleep
+
+
+def uav_sim(procs: list[Proc], tmp_path: Path, name: str, home: tuple[float, float],
+            speedup: str, *extra: str) -> tuple[Proc, str]:
+    """A separately started ``uav-sim`` (a vehicle that outlives its agent) at ``home``
+    (lat_deg, lon_deg); its MAVLink URL once it printed its ready line."""
+    p = Proc(["-m", "uavcov.onboard.sim", "--listen", "udp:127.0.0.1:0", "--speedup", speedup,
+              "--home", f"{home[0]},{home[1]},0", *extra], tmp_path, tmp_path / f"{name}.err")
+    procs.append(p)
+    ready = p.wait_for(lambda line: line.startswith("{"), 30)
+    return p, str(json.loads(ready)["listen"])

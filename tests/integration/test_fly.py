@@ -18,47 +18,15 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from fleet_support import mission_toml
 
 pytest.importorskip("uavcov.onboard.sim.cli", reason="needs the built-in simulator")
 
 SPEEDUP = "50"
 RUN_TIMEOUT_S = 120
-MISSION_TOML = """\
-version = 1
-name = "fly-20"
-seed = 3
-
-[frame]
-coordinates = "local"
-origin_lat_deg = 45.0
-origin_lon_deg = 7.6
-
-[region]
-outer = [[0.0, 0.0], [600.0, 0.0], [600.0, 500.0], [0.0, 500.0]]
-
-[[no_fly]]
-name = "mast"
-polygon = [[250.0, 200.0], [330.0, 200.0], [330.0, 280.0], [250.0, 280.0]]
-
-[base]
-position = [-50.0, -50.0]
-
-[sensor]
-footprint = "circle:70"
-
-[meshing]
-pois = 20
-max_iterations = 30
-
-[routing]
-ga = "paper"
-
-[[uav]]
-id = 1
-speed_mps = 10.0
-endurance_s = 1500.0
-altitude_m = 40.0
-"""
+MISSION_TOML = mission_toml("fly-20", seed=3, outer_m=(600.0, 500.0), base_m=(-50.0, -50.0),
+                            footprint_m=70.0, pois=20, uavs=1, altitude_m=40.0,
+                            no_fly=((250.0, 200.0, 330.0, 280.0),))
 VISITED = re.compile(r"PoI (\d+)/(\d+) visited: id (\d+)")
 
 

@@ -695,3 +695,50 @@ def test_udpout_sends_to_a_listening_ground_station() -> None:
         assert proc.stdout is not None
         proc.stdout.close()
         conn.close()
+
+
+def _running(pid: int) -> bool:
+    """The process exists and has not exited (a zombie waiting for its reaper has)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    except OSError:  # no procfs: ask the kernel
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+    return stat.rpartition(")")[2].split()[0] not in ("Z", "X")
+
+
+def test_a_simulator_started_with_parent_pid_exits_when_its_parent_is_killed() -> None:
+    # the agent's situation: it starts its simulator, then dies by SIGKILL (no cleanup)
+    parent_code = (
+        "import os, subprocess, sys\n"
+        "p = subprocess.Popen([sys.executable, '-m', 'uavcov.onboard.sim', '--listen',\n"
+        "                      'udp:127.0.0.1:0', '--parent-pid', str(os.getpid())],\n"
+        "                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)\n"
+        "print(p.pid, flush=True)\n"
+        "sys.stdin.read()\n")
+    parent = subprocess.Popen([sys.executable, "-c", parent_code], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    assert parent.stdout is not None
+    assert parent.stdin is not None
+    sim_pid = int(parent.stdout.readline())
+    try:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not Path(f"/proc/{sim_pid}").exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert _running(sim_pid)
+        parent.kill()
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 10.0
+        while _running(sim_pid) and time.monotonic() < deadline:
+            time.sleep(0.02)  # waiting for a condition, with a deadline
+        assert not _running(sim_pid), "the simulator outlived its parent"
+    finally:
+        if _running(sim_pid):
+            os.kill(sim_pid, signal.SIGKILL)
+        parent.stdout.close()
+        parent.stdin.close()

@@ -7,7 +7,7 @@ import contextlib
 import dataclasses
 import logging
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import msgpack
@@ -38,6 +38,8 @@ from uavcov.onboard.agent import (
     decode_assignment,
     downsample,
     mission_from_assignment,
+    mission_from_vehicle,
+    resumed_tour_message,
     route_rng,
     solve_assignment,
     tour_message,
@@ -47,6 +49,9 @@ from uavcov.onboard.autopilot import (
     FakeAutopilot,
     FakeFaults,
     ItemKind,
+    ItemReached,
+    MissionItem,
+    StoredMission,
     TelemetrySample,
 )
 from uavcov.onboard.flight import FlightMission
@@ -213,6 +218,32 @@ def test_without_clearance_the_uav_lands_after_the_hold_timeout() -> None:
     assert states[-4:] == ["holding", "landing", "landed", "done"]
     (landing,) = [p for p in progress if p.state == "landing" and p.event == "state"]
     assert "no landing clearance after" in landing.message
+
+
+class TwoRevisionGround(Ground):
+    """Answers the query with a stale revision and its re-plan together, the stale one
+    first (a ground that re-planned while the agent was away)."""
+
+    def __init__(self, net: MemoryNetwork, old: Assignment, new: Assignment) -> None:
+        super().__init__(net, new)
+        self.old = old
+
+    def _answer(self, key: str) -> list[tuple[str, bytes]]:
+        assert self.a is not None
+        return [(KEYS.assignment(1), encode(self.old)), (KEYS.assignment(1), encode(self.a))]
+
+
+def test_of_two_revisions_received_together_the_agent_flies_the_newest() -> None:
+    net = MemoryNetwork()
+    old = assignment()
+    new = dataclasses.replace(old, revision=1, poi_ids=old.poi_ids[:2],
+                              pois_enu_m=old.pois_enu_m[:2])
+    ground = TwoRevisionGround(net, old, new)
+    status, _ = run(net, Vehicle())
+    assert status == 0
+    (tour,) = ground.of(Tour)
+    assert tour.revision == 1
+    assert sorted(tour.poi_order) == sorted(new.poi_ids)
 
 
 def test_late_joiner_gets_its_assignment_by_query_and_flies_it() -> None:
@@ -489,3 +520,140 @@ def test_proxy_buffers_what_the_vehicle_said_during_the_stagger() -> None:
     assert [s.time_s for s in samples] == [2.0, 4.0, 6.0, 8.0, 10.0]
     assert fake.time_s == 10.0  # handed out without polling the vehicle again
     assert proxy.poll(0.1)[-1].time_s == 12.0  # type: ignore[union-attr]
+
+
+# ------------------------------------------------------------------ an agent restarted mid-flight
+
+
+def flown_mission(a: Assignment) -> FlightMission:
+    route = solve_assignment(a, route_rng(a), "k")
+    return mission_from_assignment(a, route.path_m, route.path_poi)
+
+
+def test_a_mission_read_back_from_the_vehicle_maps_to_the_assignments_pois() -> None:
+    a = assignment()
+    mission = flown_mission(a)
+    fake = FakeAutopilot(mission.home_lat_deg, mission.home_lon_deg)
+    fake.upload_mission(mission.items)
+    stored = fake.download_mission()
+    assert all(it.poi_id is None for it in stored.items)  # the vehicle knows no PoI ids
+
+    back = mission_from_vehicle(a, stored)
+    assert back.poi_ids == mission.poi_ids
+    assert [it.poi_id for it in back.items] == [it.poi_id for it in mission.items]  # detours
+    assert (back.home_lat_deg, back.home_lon_deg) == pytest.approx(
+        (mission.home_lat_deg, mission.home_lon_deg))
+    assert back.fence == mission.fence
+    tour = resumed_tour_message(a, back)
+    assert tour.poi_order == mission.poi_ids
+    assert tour.path_enu_m[0] == pytest.approx(a.pad_enu_m)
+    assert tour.solve_s == 0.0
+
+
+def _shifted(stored: StoredMission, north_deg: float) -> StoredMission:
+    return StoredMission(tuple(dataclasses.replace(it, lat_deg=it.lat_deg + north_deg)
+                               if it.kind is ItemKind.WAYPOINT else it
+                               for it in stored.items), stored.current_seq)
+
+
+def test_a_different_mission_on_the_vehicle_is_refused_naming_what_differs() -> None:
+    a = assignment()
+    fake = FakeAutopilot(45.0, 7.6)
+    fake.upload_mission(flown_mission(a).items)
+    stored = fake.download_mission()
+    # 2 m north of every PoI: no longer this assignment's
+    with pytest.raises(ValueError, match="PoIs are not on it"):
+        mission_from_vehicle(a, _shifted(stored, 2.0 / 111_195.0))
+    # within the tolerance: the same mission (MAVLink stores 1e-7 deg)
+    assert mission_from_vehicle(a, _shifted(stored, 0.5 / 111_195.0)).poi_ids
+    with pytest.raises(ValueError, match="does not end with RETURN_TO_LAUNCH"):
+        mission_from_vehicle(a, StoredMission(stored.items[:-1], 2))
+    with pytest.raises(ValueError, match="holds no mission"):
+        mission_from_vehicle(a, StoredMission((), 0))
+
+
+def test_an_amended_mission_on_the_vehicle_may_hold_only_some_of_the_pois() -> None:
+    a = assignment()
+    items = [it for it in flown_mission(a).items if it.kind is not ItemKind.TAKEOFF]
+    fake = FakeAutopilot(45.0, 7.6)
+    fake.upload_mission(items[2:])  # re-planned in flight: the first PoIs were visited before
+    back = mission_from_vehicle(a, fake.download_mission())
+    assert set(back.poi_ids) < set(a.poi_ids)
+    assert back.items[0].kind is ItemKind.WAYPOINT
+
+
+class KeptVehicle(Vehicle):
+    """A vehicle that outlives its agent: already in the air flying ``items``, with
+    ``reached`` items done (the first agent died there); it counts uploads and arms."""
+
+    def __init__(self, items: tuple[MissionItem, ...], reached: int) -> None:
+        super().__init__()
+        fake = FakeAutopilot(45.0, 7.6, step_s=1.0)
+        fake.upload_mission(items)
+        fake.arm_and_takeoff(40.0)
+        fake.start_mission()
+        self.before = [e.seq for _ in range(reached) for e in fake.poll(0.0)
+                       if isinstance(e, ItemReached)]
+        self.fake = fake
+        self.calls: list[str] = []
+        upload, arm = fake.upload_mission, fake.arm_and_takeoff
+
+        def counted_upload(items: Sequence[MissionItem]) -> None:
+            self.calls.append("upload")
+            upload(items)
+
+        def counted_arm(alt_m: float) -> None:
+            self.calls.append("arm")
+            arm(alt_m)
+
+        fake.upload_mission = counted_upload  # type: ignore[method-assign]
+        fake.arm_and_takeoff = counted_arm  # type: ignore[method-assign]
+
+    @contextlib.contextmanager
+    def __call__(self, mission: FlightMission) -> Iterator[FakeAutopilot]:
+        self.mission = mission
+        assert self.fake is not None
+        yield self.fake
+
+
+def test_a_restarted_agent_resumes_the_vehicles_mission_without_revisiting(
+        agent_log: list[logging.LogRecord]) -> None:
+    net = MemoryNetwork()
+    a = assignment()
+    mission = flown_mission(a)
+    vehicle = KeptVehicle(mission.items, reached=3)  # takeoff + 2 more items
+    ground = Ground(net, a)
+    status, _ = run(net, vehicle)
+
+    assert status == 0
+    assert vehicle.calls == []  # neither uploaded nor armed again
+    first_seen = [p for seq in vehicle.before if (p := mission.poi_at(seq)) is not None]
+    assert first_seen  # at least one PoI was visited before the restart
+    progress = ground.of(Progress)
+    states = [p.state for p in progress if p.event == "state"]
+    assert states == ["waiting", "solving", "flying", "returning", "landed", "done"]
+    visited = [p.poi_id for p in progress if p.event == "visited"]
+    assert visited == list(mission.poi_ids)  # each once, in tour order
+    assert progress[-1].visited == mission.poi_ids
+    (tour,) = ground.of(Tour)
+    assert tour.poi_order == mission.poi_ids
+    texts = [r.getMessage() for r in agent_log]
+    assert any(t.startswith("resumed in flight at mission item 4 of") for t in texts), texts
+    assert not any(t.startswith("uploaded mission") for t in texts)
+
+
+def test_a_restarted_agent_leaves_a_vehicle_flying_another_mission_alone() -> None:
+    net = MemoryNetwork()
+    a = assignment()
+    other = assignment(pois_enu_m=tuple((x + 30.0, y) for x, y in assignment().pois_enu_m))
+    vehicle = KeptVehicle(flown_mission(other).items, reached=2)
+    ground = Ground(net, a)
+    status, _ = run(net, vehicle)
+
+    assert status == 1
+    assert vehicle.calls == []
+    assert vehicle.fake is not None
+    assert vehicle.fake.mode == "AUTO"
+    (failed,) = [p for p in ground.of(Progress) if p.event == "failed"]
+    assert failed.message.startswith("resume: the vehicle (armed, AUTO) flies a mission that "
+                                     "is not this assignment's: ")

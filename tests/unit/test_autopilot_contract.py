@@ -58,14 +58,27 @@ FAULTS: dict[str, tuple[dict[str, object], list[str]]] = {
     "fence-enable-refuse": ({"fence_enable_refuse": True}, ["--fault-fence-enable-refuse"]),
 }
 
-Factory = Callable[[str], Autopilot]
+class Factory:
+    """``factory(fault)``: a new vehicle with that fault, connected; ``reconnect()``: a
+    second connection to the last one made, as an agent restarted mid-flight opens it
+    (the first connection is abandoned, not closed: the old agent died)."""
+
+    def __init__(self, make: Callable[[str], Autopilot],
+                 again: Callable[[], Autopilot]) -> None:
+        self._make, self.reconnect = make, again
+
+    def __call__(self, fault: str) -> Autopilot:
+        return self._make(fault)
 
 
 @contextlib.contextmanager
 def _fake_factory() -> Iterator[Factory]:
+    made: list[Autopilot] = []
+
     def make(fault: str) -> Autopilot:
-        return FakeAutopilot(*HOME, faults=FakeFaults(**FAULTS[fault][0]))  # type: ignore[arg-type]
-    yield make
+        made.append(FakeAutopilot(*HOME, faults=FakeFaults(**FAULTS[fault][0])))  # type: ignore[arg-type]
+        return made[-1]
+    yield Factory(make, lambda: made[-1])  # the in-memory vehicle is its own link
 
 
 @contextlib.contextmanager
@@ -75,11 +88,15 @@ def _mavlink_factory() -> Iterator[Factory]:
     from uavcov.onboard.fly import simulator
 
     home = FlightMission(1, *HOME, ALT_M, 10.0, MISSION)
+    urls: list[str] = []
     with contextlib.ExitStack() as stack:
         def make(fault: str) -> Autopilot:
-            url = stack.enter_context(simulator(home, 50.0, tuple(FAULTS[fault][1])))
-            return stack.enter_context(MavlinkAutopilot(url, *HOME))
-        yield make
+            urls.append(stack.enter_context(simulator(home, 50.0, tuple(FAULTS[fault][1]))))
+            return stack.enter_context(MavlinkAutopilot(urls[-1], *HOME))
+
+        def again() -> Autopilot:
+            return stack.enter_context(MavlinkAutopilot(urls[-1], *HOME))
+        yield Factory(make, again)
 
 
 @pytest.fixture(params=[
@@ -153,6 +170,52 @@ def test_return_to_launch_lands_and_disarms(make_autopilot: Factory) -> None:
     airborne(ap, seen)
     ap.return_to_launch()
     assert landed(poll_until(ap, landed, seen))
+
+
+def test_a_disarmed_vehicle_on_the_ground_says_so(make_autopilot: Factory) -> None:
+    ap = make_autopilot("none")
+    status = ap.status()
+    assert not status.armed
+    assert status.mode != "AUTO"
+    assert status.landed is not False
+
+
+def test_the_uploaded_mission_downloads_as_stored(make_autopilot: Factory) -> None:
+    ap = make_autopilot("none")
+    ap.upload_mission(MISSION)
+    stored = ap.download_mission()
+    assert [it.kind for it in stored.items] == [it.kind for it in MISSION]
+    assert all(it.poi_id is None for it in stored.items)
+    for got, sent in zip(stored.items, MISSION, strict=True):
+        if sent.kind is ItemKind.WAYPOINT:
+            assert (got.lat_deg, got.lon_deg) == pytest.approx((sent.lat_deg, sent.lon_deg),
+                                                               abs=2e-7)
+        if sent.kind is not ItemKind.RETURN_TO_LAUNCH:
+            assert got.alt_m == pytest.approx(sent.alt_m, abs=0.01)
+    assert 0 <= stored.current_seq <= 1
+
+
+def test_a_second_connection_mid_flight_reads_the_mission_and_current_item_back(
+        make_autopilot: Factory) -> None:
+    ap = make_autopilot("none")
+    seen: list[VehicleEvent] = []
+    airborne(ap, seen)
+    ap.start_mission()
+    poll_until(ap, lambda t: any(isinstance(e, ItemReached) and e.seq == 2 for e in seen), seen)
+    before = max(e.seq for e in seen if isinstance(e, ItemReached))
+
+    again = make_autopilot.reconnect()  # the agent restarted; the vehicle flew on
+    status = again.status()
+    assert (status.armed, status.mode) == (True, "AUTO")
+    stored = again.download_mission()
+    assert [it.kind for it in stored.items] == [it.kind for it in MISSION]
+    assert before < stored.current_seq <= len(MISSION)
+    later: list[VehicleEvent] = []
+    poll_until(again, lambda t: t.time_s > 0 and landed(t), later)
+    after = [e.seq for e in later if isinstance(e, ItemReached)]
+    assert after
+    assert min(after) >= stored.current_seq - 1
+    assert max(after) >= len(MISSION) - 1  # the last PoI (the RTL item may say nothing)
 
 
 def test_the_fence_is_accepted(make_autopilot: Factory) -> None:

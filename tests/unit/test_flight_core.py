@@ -461,3 +461,98 @@ def test_an_amended_mission_keeps_what_was_visited_and_flies_the_new_pois() -> N
     assert core.holding
     with pytest.raises(ValueError, match="cannot amend"):
         FlightCore(hold_mission()).replace_mission(hold_mission(), 0.0)
+
+
+# ------------------------------------------------------------------ resuming in flight
+
+
+def test_a_core_resumed_at_item_k_counts_the_items_before_it_and_flies_on() -> None:
+    mission = mission_from_plan(plan_doc(), 1, "plan.json")  # 1 takeoff, 2 PoI 3, 3 detour..
+    core = FlightCore(mission)
+    lines = core.resume_in_flight(4, "AUTO", 100.0)
+    assert lines == ["resumed in flight at mission item 4 of 7 (AUTO): 1/4 PoIs already "
+                     "visited; mission not re-uploaded"]
+    assert core.visited_poi_ids == (3,)
+    assert core.next_action() is Action.POLL  # no upload, no arming, no take-off
+    assert core.observe([ItemReached(2), MissionCurrent(4)], 101.0) == []  # old news
+    assert core.observe([ItemReached(4)], 102.0) == ["PoI 2/4 visited: id 2 (mission item 4)"]
+    core.observe([ItemReached(5)], 103.0)
+    lines = core.observe([ItemReached(6)], 104.0)
+    assert lines[-1] == "every PoI visited; RTL"
+    core.observe([sample(150.0, alt_m=0.0, mode="RTL", armed=False, landed=True)], 150.0)
+    assert core.outcome is not None
+    assert core.outcome.ok
+    assert core.outcome.visited_poi_ids == (3, 2, 1, 0)
+
+
+def test_a_resumed_core_notices_the_vehicle_leaving_auto() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "plan.json"))
+    core.resume_in_flight(3, "AUTO", 0.0)
+    lines = core.observe([sample(1.0, mode="LOITER")], 1.0)
+    assert lines == ["fault: mode: the vehicle left AUTO for LOITER; sending the vehicle home"]
+
+
+def test_a_core_resumed_while_climbing_starts_the_mission_once_up() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "plan.json"))
+    core.resume_in_flight(1, "GUIDED", 0.0)
+    assert core.visited_poi_ids == ()
+    core.observe([sample(1.0, mode="GUIDED", alt_m=39.0)], 1.0)
+    assert core.next_action() is Action.START_MISSION
+
+
+def test_a_core_resumed_at_the_hold_point_holds_without_a_reached_message() -> None:
+    core = FlightCore(hold_mission())
+    lines = core.resume_in_flight(4, "AUTO", 0.0)  # 1 takeoff, 2-3 PoIs, 4 the hold point
+    assert lines[-1] == "every PoI visited; to the hold point over the base"
+    assert not core.holding
+    lines = core.observe([sample(1.0, lat_lon=(HOME[0] + 1e-5, HOME[1]))], 1.0)  # ~1 m off
+    assert core.holding
+    assert lines == ["holding over the base at 40 m for landing clearance"]
+
+
+def test_a_core_resumed_in_rtl_with_pois_left_waits_for_the_landing_then_fails() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "plan.json"))
+    lines = core.resume_in_flight(3, "RTL", 0.0)
+    assert lines[-1] == ("fault: resume: the vehicle was already going home in RTL with 3 "
+                         "PoIs unvisited; the vehicle is going home by itself")
+    assert core.next_action() is Action.POLL  # not commanded
+    core.observe([sample(50.0, alt_m=0.0, mode="RTL", armed=False, landed=True)], 50.0)
+    assert core.outcome is not None
+    assert not core.outcome.ok
+    assert core.outcome.visited_poi_ids == (3,)
+
+
+def test_a_core_resumed_in_another_mode_fails_without_touching_the_vehicle() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "plan.json"))
+    lines = core.resume_in_flight(3, "LOITER", 0.0)
+    assert lines[-1].startswith("flight failed: resume: the vehicle is armed in mode LOITER")
+    assert core.next_action() is Action.FINISH
+
+
+def test_only_a_fresh_core_can_resume() -> None:
+    core = core_flying()
+    with pytest.raises(ValueError, match="cannot resume"):
+        core.resume_in_flight(2, "AUTO", 20.0)
+
+
+def test_the_loop_resumes_on_the_fake_without_uploading_or_arming_again() -> None:
+    from uavcov.onboard.autopilot import FakeAutopilot
+    from uavcov.onboard.fly import fly
+
+    mission = mission_from_plan(plan_doc(), 1, "p.json")
+    fake = FakeAutopilot(*HOME)
+    fake.upload_mission(mission.items)
+    fake.arm_and_takeoff(40.0)
+    fake.start_mission()
+    reached = [e.seq for _ in range(3) for e in fake.poll(0.0) if isinstance(e, ItemReached)]
+    assert reached == [1, 2, 3]  # the first agent died here
+    fake.upload_mission = None  # type: ignore[assignment, method-assign]  # must not be called
+    fake.arm_and_takeoff = None  # type: ignore[assignment, method-assign]
+    stored = fake.download_mission()
+    core = FlightCore(mission)
+    lines = core.resume_in_flight(stored.current_seq, fake.status().mode, fake.time_s)
+    outcome = fly(core, fake, lambda: fake.time_s, lines.append)
+    assert outcome.ok, lines
+    assert outcome.visited_poi_ids == (3, 2, 1, 0)
+    assert lines[0].startswith("resumed in flight at mission item 4 of 7 (AUTO): 1/4 PoIs")
+    assert [ln for ln in lines if "visited: id 3" in ln] == []  # not reported again

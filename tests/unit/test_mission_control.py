@@ -141,6 +141,49 @@ def test_out_of_order_telemetry_is_ignored(assignments: dict[int, Assignment]) -
     assert len(mc.uavs[2].track) == 1
 
 
+def test_the_track_keeps_a_fix_every_half_second_and_the_distance_counts_all(
+        assignments: dict[int, Assignment]) -> None:
+    mc = MissionControl(assignments, started_s=0.0)
+    a = assignments[1]
+    for k in range(21):  # 10 Hz for 2 s at 10 m/s east
+        mc.on_telemetry(telemetry(a, 10.0 + k * 0.1, k * 1.0), 1.0 + k * 0.1)
+    st = mc.uavs[1]
+    assert [round(row[0], 1) for row in st.track] == [10.0, 10.5, 11.0, 11.5, 12.0]
+    assert st.flown_m == pytest.approx(20.0, abs=0.01)
+
+
+def test_telemetry_on_a_new_vehicle_clock_is_a_new_life_not_stale(
+        assignments: dict[int, Assignment]) -> None:
+    # a restarted agent with a new simulator: its vehicle time starts again near 0
+    mc = MissionControl(assignments, started_s=0.0)
+    a = assignments[2]
+    mc.on_telemetry(telemetry(a, 300.0, 0.0), 1.0)
+    mc.on_telemetry(telemetry(a, 2.0, 100.0), 2.0)
+    assert mc.uavs[2].last is not None
+    assert mc.uavs[2].last.t_s == 2.0
+    assert mc.uavs[2].flown_m == 0.0  # no jump between the two lives
+    assert mc.uavs[2].last_rx_s == 2.0
+
+
+def test_a_lost_uav_back_as_a_fresh_one_forgets_its_old_telemetry(
+        assignments: dict[int, Assignment]) -> None:
+    mc = MissionControl(assignments, started_s=0.0)
+    for uid in assignments:
+        mc.on_alive(uid, True, 1.0)
+    a = assignments[3]
+    mc.on_telemetry(telemetry(a, 400.0, 50.0), 2.0)
+    mc.on_alive(3, False, 3.0)  # lost_after 0: given up at once, its PoIs re-planned
+    assert mc.uavs[3].state == "lost"
+    mc.on_alive(3, True, 4.0)
+    st = mc.uavs[3]
+    assert st.state == "waiting"
+    assert st.last is None
+    assert st.last_enu_m is None
+    mc.on_telemetry(telemetry(st.assignment, 1.0, 0.0), 5.0)  # the new vehicle's clock
+    assert st.last is not None
+    assert st.last.t_s == 1.0
+
+
 def test_an_agent_gone_longer_than_lost_after_is_given_up_and_ends_the_wait(
         assignments: dict[int, Assignment]) -> None:
     mc = MissionControl(assignments, started_s=0.0, fleet=FleetSettings(lost_after_s=5.0))
@@ -163,6 +206,31 @@ def test_an_agent_gone_longer_than_lost_after_is_given_up_and_ends_the_wait(
     report = mc.report(12.0)
     assert not report["complete"]
     assert report["uavs"][2]["unvisited"] == list(assignments[3].poi_ids)
+
+
+def test_an_agent_restarted_within_lost_after_rejoins_and_keeps_its_uav(
+        assignments: dict[int, Assignment]) -> None:
+    mc = MissionControl(assignments, started_s=0.0, fleet=FleetSettings(lost_after_s=20.0))
+    a = assignments[1]
+    mc.on_alive(1, True, 1.0)
+    mc.on_progress(progress(a, 1, "flying"), 1.0)
+    first = a.poi_ids[0]
+    mc.on_telemetry(telemetry(a, 10.0, 5.0, visited=(first,)), 2.0)
+    mc.on_alive(1, False, 3.0)  # SIGKILLed: no telemetry from here on
+    assert mc.tick(15.0) == []  # silent for 13 s, but gone less than lost_after
+    joined, rejoined = mc.on_alive(1, True, 16.0)
+    assert joined.kind == "agent_joined"
+    assert rejoined.kind == "rejoined"
+    assert rejoined.text == ("UAV 1 agent is back after 13.0 s (flying): it resumes its "
+                             "assignment")
+    assert mc.tick(20.0) == []  # its telemetry clock started again when it came back
+    # the restarted agent re-announces what the vehicle visited: counted once
+    events = mc.on_progress(progress(a, 1, "flying", event="visited", poi=first,
+                                     visited=(first,)), 21.0)
+    assert [e.kind for e in events] == []
+    assert mc.uavs[1].visited == [first]
+    assert mc.uavs[1].assignment.revision == 0
+    assert mc.replans == []
 
 
 def test_a_terminal_state_is_not_undone_by_a_late_message(

@@ -196,11 +196,33 @@ def _speed_when_reaching(items: list[MissionItem], seq: int) -> float:
 
 
 def test_a_waypoint_followed_by_another_is_passed_without_stopping() -> None:
-    # straight on: nearly full speed; a right angle: about half; as ArduCopter's S-curves
+    # straight on or a gentle turn: nearly full speed, as ArduCopter's S-curves
     straight = _speed_when_reaching(mission([(200.0, 0.0), (400.0, 0.0)]), 2)
-    right_angle = _speed_when_reaching(mission([(200.0, 0.0), (200.0, 200.0)]), 2)
+    gentle = _speed_when_reaching(mission([(200.0, 0.0), (400.0, 20.0)]), 2)
     assert straight > 9.0
-    assert 4.5 < right_angle < 7.0
+    assert gentle > 9.0
+
+
+def test_passing_a_waypoint_overshoots_the_corner_little_more_than_stopping() -> None:
+    def overshoot_m(hold_s: float) -> float:
+        """How far outside the next leg's line the vehicle swings after a 60 degree turn."""
+        corner, nxt = np.array([200.0, 0.0]), np.array([300.0, 173.2])
+        items = mission([tuple(corner), tuple(nxt)])
+        items[2] = MissionItem(**{**items[2].__dict__, "param1": hold_s})
+        v = make(speed_mps=12.0)
+        v.set_mission(items)
+        ready_and_armed_in_guided(v)
+        v.set_mode(Mode.AUTO)
+        d = (nxt - corner) / np.linalg.norm(nxt - corner)
+        worst = 0.0
+        while v.mission_current < 4 and v.time_s < 500.0:
+            v.step(0.05)
+            if v.mission_current == 3:
+                r = v.pos_m[:2] - corner
+                worst = max(worst, float(d[1] * r[0] - d[0] * r[1]))  # right of the leg
+        return worst
+
+    assert overshoot_m(0.0) < overshoot_m(0.01) + 1.5
 
 
 def test_the_vehicle_stops_at_a_reversal_a_hold_and_the_last_waypoint() -> None:
@@ -218,7 +240,7 @@ def test_the_vehicle_stops_at_a_reversal_a_hold_and_the_last_waypoint() -> None:
 
 def test_passing_waypoints_shortens_a_zigzag_mission() -> None:
     def flight_s(hold_s: float) -> float:
-        points = [(100.0 * (k + 1), 60.0 * (k % 2)) for k in range(8)]
+        points = [(100.0 * (k + 1), 15.0 * (k % 2)) for k in range(8)]
         items = mission(points)
         items = [MissionItem(**{**it.__dict__, "param1": hold_s})
                  if it.command == CMD_NAV_WAYPOINT and it.seq > 0 else it for it in items]
@@ -230,11 +252,10 @@ def test_passing_waypoints_shortens_a_zigzag_mission() -> None:
         run(v, 2000.0, until=lambda veh: veh.mission_current == len(items) - 1)
         return v.time_s - start
 
-    # any hold time makes it brake to the point (it is 3.2 m/s at 2 m when reached); the
-    # turns cost the passing vehicle too (its acceleration limit bends the velocity), so
-    # the saving on 60-degree turns is a few per cent, not the whole braking time
+    # 17-degree turns, passed near full speed; any hold time makes the vehicle brake to
+    # each point instead (it is at 3.2 m/s 2 m short when the point counts as reached)
     passing, stopping = flight_s(0.0), flight_s(0.01)
-    assert passing < 0.97 * stopping
+    assert passing < 0.95 * stopping
 
 
 def test_waypoint_is_reached_within_its_acceptance_radius() -> None:
