@@ -24,11 +24,12 @@ Memory: the RSS (``/proc/PID/status`` VmRSS) of the ground station, of every age
 lives through the whole mission and of its simulator is sampled every 0.5 s. Baseline:
 the median of the first 2 s after the warm-up; end: the median of the last 2 s before the
 last UAV is done. Each agent and simulator must grow by less than 10 %. The ground
-legitimately accumulates the flown tracks (``UavStatus.track``: one row per telemetry
-fix, 10 a vehicle second per UAV, whatever the speedup), so its growth is checked beyond
-them (rows kept after the warm-up, from ``mission.db``, times the bytes a row takes,
-measured with tracemalloc); its raw growth (+16-18 %, of which 13-15 MiB tracks)
-is an xfail. Figures are printed and written to ``soak-rss.json`` in the run's folder.
+accumulates the flown tracks (``UavStatus.track``: a row every 0.5 vehicle s per UAV,
+whatever the speedup), so its growth is checked both raw and beyond them (rows kept after
+the warm-up, from ``mission.db``, times the bytes a row takes, measured with
+tracemalloc). Before the tracks were thinned to 2 Hz (they kept every 10 Hz fix) the
+ground's raw growth was +16-18 %. Figures are printed and written to ``soak-rss.json``
+in the run's folder.
 
 Speedup: each agent and simulator costs CPU in proportion to the speedup (the vehicle
 streams 10 Hz of vehicle time); 20 of them at 5x already take about 1.9 of 2 cores, and a
@@ -36,12 +37,11 @@ starved agent loses its vehicle's heartbeat (3 wall s) and aborts. So the defaul
 (``UAVCOV_SOAK_SPEEDUP``; use 20-40 on a machine with 8+ cores), with the low altitudes
 keeping the one-at-a-time landings short.
 
-Known production bugs, each an xfail here (``test_no_poi_is_flown_twice``): a restarted
-agent can fly a stale revision (the ground re-puts the pre-rejoin assignment on the
-rejoin, and an agent still waiting takes the first assignment queued, not the newest);
-and the ground drops a restarted agent's telemetry as out of order (``_rejoin`` keeps
-the previous life's ``last``), then gives it up for "no telemetry" while it flies and
-re-plans its PoIs onto others, so some PoIs are flown twice.
+No PoI is flown twice (``test_no_poi_is_flown_twice``): this soak found that a
+restarted agent could fly a stale revision (the ground re-put the pre-rejoin assignment
+on the rejoin, and an agent still waiting took the first assignment queued, not the
+newest) and that the ground dropped a restarted agent's telemetry as out of order (a new
+simulator's clock starts at 0), then gave it up while it flew; both are fixed.
 
 Outside the default suite (marker ``soak``); run it with::
 
@@ -541,17 +541,12 @@ def test_the_ground_grows_by_less_than_10_percent_beyond_its_flown_tracks(
     assert g["growth_beyond_tracks"] < RSS_GROWTH_LIMIT, g
 
 
-@pytest.mark.xfail(reason="the ground keeps every telemetry fix of the mission in memory "
-                   "(UavStatus.track, ~250 B a fix, 10 fixes per vehicle second per UAV) "
-                   "besides mission.db: 13-15 MiB on this mission", strict=False)
 def test_the_ground_grows_its_rss_by_less_than_10_percent_after_the_warm_up(
         soak: SoakRun) -> None:
     g = soak.rss["ground"]
     assert g["growth"] < RSS_GROWTH_LIMIT, g
 
 
-@pytest.mark.xfail(reason="production bugs, see the module docstring: a restarted agent "
-                   "flies a stale revision and its telemetry is dropped", strict=False)
 def test_no_poi_is_flown_twice(soak: SoakRun) -> None:
     report = soak.report
     assert sum(u["pois_visited"] for u in report["uavs"]) == POIS
