@@ -327,8 +327,8 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
                                    "solve_s": round(tour.solve_s, 4),
                                    "generations": tour.generations})
     reporter.poi_ids = route.poi_order
+    bus.put(keys.tour(uav), encode(tour))  # at once: the ground waits for every tour
     if not route.poi_order:
-        bus.put(keys.tour(uav), encode(tour))
         reporter.set_state("done", "no PoI assigned: nothing to fly")
         return 0
     mission = mission_from_assignment(a, route.path_m, route.path_poi)
@@ -412,12 +412,11 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
             flown = core.mission
             if core.outcome is None and core.next_action() is not Action.UPLOAD_MISSION:
                 if flown.poi_ids != tour.poi_order:  # the vehicle's order, not the GA's
-                    tour = resumed_tour_message(a, flown)
+                    bus.put(keys.tour(uav), encode(resumed_tour_message(a, flown)))
                 reporter.poi_ids = flown.poi_ids
                 reporter.set_state("flying", f"resumed in flight: {len(core.visited_poi_ids)}"
                                              f"/{len(flown.poi_ids)} PoIs already visited")
                 reporter.merge_visited(core.visited_poi_ids)
-            bus.put(keys.tour(uav), encode(tour))
             proxy = ReportingAutopilot(vehicle, reporter, clock,
                                        takeoff_delay_s=a.takeoff_delay_s,
                                        speedup=opts.speedup, deadline=expired)
