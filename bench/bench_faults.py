@@ -364,6 +364,11 @@ class TimedStore(MissionStore):
         self._add("set_snapshot", t0)
 
     def flush(self, *, force: bool = False) -> bool:
+        # The main loop calls flush after every batch; when no commit is due it reads one
+        # clock and returns (~0.1 us): not timed, since two thread_time() calls around it
+        # would cost ten times that and be counted as persistence.
+        if not force and self._clock() - self._last_commit < self._every:
+            return False
         t0 = time.thread_time()
         done = super().flush(force=force)
         self._add("flush_commit" if done else "flush_skip", t0)
