@@ -129,12 +129,7 @@ def solve_route(base_m: ArrayLike, pois_m: ArrayLike, poi_ids: Sequence[int],
     lies inside a zone or cannot be reached, or when the inputs disagree in shape.
     """
     base = np.asarray(base_m, dtype=np.float64).reshape(2)
-    pois = np.asarray(pois_m, dtype=np.float64).reshape(-1, 2)
-    ids = [int(i) for i in poi_ids]
-    if len(ids) != pois.shape[0]:
-        raise ValueError(f"{len(ids)} poi_ids for {pois.shape[0]} PoI positions")
-    zones = [z if isinstance(z, Polygon) else Polygon(z) for z in no_fly]
-    space = FlyableSpace(zones, clearance_m=routing.clearance_m)
+    pois, ids, space = _inputs(pois_m, poi_ids, no_fly, routing)
     nodes_m = np.vstack([base[None, :], pois])
     names = ["base", *(f"PoI {i}" for i in ids)]
     space.check_points(nodes_m, names)
@@ -145,6 +140,19 @@ def solve_route(base_m: ArrayLike, pois_m: ArrayLike, poi_ids: Sequence[int],
     result = tour_solver(routing)(dist, rng)
     order = np.asarray(result.order[1:], dtype=np.intp) - 1
     return flyable_route(order, result, space, nodes_m, ids)
+
+
+def _inputs(pois_m: ArrayLike, poi_ids: Sequence[int],
+            no_fly: Sequence[Polygon | Sequence[tuple[float, float]]],
+            routing: RoutingSettings) -> tuple[FloatArray, list[int], FlyableSpace]:
+    """The PoIs as an (n, 2) array, their ids, and the flyable space around the zones;
+    ValueError when ids and positions disagree in number."""
+    pois = np.asarray(pois_m, dtype=np.float64).reshape(-1, 2)
+    ids = [int(i) for i in poi_ids]
+    if len(ids) != pois.shape[0]:
+        raise ValueError(f"{len(ids)} poi_ids for {pois.shape[0]} PoI positions")
+    zones = [z if isinstance(z, Polygon) else Polygon(z) for z in no_fly]
+    return pois, ids, FlyableSpace(zones, clearance_m=routing.clearance_m)
 
 
 def solve_open_route(start_m: ArrayLike, end_m: ArrayLike, pois_m: ArrayLike,
@@ -161,12 +169,7 @@ def solve_open_route(start_m: ArrayLike, end_m: ArrayLike, pois_m: ArrayLike,
     """
     start = np.asarray(start_m, dtype=np.float64).reshape(2)
     end = np.asarray(end_m, dtype=np.float64).reshape(2)
-    pois = np.asarray(pois_m, dtype=np.float64).reshape(-1, 2)
-    ids = [int(i) for i in poi_ids]
-    if len(ids) != pois.shape[0]:
-        raise ValueError(f"{len(ids)} poi_ids for {pois.shape[0]} PoI positions")
-    zones = [z if isinstance(z, Polygon) else Polygon(z) for z in no_fly]
-    space = FlyableSpace(zones, clearance_m=routing.clearance_m)
+    pois, ids, space = _inputs(pois_m, poi_ids, no_fly, routing)
     nodes_m = np.vstack([start[None, :], end[None, :], pois])
     names = ["the UAV's position", "its pad", *(f"PoI {i}" for i in ids)]
     space.check_points(nodes_m, names)

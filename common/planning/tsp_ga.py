@@ -232,6 +232,7 @@ def solve_enhanced(
             since_better += steps
     winner = pop[int(np.argmin(lengths))]
     order = _anchored(winner)
+    # no generation (the budget went on the initial population): an empty history
     return TourResult(order, tour_length(dist, order),
-                      np.concatenate(history) if history else np.array([best]),
+                      np.concatenate(history) if history else np.zeros(0),
                       generations, clock() - t0)

@@ -38,6 +38,15 @@ def brute_force_optimum(dist: np.ndarray) -> float:
     return float(best)
 
 
+def test_a_budget_spent_before_the_first_generation_gives_an_empty_history() -> None:
+    ticks = iter(float(t) for t in range(1000))  # every clock read is 1 s later
+    result = solve_enhanced(random_dist(12, 3), np.random.default_rng(4), time_budget_s=0.5,
+                            clock=lambda: next(ticks))
+    assert result.generations == 0
+    assert result.history.shape == (0,)
+    assert sorted(result.order.tolist()) == list(range(12))
+
+
 @pytest.mark.parametrize("solver", ["paper", "enhanced"])
 def test_tours_are_permutations_starting_at_the_base(solver: str) -> None:
     dist = random_dist(25, 1)
