@@ -15,8 +15,8 @@ until the ground's router answers), then :func:`run_agent` does the work over an
 4. connects to the vehicle; an armed one (this agent restarted mid-flight) is resumed:
    its mission is read back, mapped to the assignment's PoIs
    (:func:`~uavcov.onboard.agent.mission_from_vehicle`) and flown on from its current
-   item, without an upload (docs/flight.md, "Agent restart"); a disarmed one gets the
-   solved tour. Then the Tour goes out and it flies with
+   item, without an upload (docs/flight.md, "Agent restart"; a second Tour gives the
+   vehicle's order if it differs); a disarmed one gets the solved tour. It flies with
    :func:`~uavcov.onboard.fly.fly` on the built-in simulator (home at the
    base) or ``--mavlink URL``, through :class:`~uavcov.onboard.agent.ReportingAutopilot`
    (states, take-off stagger); every telemetry record goes out as a Telemetry message,
