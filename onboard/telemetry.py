@@ -112,14 +112,14 @@ class TelemetryTracker:
         Raises:
             FilterInputError: (a ValueError) a non-finite time, position or velocity.
         """
-        enu = self.frame.to_enu(sample.lat_deg, sample.lon_deg, sample.rel_alt_m)[0]
+        enu = self.frame.point_to_enu(sample.lat_deg, sample.lon_deg, sample.rel_alt_m)
         vel = ((sample.vel_east_mps, sample.vel_north_mps, sample.vel_up_mps)
                if self.fuse_velocity else None)
         before = self.filter.state
         state = self.filter.update(sample.time_s, enu, vel)
         if state is before:  # the filter returns its unchanged estimate for a stale sample
             return None
-        lat, lon, alt = self.frame.to_geodetic([state.pos_enu_m])[0].tolist()
+        lat, lon, alt = self.frame.point_to_geodetic(*state.pos_enu_m)
         self.last = TelemetryRecord(
             uav=self.uav, mission=self.mission, t_s=state.t_s, lat_deg=lat, lon_deg=lon,
             alt_m=alt, vel_enu_mps=state.vel_enu_mps, pos_std_m=state.pos_std_m,

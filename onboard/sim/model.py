@@ -280,7 +280,7 @@ class Vehicle:
         noise = self.rng.normal(0.0, sigma, 3) if sigma > 0 else np.zeros(3)
         noise[2] *= 0.5
         e, n, u = (self.pos_m + noise).tolist()
-        lat, lon, _ = self.frame.to_geodetic([[e, n, 0.0]])[0].tolist()
+        lat, lon, _ = self.frame.point_to_geodetic(e, n)
         speed = float(np.hypot(*self.vel_h_mps))
         pitch = -math.atan2(speed, 9.81 * 3.0) if speed > 0.1 else 0.0
         return Telemetry(

@@ -23,6 +23,15 @@ def test_enu_round_trip_is_sub_millimetre() -> None:
     assert enu[0] == pytest.approx([0.0, 0.0, 0.0], abs=1e-6)
 
 
+def test_the_single_point_conversions_agree_with_the_array_ones() -> None:
+    frame = EnuFrame(48.2, 1.7, 120.0)
+    enu = frame.to_enu([48.21], [1.69], 135.0)[0]
+    assert frame.point_to_enu(48.21, 1.69, 135.0) == pytest.approx(tuple(enu), abs=1e-9)
+    geo = frame.to_geodetic([[350.0, -120.0, 12.0]])[0]
+    assert frame.point_to_geodetic(350.0, -120.0, 12.0) == pytest.approx(tuple(geo),
+                                                                        abs=1e-12)
+
+
 def test_enu_distances_match_the_geodesic() -> None:
     frame = EnuFrame(36.6, 3.0)
     geod = Geod(ellps="WGS84")
