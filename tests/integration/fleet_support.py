@@ -14,6 +14,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 SPEEDUP = "60"
 
@@ -163,3 +164,25 @@ def uav_sim(procs: list[Proc], tmp_path: Path, name: str, home: tuple[float, flo
     procs.append(p)
     ready = p.wait_for(lambda line: line.startswith("{"), 30)
     return p, str(json.loads(ready)["listen"])
+
+
+def report(tmp_path: Path) -> dict[str, Any]:
+    """The ground's report.json in ``tmp_path / "state"``."""
+    doc: dict[str, Any] = json.loads((tmp_path / "state" / "report.json").read_text())
+    return doc
+
+
+def assert_small_mission_complete(tmp_path: Path, gs: Proc,
+                                  agents: list[Proc]) -> dict[str, Any]:
+    """The ground and every agent exit 0 and :data:`MISSION_TOML`'s 12 PoIs were all
+    visited, each UAV ``done`` with every PoI it was given; the report."""
+    assert gs.finish(150) == 0, "\n".join(gs.lines)
+    doc = report(tmp_path)
+    assert doc["complete"]
+    assert doc["pois_visited"] == doc["pois"] == 12
+    for row in doc["uavs"]:
+        assert row["state"] == "done"
+        assert row["pois_visited"] == row["pois_assigned"] > 0
+    for p in agents:
+        assert p.finish(30) == 0, "\n".join(p.lines)
+    return doc

@@ -9,19 +9,13 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
 import msgpack
-from fleet_support import Proc, agent, ground
+from fleet_support import Proc, agent, assert_small_mission_complete, ground, report
 
 from uavcov.common.keys import KeySpace, UavTopic
 from uavcov.common.zenoh_bus import ZenohSettings, open_bus
 from uavcov.ground.local_fleet import free_loopback_port
-
-
-def report(tmp_path: Path) -> dict[str, Any]:
-    doc: dict[str, Any] = json.loads((tmp_path / "state" / "report.json").read_text())
-    return doc
 
 
 def test_an_agent_that_starts_after_the_ground_published_still_gets_its_work(
@@ -35,16 +29,9 @@ def test_an_agent_that_starts_after_the_ground_published_still_gets_its_work(
     agent(procs, tmp_path, 2, port)
     gs.wait_for(lambda line: "UAV 2 tour:" in line, 60)
 
-    assert gs.finish(150) == 0, "\n".join(gs.lines)
-    doc = report(tmp_path)
-    assert doc["complete"]
-    assert doc["pois_visited"] == doc["pois"] == 12
+    doc = assert_small_mission_complete(tmp_path, gs, procs[1:])
     for row in doc["uavs"]:
-        assert row["state"] == "done"
-        assert row["pois_visited"] == row["pois_assigned"] > 0
         assert row["flown_distance_m"] > 0.5 * row["planned_tour_m"]
-    for p in procs[1:]:
-        assert p.finish(30) == 0, "\n".join(p.lines)
 
 
 def test_malformed_messages_on_every_key_are_dropped_and_the_mission_completes(

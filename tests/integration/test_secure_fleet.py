@@ -21,7 +21,7 @@ from typing import Any
 
 import pytest
 from fleet_support import MISSION_TOML as FLEET_MISSION_TOML
-from fleet_support import Proc
+from fleet_support import Proc, assert_small_mission_complete
 
 from uavcov.common.bus import Entity
 from uavcov.common.errors import UavcovError
@@ -151,23 +151,6 @@ def wait_rows(path: Path, pred: Callable[[dict[str, Any]], bool], timeout_s: flo
     raise AssertionError(f"no such row in {path} within {timeout_s} s")
 
 
-def report(tmp_path: Path) -> dict[str, Any]:
-    doc: dict[str, Any] = json.loads((tmp_path / "state" / "report.json").read_text())
-    return doc
-
-
-def assert_complete(tmp_path: Path, gs: Proc, agents: list[Proc]) -> None:
-    assert gs.finish(150) == 0, "\n".join(gs.lines)
-    doc = report(tmp_path)
-    assert doc["complete"]
-    assert doc["pois_visited"] == doc["pois"] == 12
-    for row in doc["uavs"]:
-        assert row["state"] == "done"
-        assert row["pois_visited"] == row["pois_assigned"] > 0
-    for p in agents:
-        assert p.finish(30) == 0, "\n".join(p.lines)
-
-
 # ---- (a) the mission flies over mutual TLS with access control -----------------------------------
 
 
@@ -178,7 +161,7 @@ def test_a_mission_flies_to_completion_over_mutual_tls_with_access_control(
     gs = ground(procs, tmp_path, mission, cfg)
     wait_ready(gs, port)
     agents = [agent(procs, tmp_path, cfg, uav) for uav in (1, 2)]
-    assert_complete(tmp_path, gs, agents)
+    assert_small_mission_complete(tmp_path, gs, agents)
     events = jsonl(tmp_path / "state" / "events.jsonl")
     assert not [e for e in events if e["kind"] in ("dropped", "unknown_agent", "bad_tour")]
     assert sorted(e["uav"] for e in events if e["kind"] == "agent_joined") == [1, 2]
@@ -282,7 +265,7 @@ def test_uav2s_certificate_cannot_spoof_subscribe_or_join_as_uav1(
     agents = [agent(procs, tmp_path, cfg, uav) for uav in (1, 2)]
     gs.wait_for(lambda line: "UAV 1 tour:" in line, 60)  # UAV 1 works on its assignment
     spoof(2)  # now UAV 1's agent is subscribed to its assignment and command keys
-    assert_complete(tmp_path, gs, agents)
+    assert_small_mission_complete(tmp_path, gs, agents)
     for entity in held:
         entity.undeclare()
 
