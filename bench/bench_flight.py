@@ -18,11 +18,13 @@ a ceiling, budget / figure for a floor, so a ratio <= 1 is within budget for bot
   time its loop serviced a scheduled stream message: p99 and max, from its ``uav-sim
   stopped`` log line) against one 10 Hz interval at 50x (2 ms), and the cruise wall time
   (AUTO -> every PoI visited) against the ideal (that path at cruise speed / 50);
+  ``wall_floor_s`` is the simulated flight time / 50, the wall time of a perfect 50x run;
 * ``speedup_50x_12mps``: the same tour and figures with the UAV at 12 m/s (the plan's
   ``speed_mps`` and the simulator's ``--speed-mps``; a typical survey speed): issue 4's
-  "4 km tour in under 10 s wall at 50x" implies an 8 m/s mission average, which 10 m/s
-  cruise cannot reach once the climb to 40 m and the ArduCopter-like landing (1.5 m/s,
-  0.5 m/s below 10 m; about 100 vehicle s) are added;
+  "4 km tour in under 10 s wall at 50x" needs a flight of under 500 simulated s, which
+  10 m/s cruise cannot reach once the climb to 40 m, the corners (2.5 m/s^2) and the
+  ArduCopter-like landing (1.5 m/s, 0.5 m/s below 10 m) are added (its floor is
+  reported), and 12 m/s does;
 * ``filter_step``: :meth:`PositionFilter.update` (position and velocity fused, as the
   agent does) over 10,000 samples of a noisy 10 Hz track, mean microseconds, against
   200 us;
@@ -433,6 +435,8 @@ def fly_50x(plan: Path, telemetry: Path | None, timeout_s: float, *, cruise_m: f
         "exit_status": rc, "wall_s": round(wall, 2), "budget_wall_s": WALL_BUDGET_S,
         "ratio_wall": _ceiling(wall, WALL_BUDGET_S),
         "simulated_s": sim_s,
+        # the least wall time any agent could fly this flight in at exactly 50x
+        "wall_floor_s": None if sim_s is None else round(sim_s / SPEEDUP, 2),
         "sim_s_per_wall_s": None if achieved is None else round(achieved, 2),
         "budget_speedup": SPEEDUP,
         "ratio_speedup": None if achieved is None else _floor(achieved, SPEEDUP),

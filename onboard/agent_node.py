@@ -335,11 +335,12 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
 
     from uavcov.common.geometry import EnuFrame
 
-    from .fly import fly, telemetry_filter
+    from .fly import DeferredTracker, fly, telemetry_filter
     from .telemetry import TelemetryTracker
 
-    tracker = TelemetryTracker(EnuFrame(mission.home_lat_deg, mission.home_lon_deg),
-                               telemetry_filter(), uav=uav, mission=a.mission)
+    tracker = DeferredTracker(lambda: TelemetryTracker(
+        EnuFrame(mission.home_lat_deg, mission.home_lon_deg), telemetry_filter(), uav=uav,
+        mission=a.mission))
     frame = EnuFrame(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_m)
     last_fix: list[TelemetryRecord] = []
 

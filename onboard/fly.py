@@ -29,8 +29,9 @@ import os
 import select
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
@@ -44,7 +45,8 @@ if TYPE_CHECKING:  # imported where used: they load numpy, filterpy/scipy, pypro
     from .estimation import FilterSettings
     from .telemetry import TelemetryRecord, TelemetryTracker
 
-__all__ = ["FlyOptions", "fly", "run_fly", "simulator", "stop_process", "telemetry_filter"]
+__all__ = ["DeferredTracker", "FlyOptions", "fly", "run_fly", "simulator", "stop_process",
+           "telemetry_filter"]
 
 #: wall seconds the simulator may take to print its ready line
 SIM_START_S = 20.0
@@ -57,6 +59,45 @@ def telemetry_filter() -> FilterSettings:
     from .estimation import FilterSettings
 
     return FilterSettings(accel_std_mps2=2.0, pos_std_m=0.5, vel_std_mps=0.5)
+
+
+class DeferredTracker:
+    """A :class:`~uavcov.onboard.telemetry.TelemetryTracker` that ``build`` makes on a
+    background thread, so that its filter's filterpy/scipy import (about 0.5 s) does not
+    hold up the connection and take-off. Events observed before it is ready are kept and
+    replayed to it, in their order, once it is: no sample is lost."""
+
+    def __init__(self, build: Callable[[], TelemetryTracker]) -> None:
+        self._tracker: TelemetryTracker | None = None
+        self._error: Exception | None = None
+        self._pending: list[tuple[VehicleEvent, tuple[int, ...]]] = []
+        self._thread = threading.Thread(target=self._build, args=(build,),
+                                        name="tracker-build", daemon=True)
+        self._thread.start()
+
+    def _build(self, build: Callable[[], TelemetryTracker]) -> None:
+        try:
+            self._tracker = build()
+        except Exception as exc:  # noqa: BLE001 - re-raised on the flight thread by observe()
+            self._error = exc
+
+    def wait(self, timeout_s: float | None = None) -> None:
+        """Block until the tracker is built (or ``timeout_s`` has passed)."""
+        self._thread.join(timeout_s)
+
+    def observe(self, event: VehicleEvent,
+                visited: Sequence[int] = ()) -> list[TelemetryRecord]:
+        """The records of ``event`` and of any events kept back (in order); none while
+        the tracker is still being built. Re-raises the build's error."""
+        self._pending.append((event, tuple(visited)))
+        if self._thread.is_alive():
+            return []
+        if self._error is not None:
+            raise self._error
+        assert self._tracker is not None
+        records = [self._tracker.observe(ev, vis) for ev, vis in self._pending]
+        self._pending.clear()
+        return [r for r in records if r is not None]
 
 
 @dataclass(frozen=True)
@@ -78,7 +119,7 @@ class FlyOptions:
 def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
         emit: Callable[[str], None], *, ready_timeout_s: float = 60.0,
         poll_s: float = 0.2, deadline: Callable[[], bool] = lambda: False,
-        tracker: TelemetryTracker | None = None,
+        tracker: DeferredTracker | None = None,
         publish: Callable[[TelemetryRecord], None] = lambda _record: None,
         landing_cleared: Callable[[], bool] = lambda: False,
         amend: Callable[[], FlightMission | None] = lambda: None) -> Outcome:
@@ -103,7 +144,7 @@ def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
 
 def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
               emit: Callable[[str], None], ready_timeout_s: float, poll_s: float,
-              deadline: Callable[[], bool], tracker: TelemetryTracker | None,
+              deadline: Callable[[], bool], tracker: DeferredTracker | None,
               publish: Callable[[TelemetryRecord], None],
               landing_cleared: Callable[[], bool],
               amend: Callable[[], FlightMission | None]) -> Outcome:
@@ -167,7 +208,7 @@ def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float]
 
 
 def _observe(core: FlightCore, events: list[VehicleEvent], now_s: float,
-             tracker: TelemetryTracker | None,
+             tracker: DeferredTracker | None,
              publish: Callable[[TelemetryRecord], None]) -> list[str]:
     """``core.observe(events, now_s)``, feeding ``tracker`` event by event on the way."""
     if tracker is None:
@@ -177,8 +218,7 @@ def _observe(core: FlightCore, events: list[VehicleEvent], now_s: float,
         if core.outcome is not None:
             break
         lines += core.observe([ev], now_s, check_timeouts=False)
-        record = tracker.observe(ev, core.visited_poi_ids)
-        if record is not None:
+        for record in tracker.observe(ev, core.visited_poi_ids):
             publish(record)
     return lines + core.observe([], now_s)
 
@@ -303,15 +343,15 @@ def _run(opts: FlyOptions, mission: FlightMission, limits: FlightLimits | None, 
          publish: Callable[[TelemetryRecord], None]) -> int:
     """Fly; ``telemetry_mission`` is the mission name for the telemetry records, None for
     no telemetry."""
-    tracker: TelemetryTracker | None = None
+    tracker: DeferredTracker | None = None
 
     def prepare() -> None:
-        """The heavy imports, run while the simulator boots."""
+        """The heavy imports, run while the simulator boots (the filter's, on)."""
         nonlocal tracker
-        from .autopilot import mavlink  # noqa: F401 - loads pymavlink
-
         if telemetry_mission is not None:
-            tracker = _make_tracker(mission, opts.uav_id, telemetry_mission)
+            tracker = DeferredTracker(
+                lambda: _make_tracker(mission, opts.uav_id, telemetry_mission))
+        from .autopilot import mavlink  # noqa: F401 - loads pymavlink
 
     def emit(line: str) -> None:
         print(f"uav {opts.uav_id}: {line}", file=out, flush=True)

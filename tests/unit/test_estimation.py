@@ -12,6 +12,7 @@ import dataclasses
 import itertools
 import json
 import math
+import threading
 import time
 from dataclasses import dataclass
 
@@ -29,6 +30,7 @@ from uavcov.onboard.estimation import (
     FilterSettings,
     PositionFilter,
 )
+from uavcov.onboard.fly import DeferredTracker
 from uavcov.onboard.telemetry import TelemetryRecord, TelemetryTracker
 
 FloatArray = NDArray[np.float64]
@@ -397,3 +399,37 @@ def test_tracker_records_carry_the_flight_status_and_skip_stale_samples() -> Non
     assert list(doc) == [f.name for f in dataclasses.fields(TelemetryRecord)]
     assert doc["vel_enu_mps"] == list(second.vel_enu_mps)
     assert doc["visited"] == [7, 9]
+
+
+def test_deferred_tracker_replays_the_samples_that_came_while_it_was_being_built() -> None:
+    frame = EnuFrame(45.0, 7.6)
+    samples, _ = tracker_samples(simulate_track(np.random.default_rng(13), duration_s=2.0),
+                                 frame)
+    release = threading.Event()
+
+    def build() -> TelemetryTracker:
+        assert release.wait(10.0)
+        return TelemetryTracker(frame, uav=4, mission="m")
+
+    deferred = DeferredTracker(build)
+    early = [deferred.observe(MissionCurrent(2), [])]
+    early += [deferred.observe(s, [1]) for s in samples[:5]]
+    assert early == [[]] * 6  # kept back while the tracker is being built
+    release.set()
+    deferred.wait(10.0)
+    records = deferred.observe(samples[5], [1, 3])
+    assert [r.t_s for r in records] == [s.time_s for s in samples[:6]]  # in order, none lost
+    assert [r.visited for r in records] == [(1,)] * 5 + [(1, 3)]
+    assert all(r.current_seq == 2 for r in records)
+    assert deferred.observe(samples[5], [1, 3]) == []  # a duplicate gives no record
+    assert len(deferred.observe(samples[6], [1, 3])) == 1
+
+
+def test_deferred_tracker_raises_the_build_error_on_the_flight_thread() -> None:
+    def build() -> TelemetryTracker:
+        raise ValueError("no filter here")
+
+    deferred = DeferredTracker(build)
+    deferred.wait(10.0)
+    with pytest.raises(ValueError, match="no filter here"):
+        deferred.observe(MissionCurrent(1), [])
