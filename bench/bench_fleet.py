@@ -15,7 +15,9 @@ Prints one JSON object; every figure carries its budget and ``ratio`` (figure / 
   UAV took off (the start-up burst of 50 simulators excluded): telemetry messages per UAV per
   wall second (10 Hz), messages lost (gaps in the agents' 10 Hz vehicle-time sequence)
   and the p99 latency from the agent's ``sent_unix_s`` to the ground's receive time in
-  telemetry.jsonl (20 ms).
+  telemetry.jsonl (20 ms). Beside it, the machine's own scheduling noise as a
+  reference: :func:`wakeup_probe` run for 10 s before the fleet starts (idle) and, in
+  its own process, over the window.
 
 Runs outside the test suite: ``python bench/bench_fleet.py [--agents 50] [--repeats 3]``;
 ``--keep DIR`` keeps each run's folder (the ground's state folder and ``ground.log``).
@@ -45,6 +47,7 @@ START_BUDGET_S = 1.5
 FLEET_BUDGET_S = 15.0
 TELEMETRY_HZ = 10.0
 LATENCY_BUDGET_MS = 20.0
+PROBE_SLEEP_S = 0.005
 
 SCENARIO = Path(__file__).resolve().parents[1] / "ground" / "scenarios" / \
     "paper_scenario_2.toml"
@@ -184,11 +187,12 @@ ga = "paper"
 
 
 def _fly_fleet(n: int, mission: Path, port: int, state: Path, run_dir: Path,
-               window_s: float, agents: list[Proc],
-               ground_log: IO[bytes]) -> tuple[float, tuple[float, float]]:
+               window_s: float, agents: list[Proc], ground_log: IO[bytes],
+               noise: dict[str, Any]) -> tuple[float, tuple[float, float]]:
     """Start the ground station on the ``agents``' mission; once the steady window has
-    passed, the wall s from its start to every tour back and that window (Unix s). Stops
-    every process."""
+    passed, the wall s from its start to every tour back and that window (Unix s); the
+    :func:`wakeup_probe` figures of a probe process run over the window go to ``noise``.
+    Stops every process."""
     gs: Proc | None = None
     try:
         gs = Proc(["-m", "uavcov.ground", "start", str(mission), "--listen",
@@ -200,9 +204,12 @@ def _fly_fleet(n: int, mission: Path, port: int, state: Path, run_dir: Path,
         wall_offset = time.time() - time.monotonic()
         # the steady window: every UAV airborne, start-up bursts over
         window = (t_fly + 2.0 + wall_offset, t_fly + 2.0 + window_s + wall_offset)
-        while time.time() < window[1]:
-            with gs.cond:
-                gs.cond.wait(0.5)
+        _wait_until(gs, window[0])
+        probe = subprocess.Popen([sys.executable, __file__, "--probe", repr(window_s)],
+                                 stdout=subprocess.PIPE, text=True)
+        _wait_until(gs, window[1])
+        probe_out, _ = probe.communicate(timeout=window_s + 30.0)
+        noise.update(json.loads(probe_out))
     finally:
         if gs is not None:
             gs.stop()
@@ -210,16 +217,43 @@ def _fly_fleet(n: int, mission: Path, port: int, state: Path, run_dir: Path,
     return t_tours, window
 
 
+def _wait_until(proc: Proc, unix_s: float) -> None:
+    while time.time() < unix_s:
+        with proc.cond:
+            proc.cond.wait(min(0.5, max(0.0, unix_s - time.time())))
+
+
+def wakeup_probe(duration_s: float) -> dict[str, Any]:
+    """The machine's scheduling noise: one thread sleeping 5 ms at a time for
+    ``duration_s``; how late it wakes (ms): p50, p99, max, and the share of wake-ups later
+    than the latency budget. A message from agent to ground needs several such wake-ups
+    (the agent's Zenoh tx thread, the ground's rx thread, its Python callback thread)."""
+    late: list[float] = []
+    end = time.monotonic() + duration_s
+    while time.monotonic() < end:
+        t = time.perf_counter()
+        time.sleep(PROBE_SLEEP_S)
+        late.append(1000.0 * (time.perf_counter() - t - PROBE_SLEEP_S))
+    a = np.array(late)
+    return {"wakeups": len(late), "late_p50_ms": round(float(np.percentile(a, 50)), 3),
+            "late_p99_ms": round(float(np.percentile(a, 99)), 2),
+            "late_max_ms": round(float(a.max()), 1),
+            "share_late_over_budget": round(float(np.mean(a > LATENCY_BUDGET_MS)), 4)}
+
+
 def bench_fleet(n: int, window_s: float, work: Path) -> dict[str, Any]:
     run_dir = work / f"fleet-{n}"
     run_dir.mkdir()
     mission = run_dir / "mission.toml"
     fleet_mission(n, mission)
+    idle = wakeup_probe(min(window_s, 10.0))  # the machine before the fleet starts
     port = free_loopback_port()
     agents = _agents(n, port, run_dir, 1.0)
     state = run_dir / "state"
+    loaded: dict[str, Any] = {}
     with (run_dir / "ground.log").open("wb") as ground_log:
-        t_tours, window = _fly_fleet(n, mission, port, state, run_dir, window_s, agents, ground_log)
+        t_tours, window = _fly_fleet(n, mission, port, state, run_dir, window_s, agents,
+                                     ground_log, loaded)
     rows = [r for r in (json.loads(line) for line in (state / "telemetry.jsonl").open())
             if window[0] <= r["rx_unix_s"] <= window[1]]
     by_uav: dict[int, list[dict[str, Any]]] = {}
@@ -247,6 +281,10 @@ def bench_fleet(n: int, window_s: float, work: Path) -> dict[str, Any]:
         "latency_p50_ms": round(float(np.percentile(latencies, 50)), 2) if latencies else None,
         "latency_p99_ms": round(p99, 2), "budget_latency_ms": LATENCY_BUDGET_MS,
         "ratio_latency": ratio(p99, LATENCY_BUDGET_MS),
+        "share_latency_over_budget": round(float(np.mean(np.array(latencies)
+                                                         > LATENCY_BUDGET_MS)), 4)
+        if latencies else None,
+        "wakeup_noise_idle": idle, "wakeup_noise_during_window": loaded,
     }
 
 
@@ -258,7 +296,11 @@ def main() -> None:
     p.add_argument("--skip-fleet", action="store_true")
     p.add_argument("--skip-start", action="store_true")
     p.add_argument("--keep", type=Path, help="keep the runs' folders here")
+    p.add_argument("--probe", type=float, help=argparse.SUPPRESS)  # the wake-up probe child
     args = p.parse_args()
+    if args.probe is not None:
+        print(json.dumps(wakeup_probe(args.probe)))
+        return
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         work = Path(tmp) if args.keep is None else args.keep
         work.mkdir(parents=True, exist_ok=True)
