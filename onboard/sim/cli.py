@@ -64,6 +64,7 @@ _KEYS: dict[str, Any] = {
     "fault_low_battery_at": None,
     "fault_fence_enable_refuse": False,
     "parent_pid": None,
+    "max_wall_hz": None,
     "log_format": "text",
     "log_level": "info",
 }
@@ -104,6 +105,10 @@ def _parser() -> argparse.ArgumentParser:
       help="battery drops to 10%% at S simulated seconds")
     a("--fault-fence-enable-refuse", action="store_const", const=True,
       help="refuse MAV_CMD_DO_FENCE_ENABLE")
+    a("--max-wall-hz", type=float, metavar="HZ",
+      help="send no stream more often than HZ per wall second (a stream's interval is at "
+      "least speedup / HZ simulated s), for fast-time runs of many simulators on a small "
+      "machine; default: no cap")
     a("--parent-pid", type=int, metavar="PID",
       help="exit once process PID is no longer the parent (the agent that started the "
       "simulator died): no orphan simulator keeps flying")
@@ -185,6 +190,8 @@ def _build(settings: dict[str, Any], source: str) -> tuple[Vehicle, SimServer]:
     for name in ("speedup", "speed_mps", "battery_s"):
         if not float(s[name]) > 0:
             raise InputError(source, name, f"{s[name]} must be positive")
+    if s["max_wall_hz"] is not None and not float(s["max_wall_hz"]) > 0:
+        raise InputError(source, "max_wall_hz", f"{s['max_wall_hz']} must be positive")
     for name in ("gps_noise_m", "ready_after_s", "rtl_alt_m"):
         if not float(s[name]) >= 0:
             raise InputError(source, name, f"{s[name]} must not be negative")
@@ -228,7 +235,8 @@ def _server(vehicle: Vehicle, s: dict[str, Any], source: str, faults: Faults) ->
                             request_int=bool(s["request_int"]),
                             duplicate_requests=bool(s["duplicate_requests"]),
                             heartbeat_stop_at_s=faults.heartbeat_stop_at_s,
-                            upload_timeout=faults.upload_timeout)
+                            upload_timeout=faults.upload_timeout,
+                            max_wall_hz=_opt_float(s["max_wall_hz"]))
     return SimServer(vehicle, link, options)
 
 

@@ -332,6 +332,8 @@ class ServerOptions:
     duplicate_requests: bool = False
     heartbeat_stop_at_s: float | None = None
     upload_timeout: bool = False
+    #: no stream more often than this per wall second (None: as asked, in simulated time)
+    max_wall_hz: float | None = None
 
 
 @dataclass
@@ -385,7 +387,7 @@ class SimServer:
         self.parser.robust_parsing = True
         #: stream interval and next due time by message id, simulated microseconds; each
         #: due time is a multiple of its interval (see the module docstring)
-        self.intervals_us = {mid: _to_us(s) for mid, s in DEFAULT_INTERVALS_S.items()}
+        self.intervals_us = {mid: self._interval_us(s) for mid, s in DEFAULT_INTERVALS_S.items()}
         self.next_due_us = dict.fromkeys(self.intervals_us, 0)
         self._next_model_us = 0
         self.upload: _Upload | None = None
@@ -728,9 +730,18 @@ class SimServer:
         self._ack(command, result)
         log.info("command", extra={"command": command, "result": result})
 
+    def _interval_us(self, interval_s: float) -> int:
+        """A stream interval in simulated us: ``interval_s``, widened to one wall
+        ``1 / max_wall_hz`` at this speedup when the options cap the wall rate."""
+        cap = self.options.max_wall_hz
+        if cap is not None:
+            interval_s = max(interval_s, self.options.speedup / cap)
+        return max(1, _to_us(interval_s))
+
     def _set_interval(self, msg_id: int, interval_s: float) -> None:
-        """``msg_id`` every ``interval_s``, from the next multiple of it on."""
-        interval_us = max(1, _to_us(interval_s))
+        """``msg_id`` every ``interval_s`` (see :meth:`_interval_us`), from the next
+        multiple of it on."""
+        interval_us = self._interval_us(interval_s)
         self.intervals_us[msg_id] = interval_us
         now_us = _to_us(self.sim_now_s())
         self.next_due_us[msg_id] = -(-now_us // interval_us) * interval_us

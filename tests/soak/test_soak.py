@@ -31,11 +31,15 @@ tracemalloc). Before the tracks were thinned to 2 Hz (they kept every 10 Hz fix)
 ground's raw growth was +16-18 %. Figures are printed and written to ``soak-rss.json``
 in the run's folder.
 
-Speedup: each agent and simulator costs CPU in proportion to the speedup (the vehicle
-streams 10 Hz of vehicle time); 20 of them at 5x already take about 1.9 of 2 cores, and a
-starved agent loses its vehicle's heartbeat (3 wall s) and aborts. So the default is 4x
-(``UAVCOV_SOAK_SPEEDUP``; use 20-40 on a machine with 8+ cores), with the low altitudes
-keeping the one-at-a-time landings short.
+Speedup: each agent and simulator costs CPU in proportion to the messages per wall
+second (the vehicle streams 10 Hz of vehicle time: 100 per wall s at 10x); 20 of them at
+5x uncapped took about 1.9 of 2 cores, and a starved agent loses its vehicle's heartbeat
+(3 wall s) and aborts. So the simulators run with ``--max-wall-hz 10`` (no stream more
+often than 10 per wall s; the model still steps every 0.1 vehicle s) and the default is
+10x (``UAVCOV_SOAK_SPEEDUP``, ``UAVCOV_SOAK_MAX_WALL_HZ``); the chaos pauses are in
+vehicle time (4-16 s before a kill, 8-24 s to a restart). At 20x this mission is too
+short for 5 kills of UAVs with work left. The low altitudes keep the one-at-a-time
+landings short.
 
 No PoI is flown twice (``test_no_poi_is_flown_twice``): this soak found that a
 restarted agent could fly a stale revision (the ground re-put the pre-rejoin assignment
@@ -47,7 +51,7 @@ Outside the default suite (marker ``soak``); run it with::
 
     pytest -m soak tests/soak
 
-(about 2-3 minutes on two cores).
+(about 70 s on two cores).
 """
 
 from __future__ import annotations
@@ -78,7 +82,9 @@ SEED = int(os.environ.get("UAVCOV_SOAK_SEED", "6"))
 N_UAVS = 20
 POIS = 180
 SIDE_M = 1500.0
-SPEEDUP = os.environ.get("UAVCOV_SOAK_SPEEDUP", "4")
+SPEEDUP = os.environ.get("UAVCOV_SOAK_SPEEDUP", "10")
+#: each simulator's stream cap, messages per wall s (``uav-sim --max-wall-hz``)
+MAX_WALL_HZ = os.environ.get("UAVCOV_SOAK_MAX_WALL_HZ", "10")
 SPEED_MPS = 10.0
 ENDURANCE_S = 3000.0  # the simulators' battery too (--battery-s)
 ALTITUDE_M = 6.0  # low (and 0.25 m apart): the landings, one at a time, are short
@@ -319,7 +325,8 @@ class SoakRun:
 def start_agent(procs: list[Proc], folder: Path, uav: int, port: int, run: int) -> Proc:
     p = Proc(["-m", "uavcov.onboard", "--id", str(uav), "--connect", f"tcp/127.0.0.1:{port}",
               "--speedup", SPEEDUP, "--timeout", str(MISSION_TIMEOUT_S),
-              f"--sim-arg=--battery-s={ENDURANCE_S:g}", "--sim-arg=--rtl-alt-m=5"],
+              f"--sim-arg=--battery-s={ENDURANCE_S:g}", "--sim-arg=--rtl-alt-m=5",
+              f"--sim-arg=--max-wall-hz={MAX_WALL_HZ}"],
              folder, folder / f"agent-{uav}-{run}.err")
     procs.append(p)
     return p
@@ -408,7 +415,7 @@ def fly_soak(folder: Path, procs: list[Proc]) -> SoakRun:
             return lambda: view.find(lambda line: text in line, start) is not None
 
         for k in range(KILLS):
-            pause = time.monotonic() + rng.uniform(1.0, 4.0)
+            pause = time.monotonic() + rng.uniform(4.0, 16.0) / float(SPEEDUP)
             wait_until(lambda: time.monotonic() >= pause, 10, "the pause", idle)  # noqa: B023
             wait_until(lambda: bool(victims()), 60, f"a victim for kill {k + 1}", idle)
             assert in_service() - 1 >= MIN_ALIVE
@@ -423,7 +430,8 @@ def fly_soak(folder: Path, procs: list[Proc]) -> SoakRun:
             wait_until(seen_after(f"re-plan (UAV {uav}:", kill_line[uav]), 30,
                        f"the re-plan of UAV {uav}", idle)
             if k in restart_after:
-                pending.append((time.monotonic() + rng.uniform(2.0, 6.0), uav))
+                pending.append((time.monotonic() + rng.uniform(8.0, 24.0) / float(SPEEDUP),
+                                uav))
         wait_until(lambda: not pending, 10, "the restarts", idle)
         for uav in restarted:
             wait_until(seen_after(f"UAV {uav} is back", kill_line[uav]), 60,

@@ -563,3 +563,29 @@ def test_set_message_interval_puts_the_stream_on_its_own_grid() -> None:
     # 2 Hz from the next multiple of 0.5 s (not at once, not 0.5 s after the command),
     # in the datagram of the 10 Hz position tick of the same instant
     assert together == [{500}, {1000}]
+
+
+def test_max_wall_hz_caps_every_stream_in_wall_time_at_a_high_speedup() -> None:
+    clock = [0.0]
+    link = _FakeLink()
+    server = SimServer(make(), link, ServerOptions(speedup=10.0, max_wall_hz=20.0),
+                       clock=lambda: clock[0])
+    server.start_clock()
+    server._message_interval(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 100_000)  # 10 Hz asked
+    for k in range(401):  # 2 wall s = 20 simulated s, woken every 5 wall ms
+        clock[0] = 0.005 * k
+        server.tick()
+    msgs = [m for d in link.datagrams for m in _messages(d)]
+    stamps = [m.time_boot_ms for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
+    # every 0.5 simulated s = 20 per wall s, instead of 100 (10 Hz x 10)
+    assert stamps == [500 * k for k in range(41)]
+    heartbeats = [m for m in msgs if m.get_type() == "HEARTBEAT"]
+    assert len(heartbeats) == 21  # 1 Hz of simulated time is under the cap: unchanged
+
+
+def test_uav_sim_rejects_a_max_wall_hz_that_is_not_positive(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from uavcov.onboard.sim.cli import main
+
+    assert main(["--listen", "udp:127.0.0.1:0", "--max-wall-hz", "0"]) == 2
+    assert "max_wall_hz: 0.0 must be positive" in capsys.readouterr().err
