@@ -341,6 +341,9 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
     tracker = DeferredTracker(lambda: TelemetryTracker(
         EnuFrame(mission.home_lat_deg, mission.home_lon_deg), telemetry_filter(), uav=uav,
         mission=a.mission))
+    # built before the link comes up: a fleet's agents importing the filter (scipy) while
+    # their links start would starve them into missing their vehicles' heartbeats
+    tracker.wait()
     frame = EnuFrame(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_m)
     last_fix: list[TelemetryRecord] = []
 
