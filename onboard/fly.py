@@ -12,9 +12,10 @@ With ``--telemetry FILE`` it writes one JSON line per accepted position sample: 
 ENU frame of the plan's base with :func:`telemetry_filter`.
 
 Start-up: the simulator child is started first, once the command line and the plan are
-checked; the agent's heavy imports (pymavlink, and for ``--telemetry`` the filter's
-filterpy/scipy and pyproj, about 1 s together) run while it boots. This module imports
-none of them at its top.
+checked; the agent imports pymavlink while it boots, and for ``--telemetry`` builds the
+filter (filterpy/scipy, about 0.5 s) on a thread of its own meanwhile
+(:class:`DeferredTracker`), so the flight does not wait for it. This module imports none
+of them at its top.
 
 Exit status: 0 when every PoI of the tour was reached and the vehicle is landed and
 disarmed, 1 on a flight failure (the last line names the step and the vehicle's answer),
@@ -346,7 +347,8 @@ def _run(opts: FlyOptions, mission: FlightMission, limits: FlightLimits | None, 
     tracker: DeferredTracker | None = None
 
     def prepare() -> None:
-        """The heavy imports, run while the simulator boots (the filter's, on)."""
+        """The heavy imports, run while the simulator boots; the filter's go on in a
+        :class:`DeferredTracker`'s thread while the flight starts."""
         nonlocal tracker
         if telemetry_mission is not None:
             tracker = DeferredTracker(
