@@ -6,7 +6,9 @@ Under a namespace (default ``uavcov``, ``--namespace``)::
     <ns>/uav/<id>/tour         agent -> ground
     <ns>/uav/<id>/telemetry    agent -> ground, >= 10 Hz
     <ns>/uav/<id>/progress     agent -> ground: visited PoIs and state changes
-    <ns>/uav/<id>/command      ground -> agent: commands (landing clearance)
+    <ns>/uav/<id>/command      ground -> agent: commands (landing clearance, rtl, pause,
+                               resume)
+    <ns>/uav/<id>/ack          agent -> ground: the answer to each command received
     <ns>/ground/mission        ground: the mission summary (also a queryable)
     <ns>/alive/uav/<id>        liveliness token of agent <id>
     <ns>/alive/ground          liveliness token of the ground station
@@ -22,8 +24,9 @@ __all__ = ["DEFAULT_NAMESPACE", "UAV_TOPICS", "KeySpace", "UavTopic"]
 
 DEFAULT_NAMESPACE = "uavcov"
 
-UavTopic = Literal["assignment", "tour", "telemetry", "progress", "command"]
-UAV_TOPICS: tuple[UavTopic, ...] = ("assignment", "tour", "telemetry", "progress", "command")
+UavTopic = Literal["assignment", "tour", "telemetry", "progress", "command", "ack"]
+UAV_TOPICS: tuple[UavTopic, ...] = ("assignment", "tour", "telemetry", "progress", "command",
+                                    "ack")
 
 _CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
@@ -67,6 +70,10 @@ class KeySpace:
 
     def command(self, uav_id: int) -> str:
         return self.uav(uav_id, "command")
+
+    def ack(self, uav_id: int) -> str:
+        """``<ns>/uav/<id>/ack``: the agent's answers to its commands."""
+        return self.uav(uav_id, "ack")
 
     def alive_uav(self, uav_id: int) -> str:
         """The liveliness token of agent ``uav_id``."""

@@ -29,6 +29,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "Assignment",
     "Command",
+    "CommandAck",
     "Message",
     "MissionSummary",
     "Progress",
@@ -46,11 +47,15 @@ SCHEMA_VERSION = 1
 MAX_MESSAGE_BYTES = 4 * 1024 * 1024
 
 #: An agent's states, in the order a normal flight goes through them (then ``failed``).
-AGENT_STATES = ("waiting", "solving", "uploading", "ready", "flying", "returning", "holding",
-                "landing", "landed", "done", "failed")
+#: ``paused`` (an operator's pause, in the air or before take-off) may come between
+#: ``ready``/``flying`` and the next state; ``recalled`` ends a run the operator's ``rtl``
+#: cut short (landed and disarmed, or never flown).
+AGENT_STATES = ("waiting", "solving", "uploading", "ready", "flying", "paused", "returning",
+                "holding", "landing", "landed", "done", "recalled", "failed")
 
-#: Ground -> agent commands (``Command.command``).
-COMMANDS = ("land",)
+#: Ground -> agent commands (``Command.command``): ``land`` is the ground's landing
+#: clearance; ``rtl``, ``pause`` and ``resume`` are the operator's.
+COMMANDS = ("land", "rtl", "pause", "resume")
 
 MISSION_STATES = ("planning", "assigning", "flying", "complete", "failed")
 
@@ -352,7 +357,9 @@ class MissionSummary(_Message):
 @dataclass(frozen=True)
 class Command(_Message):
     """A ground -> agent command, numbered ``seq`` per ground run: ``land`` (the landing
-    clearance of a UAV holding over its pad)."""
+    clearance of a UAV holding over its pad), ``rtl`` (go home and land now), ``pause``
+    (hold position: BRAKE in the air, stay on the ground before take-off), ``resume``.
+    The ground resends it with the same ``seq`` until a :class:`CommandAck` comes."""
 
     KIND: ClassVar[str] = "command"
     uav: int
@@ -367,11 +374,34 @@ class Command(_Message):
     }
 
 
-Message = Assignment | Tour | Telemetry | Progress | MissionSummary | Command
-_KINDS: dict[str, type[_Message]] = {
-    cls.KIND: cls for cls in (Assignment, Tour, Telemetry, Progress, MissionSummary, Command)}
+@dataclass(frozen=True)
+class CommandAck(_Message):
+    """An agent's answer to the :class:`Command` numbered ``seq`` (one per command received,
+    again for each resend): ``accepted`` or not, ``message`` saying what it does or why not;
+    ``sent_unix_s`` the agent's wall clock when published."""
 
-M = TypeVar("M", Assignment, Tour, Telemetry, Progress, MissionSummary, Command)
+    KIND: ClassVar[str] = "command_ack"
+    uav: int
+    mission_id: str
+    seq: int
+    command: str
+    accepted: bool
+    message: str
+    sent_unix_s: float
+
+    CHECKS: ClassVar[Mapping[str, Check]] = {
+        "uav": _int(1), "mission_id": _str(max_len=100), "seq": _int(1),
+        "command": _str(COMMANDS), "accepted": _bool, "message": _str(max_len=500),
+        "sent_unix_s": _float(0),
+    }
+
+
+Message = Assignment | Tour | Telemetry | Progress | MissionSummary | Command | CommandAck
+_KINDS: dict[str, type[_Message]] = {
+    cls.KIND: cls for cls in (Assignment, Tour, Telemetry, Progress, MissionSummary, Command,
+                              CommandAck)}
+
+M = TypeVar("M", Assignment, Tour, Telemetry, Progress, MissionSummary, Command, CommandAck)
 
 
 # ---- encoding ---------------------------------------------------------------------------------

@@ -15,6 +15,8 @@ def test_default_namespace_keys() -> None:
     assert keys.tour(3) == "uavcov/uav/3/tour"
     assert keys.telemetry(3) == "uavcov/uav/3/telemetry"
     assert keys.progress(12) == "uavcov/uav/12/progress"
+    assert keys.command(3) == "uavcov/uav/3/command"
+    assert keys.ack(3) == "uavcov/uav/3/ack"
     assert keys.alive_uav(3) == "uavcov/alive/uav/3"
     assert keys.mission() == "uavcov/ground/mission"
     assert keys.alive_ground() == "uavcov/alive/ground"

@@ -16,6 +16,7 @@ from uavcov.common.schema import (
     SCHEMA_VERSION,
     Assignment,
     Command,
+    CommandAck,
     Message,
     MissionSummary,
     Progress,
@@ -72,7 +73,13 @@ def command() -> Command:
                    sent_unix_s=1714550001.0)
 
 
-MESSAGES: list[Message] = [assignment(), tour(), telemetry(), progress(), mission(), command()]
+def ack() -> CommandAck:
+    return CommandAck(uav=2, mission_id="m-20240501-1", seq=3, command="pause", accepted=False,
+                      message="already returning: nothing to pause", sent_unix_s=1714550001.5)
+
+
+MESSAGES: list[Message] = [assignment(), tour(), telemetry(), progress(), mission(), command(),
+                           ack()]
 IDS = [m.KIND for m in MESSAGES]
 
 
@@ -276,6 +283,13 @@ def test_an_extra_field_is_named(message: Message) -> None:
     (mission(), "state", "landed", "state", "is not one of planning, assigning"),
     (mission(), "uav_ids", [1, 0], "uav_ids[1]", "is below 1"),
     (mission(), "poi_count", -1, "poi_count", "is below 0"),
+    (command(), "command", "takeoff", "command", "is not one of land, rtl, pause, resume"),
+    (command(), "seq", 0, "seq", "is below 1"),
+    (ack(), "seq", 0, "seq", "is below 1"),
+    (ack(), "command", "hover", "command", "is not one of land, rtl, pause, resume"),
+    (ack(), "accepted", 1, "accepted", "is not true/false"),
+    (ack(), "message", "m" * 501, "message", "at most 500 characters"),
+    (progress(), "state", "paused ", "state", "is not one of waiting, solving"),
 ], ids=lambda v: v if isinstance(v, str) and "/" not in v and len(v) < 30 else None)
 def test_out_of_range_values_are_named(message: Message, name: str, value: object, field: str,
                                        says: str) -> None:
@@ -291,3 +305,15 @@ def test_pois_and_ids_must_match() -> None:
     err = refused(with_field(assignment(), "poi_ids", [3, 7, 3]))
     assert err.field == "poi_ids"
     assert "duplicate" in str(err)
+
+
+def test_operator_states_and_commands_are_part_of_the_schema() -> None:
+    from uavcov.common.schema import AGENT_STATES, COMMANDS
+
+    assert COMMANDS == ("land", "rtl", "pause", "resume")
+    assert AGENT_STATES.index("paused") == AGENT_STATES.index("flying") + 1
+    assert AGENT_STATES.index("done") < AGENT_STATES.index("recalled") \
+        < AGENT_STATES.index("failed") == len(AGENT_STATES) - 1
+    for state in ("paused", "recalled"):
+        p = dataclasses.replace(progress(), event="state", state=state)
+        assert decode(encode(p), KEY) == p
