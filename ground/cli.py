@@ -25,6 +25,7 @@ import json
 import logging
 import os
 import signal
+import socket
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -44,6 +45,7 @@ if TYPE_CHECKING:
     # allocation worker must be forked before those load.
     from uavcov.common.mission import Mission
 
+    from .dashboard.server import HttpOptions
     from .plan_model import Plan
 
 log = logging.getLogger("uavcov.ground")
@@ -93,7 +95,24 @@ def _parser() -> argparse.ArgumentParser:
                       help="simulated seconds per wall second (50)")
     demo.add_argument("--timeout", type=float, default=600.0, metavar="S",
                       help="give up after S wall seconds (600)")
+    demo.add_argument("--http", default="127.0.0.1:8080", metavar="HOST:PORT",
+                      help="serve the live dashboard here (127.0.0.1:8080; a free port if "
+                      "that one is taken)")
+    demo.add_argument("--no-http", action="store_true", help="no dashboard")
+    report = sub.add_parser(
+        "report", help="write mission-report.png and mission-report.md from a recorded "
+        "mission", description="Read a mission's state folder (finished, interrupted or "
+        "still running) and write mission-report.png (tours vs tracks, coverage map, UAV "
+        "timeline) and mission-report.md (summary, per-UAV table, re-plans, problems); "
+        "see docs/report.md.")
+    report.add_argument("state_dir", type=Path, metavar="STATE_DIR",
+                        help="the --state-dir of a `start` (or the --out of a `demo`)")
+    report.add_argument("--out", type=Path, metavar="DIR",
+                        help="write the two files here (default: STATE_DIR)")
     _add_security_parsers(sub)
+    from .operator_cli import add_operator_parsers
+
+    add_operator_parsers(sub)
     return p
 
 
@@ -213,6 +232,14 @@ def _add_start_flags(start: argparse.ArgumentParser) -> None:
     net.add_argument("--zenoh-config", type=Path, metavar="FILE",
                      help="Zenoh JSON5 configuration (TLS, access control, ...)")
     net.add_argument("--namespace", default="uavcov", help="key namespace (uavcov)")
+    web = start.add_argument_group("dashboard (HTTP)")
+    web.add_argument("--http", metavar="HOST:PORT",
+                     help="serve the live dashboard and the fleet-command API here, e.g. "
+                     "127.0.0.1:8080 (off by default; any non-loopback address requires a "
+                     "token)")
+    web.add_argument("--http-token", metavar="TOKEN",
+                     help="the dashboard's token (default: none on loopback, made up "
+                     "otherwise and printed in the URL)")
     run = start.add_argument_group("mission")
     run.add_argument("--state-dir", type=Path, metavar="DIR",
                      help="record the mission here (default: a new "
@@ -382,6 +409,9 @@ class _StartArgs:
     lost_after_s: float = 0.0
     telemetry_timeout_s: float = 5.0
     figure: bool = True
+    http: str | None = None
+    http_token: str | None = None
+    http_fallback: bool = False  # the demo: a free port if --http's is taken
 
     @staticmethod
     def from_args(args: argparse.Namespace) -> _StartArgs:
@@ -393,7 +423,7 @@ class _StartArgs:
             altitude_separation_m=args.altitude_separation,
             takeoff_stagger_s=args.takeoff_stagger, pad_spacing_m=args.pad_spacing,
             lost_after_s=args.lost_after, telemetry_timeout_s=args.telemetry_timeout,
-            figure=not args.no_figure)
+            figure=not args.no_figure, http=args.http, http_token=args.http_token)
 
     def check(self) -> None:
         """InputError naming the first bad flag."""
@@ -408,6 +438,10 @@ class _StartArgs:
                             ("--pad-spacing", self.pad_spacing_m)):
             if not value >= 0:
                 raise InputError("command line", flag, f"{value} must not be negative")
+        if self.http is not None:
+            from .dashboard.server import parse_http_address
+
+            parse_http_address(self.http)
         if self.local_fleet is not None and self.local_fleet < 1:
             raise InputError("command line", "--local-fleet", f"{self.local_fleet} must be >= 1")
         from uavcov.common.keys import KeySpace
@@ -467,7 +501,8 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
                             takeoff_stagger_s=sa.takeoff_stagger_s,
                             pad_spacing_m=sa.pad_spacing_m, lost_after_s=sa.lost_after_s,
                             telemetry_timeout_s=sa.telemetry_timeout_s),
-        timeout_s=sa.timeout_s, status_interval_s=sa.status_interval_s, figure=sa.figure)
+        timeout_s=sa.timeout_s, status_interval_s=sa.status_interval_s, figure=sa.figure,
+        http=_http_options(sa))
     fleet: LocalFleet | None = None
     if sa.local_fleet:
         endpoint = (listen or sa.connect)[0]
@@ -500,6 +535,32 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
     return status
 
 
+def _http_options(sa: _StartArgs) -> HttpOptions | None:
+    """The dashboard's address, or None; the demo falls back to a free port."""
+    if sa.http is None:
+        return None
+    from .dashboard.server import HttpOptions, parse_http_address
+    from .local_fleet import free_loopback_port
+
+    host, port = parse_http_address(sa.http)
+    if sa.http_fallback and port != 0:
+        with socket.socket() as probe:
+            try:
+                probe.bind((host, port))
+            except OSError:
+                port = free_loopback_port() if host.startswith("127.") else 0
+    return HttpOptions(host, port, sa.http_token)
+
+
+def _run_report(state_dir: Path, out_dir: Path | None) -> int:
+    """``report``: mission-report.png and mission-report.md of a recorded mission."""
+    from .mission_report import write_mission_report
+
+    for path in write_mission_report(state_dir, out_dir):
+        print(f"  wrote {path}")
+    return 0
+
+
 def _interrupt(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
@@ -519,6 +580,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              figure=not args.no_figure)
         if args.command == "start":
             return _run_start(lambda: _mission_from_args(args), _StartArgs.from_args(args))
+        if args.command == "report":
+            return _run_report(args.state_dir, args.out)
         if args.command in ("certs", "acl"):
             return _run_security(args)
         if args.command == "demo":
@@ -526,7 +589,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return _run_plan(_demo_mission, args.out, figure=not args.no_figure)
             return _run_start(_demo_mission, _StartArgs(
                 state_dir=args.out, local_fleet=4, speedup=args.speedup,
-                timeout_s=args.timeout, figure=not args.no_figure))
+                timeout_s=args.timeout, figure=not args.no_figure,
+                http=None if args.no_http else args.http, http_fallback=True))
+        if args.command in ("rtl", "pause", "resume", "replay"):
+            from .operator_cli import run_operator
+
+            return run_operator(args, sys.stdout)
     except (InputError, InfeasibleMissionError) as exc:
         print(f"ground-station: error: {exc}", file=sys.stderr)
         return 2

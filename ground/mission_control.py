@@ -27,15 +27,16 @@ from .replan import Recipient, reallocate
 
 __all__ = ["Event", "FleetSettings", "MissionControl", "UavStatus", "make_assignments"]
 
-#: Agent states after which a UAV flies no more (``lost``: liveliness gone for too long).
-TERMINAL_STATES = frozenset({"done", "failed", "lost"})
+#: Agent states after which a UAV flies no more (``lost``: liveliness gone for too long;
+#: ``recalled``: home on the operator's RTL).
+TERMINAL_STATES = frozenset({"done", "recalled", "failed", "lost"})
 
 #: States in which a UAV can take over PoIs of a lost one.
-_CAN_TAKE_WORK = frozenset({"waiting", "solving", "uploading", "ready", "flying",
+_CAN_TAKE_WORK = frozenset({"waiting", "solving", "uploading", "ready", "flying", "paused",
                             "returning", "holding"})
 
 #: States in which a UAV is in the air and must be sending telemetry.
-_AIRBORNE = frozenset({"flying", "returning", "holding", "landing"})
+_AIRBORNE = frozenset({"flying", "paused", "returning", "holding", "landing"})
 
 
 #: Telemetry this many vehicle seconds older than the last accepted is a new vehicle clock
@@ -174,6 +175,7 @@ class UavStatus:
     last_rx_s: float | None = None  # ground wall time of the last telemetry
     rejoin_by_s: float | None = None  # after a ground restart: give up if not back by then
     assigned_ever: set[int] = field(default_factory=set)
+    recalled: bool = False  # the operator's RTL was accepted: its PoIs went to the others
 
     @property
     def uav(self) -> int:
@@ -209,6 +211,7 @@ class MissionControl:
         self.landing_queue: list[int] = []      # holding UAVs, in arrival order
         self.landing_uav: int | None = None     # the one cleared to land now
         self._cleared_at_s = 0.0
+        self.paused = False  # the operator paused the whole fleet
 
     # ---- inputs -----------------------------------------------------------------------
 
@@ -353,6 +356,37 @@ class MissionControl:
                                      now_s)
         return events
 
+    def recall(self, uav: int, now_s: float) -> list[Event]:
+        """The operator's RTL of ``uav`` was accepted: it flies home, and its unvisited
+        PoIs go to the UAVs still flying (its assignment keeps only what it visited)."""
+        st = self.uavs[uav]
+        if st.recalled or st.terminal:
+            return []
+        st.recalled = True
+        orphans = self.unvisited(uav)
+        done = tuple(i for i in st.assignment.poi_ids if i not in set(orphans))
+        st.assignment = replace(st.assignment, revision=st.assignment.revision + 1,
+                                poi_ids=done, pois_enu_m=tuple(self.pois_m[i] for i in done))
+        # published and stored like any revision; the agent, already going home, flies
+        # no more of it (a restarted one finds nothing left to do)
+        self.outbox.append(st.assignment)
+        events = [Event(now_s, "recalled", uav,
+                        f"UAV {uav} recalled by the operator: returning to launch; "
+                        f"{len(orphans)} PoIs unvisited", {"unvisited": orphans})]
+        if orphans and self.fleet.replan:
+            events += self._replan(orphans, f"UAV {uav}: recalled by the operator", uav, now_s)
+        elif orphans:
+            self.unassigned += orphans
+        return events
+
+    def reachable(self) -> dict[int, str | None]:
+        """Every UAV -> None if a command can reach its agent now, else why not."""
+        out: dict[int, str | None] = {}
+        for uid, st in self.uavs.items():
+            out[uid] = (st.state if st.terminal else "offline" if not st.alive else
+                        "recalled" if st.recalled else None)
+        return out
+
     # ---- loss and re-planning ---------------------------------------------------------
 
     def _lose(self, st: UavStatus, why: str, now_s: float, state: str = "lost") -> list[Event]:
@@ -381,7 +415,7 @@ class MissionControl:
     def _replan(self, orphans: list[int], why: str, from_uav: int,
                 now_s: float) -> list[Event]:
         recipients = [self._recipient(st) for st in self.uavs.values()
-                      if st.alive and st.state in _CAN_TAKE_WORK]
+                      if st.alive and st.state in _CAN_TAKE_WORK and not st.recalled]
         result = reallocate(orphans, self.pois_m, recipients)
         self.unassigned += list(result.unassigned)
         for uav, gained in result.gained.items():
@@ -433,6 +467,7 @@ class MissionControl:
                 "assigned_ever": sorted(st.assigned_ever), "flown_m": st.flown_m,
                 "last_enu_m": st.last_enu_m, "message": st.message,
                 "tour_revision": None if st.tour is None else st.tour.revision,
+                "recalled": st.recalled,
             }
             if whole:
                 d["last"] = None if st.last is None else st.last.to_map()
@@ -443,7 +478,7 @@ class MissionControl:
             "version": 1, "mission_id": self.mission_id, "started_s": self.started_s,
             "replans": self.replans, "unassigned": self.unassigned,
             "landing_queue": self.landing_queue, "landing_uav": self.landing_uav,
-            "uavs": uavs,
+            "paused": self.paused, "uavs": uavs,
         }
         if whole:
             doc.update(self.static())
@@ -476,6 +511,7 @@ class MissionControl:
         mc.unassigned = list(doc["unassigned"])
         mc.landing_queue = list(doc["landing_queue"])
         mc.landing_uav = doc["landing_uav"]
+        mc.paused = bool(doc.get("paused", False))
         for u, d in doc["uavs"].items():
             st = mc.uavs[int(u)]
             st.state = d["state"]
@@ -485,6 +521,7 @@ class MissionControl:
             st.flown_m = float(d["flown_m"])
             st.last_enu_m = None if d["last_enu_m"] is None else tuple(d["last_enu_m"])
             st.message = d["message"]
+            st.recalled = bool(d.get("recalled", False))
             st.tour = msg(Tour, d["tour"])
             st.last = msg(Telemetry, d.get("last"))
             st.track = list(tracks.get(int(u), []))

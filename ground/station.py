@@ -24,14 +24,15 @@ import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, TextIO
+from typing import IO, TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
 from uavcov.common.bus import Bus
+from uavcov.common.errors import InputError
 from uavcov.common.keys import KeySpace, UavTopic
 from uavcov.common.schema import (
-    Command,
+    CommandAck,
     MissionSummary,
     Progress,
     SchemaError,
@@ -41,9 +42,15 @@ from uavcov.common.schema import (
     encode,
 )
 
+from .dashboard.feed import DASHBOARD_RECORD, FrameRecorder, LiveFeed
+from .dashboard.frames import FrameBuilder, static_map
+from .fleet_commands import CommandRequest, CommandResult, CommandTracker, Finished
 from .mission_control import Event, FleetSettings, MissionControl, make_assignments
 from .plan_model import Plan
 from .store import DB_NAME, MissionStore, StoredMission
+
+if TYPE_CHECKING:
+    from .dashboard.server import HttpOptions
 
 __all__ = ["StationOptions", "run_station"]
 
@@ -54,12 +61,17 @@ REPORT_NAME = "report.json"
 #: every PoI visited, so a crash loses nothing that matters. (With 50 UAVs a snapshot is
 #: ~1 ms to build and as much to serialise: every 0.5 s it was a third of persistence.)
 SNAPSHOT_EVERY_S = 2.0
+#: The dashboard's frames are built this often (wall s): a few Hz, whatever the telemetry.
+FRAME_EVERY_S = 0.25
+#: While agents have not all joined and reported their tours, a status line this often (s).
+WAITING_EVERY_S = 2.0
 TRACKS_NAME = "tracks.geojson"
 FLIGHT_FIGURE_NAME = "flight.png"
 
 #: Event kinds also printed on stdout (the rest go to the log and events.jsonl only).
 _PRINTED = frozenset({"agent_joined", "agent_lost", "agent_left", "tour_received", "state",
-                      "landing_cleared", "replan", "rejoined",
+                      "landing_cleared", "replan", "rejoined", "recalled",
+                      "command", "command_ack", "command_result",
                       "warning", "failed", "uav_lost", "unknown_agent", "bad_tour"})
 
 
@@ -68,7 +80,8 @@ class StationOptions:
     """``state_dir``: where the mission is recorded; ``report``: the report file (default
     ``state_dir/report.json``); ``timeout_s``: give up after this many wall seconds
     (None: never); ``status_interval_s``: wall seconds between status blocks on stdout;
-    ``figure``: write flight.png and plan.png at the end."""
+    ``figure``: write flight.png and plan.png at the end; ``http``: serve the live
+    dashboard there (None: no web server; the frames are recorded either way)."""
 
     state_dir: Path
     namespace: str = "uavcov"
@@ -77,6 +90,7 @@ class StationOptions:
     timeout_s: float | None = None
     status_interval_s: float = 5.0
     figure: bool = True
+    http: HttpOptions | None = None
 
 
 class _Recorder:
@@ -146,20 +160,29 @@ class _Station:
         store.set_snapshot(self.core.snapshot(whole=False))
         store.flush(force=True)
         self.encoded = {uid: encode(a) for uid, a in self.assignments.items()}
-        # (key, payload or liveliness, Unix time the bus delivered it)
-        self.inbox: queue.SimpleQueue[tuple[str, bytes | bool, float]] = queue.SimpleQueue()
+        # (key, payload or liveliness, Unix time the bus delivered it); an operator's
+        # command request comes with the key ""
+        self.inbox: queue.SimpleQueue[tuple[str, bytes | bool | CommandRequest, float]] = \
+            queue.SimpleQueue()
         self.recorder = _Recorder(opts.state_dir)
         self.mission_state = "assigning"
         self._next_status_s = 0.0
-        self._command_seq = 0
+        self._next_waiting_s = 0.0
+        self.commands = CommandTracker(self.mission_id)
         self._next_snapshot_s = 0.0
         self._dirty = False
+        pads = {uid: a.pad_enu_m for uid, a in self.assignments.items()}
+        self.feed = LiveFeed(static_map(plan, self.mission_id, pads), submit=self.submit)
+        self.frames = FrameBuilder(self.core)
+        self.frame_recorder = FrameRecorder(opts.state_dir / DASHBOARD_RECORD, self.feed)
+        self._frame_events: list[dict[str, Any]] = []
+        self._next_frame_s = 0.0
 
     # ---- bus side (callbacks on bus threads: enqueue only) ----------------------------
 
     def declare(self, stack: contextlib.ExitStack) -> None:
         k = self.keys
-        topics: tuple[UavTopic, ...] = ("tour", "telemetry", "progress")
+        topics: tuple[UavTopic, ...] = ("tour", "telemetry", "progress", "ack")
         for topic in topics:
             ent = self.bus.subscribe(k.every_uav(topic),
                                      lambda key, payload: self.inbox.put(
@@ -207,10 +230,70 @@ class _Station:
         return published
 
     def _command(self, uav: int, command: str) -> None:
-        self._command_seq += 1
+        """The ground's own command (a landing clearance), unacknowledged: re-sent by
+        MissionControl's rules."""
+        from uavcov.common.schema import Command
+
         self.bus.put(self.keys.command(uav), encode(Command(
-            uav=uav, mission_id=self.mission_id, seq=self._command_seq, command=command,
-            sent_unix_s=time.time())))
+            uav=uav, mission_id=self.mission_id, seq=self.commands.next_seq(),
+            command=command, sent_unix_s=time.time())))
+
+    def submit(self, request: CommandRequest) -> None:
+        """An operator's command request (any thread): handled on the main thread, its
+        ``done`` called there with the result."""
+        self.inbox.put(("", request, time.time()))
+
+    def _start_request(self, request: CommandRequest, now: float) -> list[Event]:
+        who = "every UAV" if request.uavs is None else \
+            ", ".join(f"UAV {u}" for u in request.uavs)
+        events = [Event(now, "command", 0, f"operator ({request.source}): "
+                                           f"{request.command} to {who}",
+                        {"command": request.command, "uavs": request.uavs})]
+        if request.uavs is None and request.command in ("pause", "resume"):
+            self.core.paused = request.command == "pause"
+        sends, finished = self.commands.start(request, self.core.reachable(), now)
+        for cmd in sends:
+            self.bus.put(self.keys.command(cmd.uav), encode(cmd))
+        return events + self._finish_requests(finished, now)
+
+    def _finish_requests(self, finished: list[Finished], now: float) -> list[Event]:
+        events = []
+        for request, result in finished:
+            events.append(Event(now, "command_result", 0, _result_text(result),
+                                result.to_dict()))
+            request.done(result)
+        return events
+
+    def _on_ack(self, ack: CommandAck, now: float) -> list[Event]:
+        answer, finished = self.commands.on_ack(ack)
+        if answer is None:
+            return []
+        events = [Event(now, "command_ack", ack.uav,
+                        f"UAV {ack.uav} {'accepted' if ack.accepted else 'refused'} "
+                        f"{ack.command}: {ack.message}",
+                        {"command": ack.command, "accepted": ack.accepted, "seq": ack.seq})]
+        if ack.command == "rtl" and ack.accepted:
+            events += self.core.recall(ack.uav, now)
+        return events + self._finish_requests(finished, now)
+
+    def _push_frame(self, now: float, *, force: bool = False) -> None:
+        """A dashboard frame every FRAME_EVERY_S, recorded once a second."""
+        if not force and now < self._next_frame_s:
+            return
+        self._next_frame_s = now + FRAME_EVERY_S
+        events, self._frame_events = self._frame_events, []
+        self.feed.push(self.frames.frame(now, events, self.mission_state))
+        self.frame_recorder.maybe_write(now, force=force)
+
+    def _waiting_text(self) -> str | None:
+        """While the fleet assembles: agents joined and tours in, else None."""
+        uavs = self.core.uavs.values()
+        joined = sum(st.ever_alive for st in uavs)
+        tours = sum(st.tour is not None or st.terminal for st in uavs)
+        if tours == len(self.core.uavs):
+            return None
+        return (f"waiting for the fleet: {joined}/{len(self.core.uavs)} agents joined, "
+                f"{tours}/{len(self.core.uavs)} tours received")
 
     # ---- main thread ------------------------------------------------------------------
 
@@ -229,12 +312,15 @@ class _Station:
                                   "mission timeout: giving up on the UAVs still flying")])
                 break
             try:
-                item = self.inbox.get(timeout=0.2)
+                item = self.inbox.get(timeout=0.1)
             except queue.Empty:
                 item = None
             events: list[Event] = []
             while item is not None:
-                events += self._handle(*item)
+                key, payload, rx = item
+                events += (self._start_request(payload, self.clock())
+                           if isinstance(payload, CommandRequest) else
+                           self._handle(key, payload, rx))
                 if len(events) > 1000:
                     break
                 try:
@@ -243,6 +329,10 @@ class _Station:
                     item = None
             now = self.clock()
             events += self.core.tick(now)
+            resend, finished = self.commands.tick(now)
+            for cmd in resend:
+                self.bus.put(self.keys.command(cmd.uav), encode(cmd))
+            events += self._finish_requests(finished, now)
             landing = self.core.landing_clearances(now)
             for ev in landing:
                 self._command(ev.uav, "land")
@@ -254,6 +344,13 @@ class _Station:
                 self._dirty = False
                 self.store.set_snapshot(self.core.snapshot(whole=False))
             self.store.flush()
+            self._push_frame(now)
+            if now >= self._next_waiting_s:
+                self._next_waiting_s = now + WAITING_EVERY_S
+                waiting = self._waiting_text()
+                if waiting is not None:
+                    print(f"{now - self.core.started_s:7.1f} s  {waiting}", file=self.out,
+                          flush=True)
             if now >= self._next_status_s:
                 self._next_status_s = now + self.opts.status_interval_s
                 print(self.core.status_text(now), file=self.out, flush=True)
@@ -261,6 +358,7 @@ class _Station:
         self.mission_state = "complete" if self.core.coverage_fraction >= 1.0 else "failed"
 
     def _handle(self, key: str, payload: bytes | bool, rx_unix_s: float) -> list[Event]:
+        """A bus message or liveliness change, at its delivery time ``rx_unix_s``."""
         now = self.clock()
         parsed = self.keys.parse_uav(key)
         if parsed is None:
@@ -288,15 +386,18 @@ class _Station:
                 self.store.add_track(msg.uav, st.track[-1])
             return events
         if isinstance(msg, Tour) and topic == "tour" and msg.uav == uav:
-            self.recorder.write("tours", msg.to_map())
+            self.recorder.write("tours", {"rx_unix_s": rx_unix_s, **msg.to_map()})
             events = self.core.on_tour(msg, now)
             st = self.core.uavs.get(msg.uav)
             if st is not None and st.tour is msg:
                 self.store.add_tour(msg.uav, msg.revision, msg.to_map())
             return events
         if isinstance(msg, Progress) and topic == "progress" and msg.uav == uav:
-            self.recorder.write("progress", msg.to_map())
+            self.recorder.write("progress", {"rx_unix_s": rx_unix_s, **msg.to_map()})
             return self.core.on_progress(msg, now)
+        if isinstance(msg, CommandAck) and topic == "ack" and msg.uav == uav:
+            self.recorder.write("acks", {"rx_unix_s": rx_unix_s, **msg.to_map()})
+            return self._on_ack(msg, now)
         log.warning("message dropped", extra={"key": key, "kind": msg.KIND,
                                               "error": "wrong kind or UAV for this key"})
         return [Event(now, "dropped", uav,
@@ -305,7 +406,9 @@ class _Station:
 
     def _emit(self, events: list[Event]) -> None:
         for ev in events:
-            self.recorder.write("events", ev.to_dict())
+            doc = ev.to_dict()
+            self.recorder.write("events", doc)
+            self._frame_events.append(doc)
             if ev.kind != "poi_visited":
                 self.store.add_event(ev.to_dict())
             level = logging.WARNING if ev.kind in ("dropped", "agent_lost", "uav_lost",
@@ -330,6 +433,8 @@ class _Station:
         self.store.set_meta(state=report["mission_state"])
         self.store.close()
         self.recorder.close()
+        self._push_frame(now, force=True)
+        self.frame_recorder.close()
         path = self.opts.report or self.opts.state_dir / REPORT_NAME
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
@@ -359,6 +464,12 @@ class _Station:
                           pois_m=self.plan.pois_m,
                           poi_ids=tuple(range(self.plan.pois_m.shape[0])), uavs=flown,
                           title=f"{mission.name}: planned vs flown")
+
+
+def _result_text(result: CommandResult) -> str:
+    answers = "; ".join(f"UAV {a.uav} {'ok' if a.accepted else 'NOT done'} ({a.message})"
+                        for a in result.answers) or "no UAV"
+    return f"{result.command}: {answers}"
 
 
 @contextlib.contextmanager
@@ -399,7 +510,20 @@ def run_station(plan: Plan, bus: Bus, opts: StationOptions, *,
           f"{len(station.assignments)} UAVs; {verb} in {opts.state_dir}", file=out,
           flush=True)
     interrupted = False
+    server = None
     try:
+        if opts.http is not None:
+            from .dashboard.server import DashboardServer
+
+            server = DashboardServer(station.feed, opts.http)
+            try:
+                url = server.start()
+            except OSError as exc:
+                station.finish(interrupted=True)
+                raise InputError("command line", "--http",
+                                 f"cannot serve on {opts.http.host}:{opts.http.port}: "
+                                 f"{exc.strerror or exc}") from None
+            print(f"dashboard: {url}", file=out, flush=True)
         with _entities(station):
             on_ready()
             station.run(deadline)
@@ -408,6 +532,8 @@ def run_station(plan: Plan, bus: Bus, opts: StationOptions, *,
         print("interrupted: writing the report; the mission can be resumed", file=out,
               flush=True)
     report = station.finish(interrupted=interrupted)
+    if server is not None:
+        server.stop()
     print(station.core.status_text(clock()), file=out, flush=True)
     total = report["pois"]
     print(f"mission {'complete' if report['complete'] else 'INCOMPLETE'}: "

@@ -1,0 +1,415 @@
+// uavcov dashboard: the map, the fleet, GA convergence and the event log, fed by
+// server-sent frames (see ground/dashboard/server.py). No external scripts.
+"use strict";
+
+(() => {
+  const token = new URLSearchParams(location.search).get("token");
+  const withToken = (url) => token ? url + (url.includes("?") ? "&" : "?") +
+    "token=" + encodeURIComponent(token) : url;
+  const $ = (id) => document.getElementById(id);
+
+  // ---- the model: frames folded (the same fold as DashboardModel in frames.py) -------
+  const model = { map: null, view: null, events: [], visits: [], tracks: {}, tours: {},
+                  t: 0 };
+  // what the page exposes for tests and benchmarks
+  const stats = { applyMs: [], frames: 0, lastFrameAt: 0 };
+  window.uavcov = { model, stats };
+
+  const state = { mode: "live", commands: false, colour: {}, owners: null, tf: null,
+                  drawnVisits: 0, drawnTrack: {}, eventsShown: 0, gaSerial: "" };
+
+  // ---- geometry -------------------------------------------------------------------
+  function fit() {
+    const el = $("map");
+    const w = el.clientWidth, h = el.clientHeight, dpr = window.devicePixelRatio || 1;
+    for (const c of el.querySelectorAll("canvas")) {
+      c.width = Math.round(w * dpr); c.height = Math.round(h * dpr);
+      c.getContext("2d").setTransform(dpr, 0, 0, dpr, 0, 0);
+    }
+    const [x0, y0, x1, y1] = model.map.bounds;
+    const pad = 24;
+    const s = Math.min((w - 2 * pad) / Math.max(1, x1 - x0), (h - 2 * pad) / Math.max(1, y1 - y0));
+    const ox = (w - s * (x1 - x0)) / 2, oy = (h - s * (y1 - y0)) / 2;
+    state.tf = { s, x: (e) => ox + s * (e - x0), y: (n) => h - oy - s * (n - y0), w, h };
+  }
+  const ctx = (id) => $(id).getContext("2d");
+  function path(c, ring) {
+    const { x, y } = state.tf;
+    ring.forEach(([e, n], k) => k ? c.lineTo(x(e), y(n)) : c.moveTo(x(e), y(n)));
+    c.closePath();
+  }
+  function tint(hex, a) {
+    const v = parseInt(hex.slice(1), 16);
+    return `rgba(${v >> 16},${(v >> 8) & 255},${v & 255},${a})`;
+  }
+  const colourOf = (uav) => state.colour[uav] || "#888";
+
+  // ---- layers ---------------------------------------------------------------------
+  function drawBase() {
+    const c = ctx("layer-base"), m = model.map, { w, h } = state.tf;
+    c.clearRect(0, 0, w, h);
+    c.fillStyle = "#fbfbfc";
+    for (const poly of m.area) { c.beginPath(); poly.forEach((r) => path(c, r)); c.fill("evenodd"); }
+    const owners = state.owners || [];
+    if ($("show-cells").checked) {
+      m.cells.forEach((ring, i) => {
+        if (!ring.length) return;
+        c.beginPath(); path(c, ring);
+        c.fillStyle = owners[i] ? tint(colourOf(owners[i]), 0.13) : "#f0f0f0";
+        c.fill();
+        c.strokeStyle = "rgba(120,120,130,0.35)"; c.lineWidth = 0.6; c.stroke();
+      });
+    }
+    c.strokeStyle = "#1d2330"; c.lineWidth = 1.6;
+    for (const poly of m.area) { c.beginPath(); poly.forEach((r) => path(c, r)); c.stroke(); }
+    for (const z of m.no_fly) {
+      for (const poly of z.polygons) {
+        c.save(); c.beginPath(); poly.forEach((r) => path(c, r));
+        c.fillStyle = "rgba(229,115,115,0.28)"; c.fill("evenodd");
+        c.clip("evenodd"); c.strokeStyle = "rgba(198,40,40,0.5)"; c.lineWidth = 1;
+        for (let d = -h; d < w + h; d += 8) { c.beginPath(); c.moveTo(d, 0); c.lineTo(d + h, h); c.stroke(); }
+        c.restore();
+        c.beginPath(); poly.forEach((r) => path(c, r));
+        c.strokeStyle = "#c62828"; c.lineWidth = 1.4; c.stroke();
+        const [e, n] = poly[0][0];
+        c.fillStyle = "#c62828"; c.font = "11px system-ui"; c.fillText(z.name, state.tf.x(e) + 3, state.tf.y(n) - 3);
+      }
+    }
+    const { x, y } = state.tf;
+    c.fillStyle = "#6b7385";
+    for (const u of m.uavs) { c.fillRect(x(u.pad[0]) - 2, y(u.pad[1]) - 2, 4, 4); }
+    c.beginPath(); c.arc(x(m.base[0]), y(m.base[1]), 5, 0, 2 * Math.PI);
+    c.fillStyle = "#000"; c.fill();
+  }
+
+  function drawVisits(from) {
+    const c = ctx("layer-coverage"), m = model.map;
+    if (from === 0) c.clearRect(0, 0, state.tf.w, state.tf.h);
+    if (!$("show-coverage").checked) return;
+    for (let k = from; k < model.visits.length; k++) {
+      const [poi, uav] = model.visits[k];
+      const ring = m.footprints[poi];
+      if (!ring) continue;
+      c.beginPath(); path(c, ring);
+      c.fillStyle = tint(colourOf(uav), 0.22); c.fill();
+      c.strokeStyle = tint(colourOf(uav), 0.6); c.lineWidth = 0.7; c.stroke();
+    }
+  }
+
+  function drawTours() {
+    const c = ctx("layer-tours"), { x, y, w, h } = state.tf;
+    c.clearRect(0, 0, w, h);
+    const m = model.map;
+    // PoIs: small dots in their owner's colour
+    const owners = state.owners || [];
+    m.pois.forEach(([e, n], i) => {
+      c.fillStyle = owners[i] ? colourOf(owners[i]) : "#999";
+      c.fillRect(x(e) - 1.5, y(n) - 1.5, 3, 3);
+    });
+    if (!$("show-tours").checked) return;
+    c.setLineDash([5, 4]); c.lineWidth = 1.2;
+    for (const [uav, t] of Object.entries(model.tours)) {
+      if (!t.path || t.path.length < 2) continue;
+      c.beginPath();
+      t.path.forEach(([e, n], k) => k ? c.lineTo(x(e), y(n)) : c.moveTo(x(e), y(n)));
+      c.strokeStyle = tint(colourOf(uav), 0.75); c.stroke();
+    }
+    c.setLineDash([]);
+  }
+
+  function drawTracks(full) {
+    const c = ctx("layer-tracks"), { x, y } = state.tf;
+    if (full) { c.clearRect(0, 0, state.tf.w, state.tf.h); state.drawnTrack = {}; }
+    if (!$("show-tracks").checked) return;
+    c.lineWidth = 2; c.lineJoin = "round";
+    for (const [uav, pts] of Object.entries(model.tracks)) {
+      const from = Math.max(0, (state.drawnTrack[uav] || 0) - 1);
+      if (pts.length - from < 2) continue;
+      c.beginPath();
+      for (let k = from; k < pts.length; k++) {
+        const [e, n] = pts[k];
+        k === from ? c.moveTo(x(e), y(n)) : c.lineTo(x(e), y(n));
+      }
+      c.strokeStyle = colourOf(uav); c.stroke();
+      state.drawnTrack[uav] = pts.length;
+    }
+  }
+
+  function drawUavs() {
+    const c = ctx("layer-uavs"), { x, y, s, w, h } = state.tf;
+    c.clearRect(0, 0, w, h);
+    if (!model.view) return;
+    c.font = "bold 11px system-ui";
+    for (const u of model.view.uavs) {
+      if (!u.pos) continue;
+      const px = x(u.pos[0]), py = y(u.pos[1]);
+      const col = colourOf(u.id);
+      const r = Math.max(4, 2 * (u.pos_std_m || 0) * 10 * s);
+      c.beginPath(); c.arc(px, py, r, 0, 2 * Math.PI);
+      c.strokeStyle = tint(col, 0.55); c.lineWidth = 1; c.stroke();
+      c.save(); c.translate(px, py);
+      c.rotate(((u.heading_deg ?? 0) * Math.PI) / 180);
+      c.beginPath();
+      if (u.heading_deg == null) { c.arc(0, 0, 5, 0, 2 * Math.PI); }
+      else { c.moveTo(0, -9); c.lineTo(6, 7); c.lineTo(0, 3); c.lineTo(-6, 7); c.closePath(); }
+      c.fillStyle = u.alive ? col : "#999"; c.fill();
+      c.strokeStyle = "#fff"; c.lineWidth = 1.2; c.stroke();
+      c.restore();
+      c.fillStyle = "#1d2330";
+      c.fillText(`${u.id}${u.state === "paused" ? " ⏸" : ""}`, px + 9, py - 7);
+    }
+  }
+
+  // ---- side panels ----------------------------------------------------------------
+  const fmtS = (s) => s == null ? "–" : s >= 3600 ? `${(s / 3600).toFixed(1)} h` :
+    s >= 90 ? `${Math.round(s / 60)} min` : `${Math.round(s)} s`;
+
+  function drawSummary() {
+    const v = model.view;
+    if (!v) return;
+    const pct = 100 * v.coverage;
+    $("coverage-pct").textContent = `${pct.toFixed(1)} %`;
+    $("coverage-bar").style.width = `${pct}%`;
+    $("visited-count").textContent = `${v.visited}/${v.pois}`;
+    $("eta").textContent = v.paused ? "paused" : v.state === "complete" ? "done" : fmtS(v.eta_s);
+    $("elapsed").textContent = fmtS(v.elapsed_s);
+    $("mission-state").textContent = v.paused ? `${v.state} (paused)` : v.state;
+  }
+
+  function fleetRow(u) {
+    let tr = document.querySelector(`#fleet tr[data-uav="${u.id}"]`);
+    if (!tr) {
+      tr = document.createElement("tr");
+      tr.dataset.uav = u.id;
+      tr.innerHTML = `<td class="swatch"><i style="background:${colourOf(u.id)}"></i></td>` +
+        `<td>${u.id}</td><td class="state"></td><td class="mode"></td><td class="batt"></td>` +
+        `<td class="pois"></td><td class="km"></td><td class="eta"></td>` +
+        `<td><button type="button" class="rtl danger" data-uav="${u.id}">RTL</button></td>`;
+      tr.querySelector("button.rtl").addEventListener("click", () =>
+        send({ command: "rtl", uavs: [u.id] }, `RTL UAV ${u.id}`));
+      $("fleet").tBodies[0].appendChild(tr);
+    }
+    return tr;
+  }
+
+  function drawFleet() {
+    if (!model.view) return;
+    for (const u of model.view.uavs) {
+      const tr = fleetRow(u);
+      const st = tr.querySelector(".state");
+      const label = u.alive || ["done", "failed", "lost", "recalled"].includes(u.state) ?
+        u.state : `${u.state} (offline)`;
+      if (st.textContent !== label) { st.textContent = label; st.className = `state ${u.state}`; }
+      tr.classList.toggle("offline", !u.alive);
+      tr.querySelector(".mode").textContent = u.mode || "";
+      tr.querySelector(".batt").textContent = u.battery_pct == null ? "–" : `${Math.round(u.battery_pct)}%`;
+      tr.querySelector(".pois").textContent = `${u.visited}/${u.assigned}`;
+      tr.querySelector(".km").textContent = u.flown_km.toFixed(2);
+      tr.querySelector(".eta").textContent = fmtS(u.eta_s);
+      tr.querySelector("button.rtl").disabled = !state.commands || !u.alive || u.recalled ||
+        ["done", "failed", "lost", "recalled", "landing", "landed"].includes(u.state);
+    }
+  }
+
+  function drawGa() {
+    const key = Object.values(model.tours).map((t) => t.serial).join(",");
+    if (key === state.gaSerial) return;
+    state.gaSerial = key;
+    const cv = $("ga-chart"), dpr = window.devicePixelRatio || 1;
+    const w = cv.clientWidth, h = cv.clientHeight;
+    cv.width = w * dpr; cv.height = h * dpr;
+    const c = cv.getContext("2d"); c.setTransform(dpr, 0, 0, dpr, 0, 0);
+    c.clearRect(0, 0, w, h);
+    const curves = Object.entries(model.tours).filter(([, t]) => t.history_m && t.history_m.length > 1);
+    c.fillStyle = "#6b7385"; c.font = "11px system-ui";
+    if (!curves.length) { c.fillText("waiting for the agents' tours…", 8, 20); return; }
+    // each curve relative to its own final length, so tours of any size share the axes
+    let top = 1.05;
+    for (const [, t] of curves) top = Math.max(top, t.history_m[0] / t.history_m[t.history_m.length - 1]);
+    const L = 34, B = 18;
+    c.strokeStyle = "#dde1e8"; c.beginPath(); c.moveTo(L, 4); c.lineTo(L, h - B); c.lineTo(w - 4, h - B); c.stroke();
+    c.fillText(`×${top.toFixed(2)}`, 2, 12); c.fillText("×1.00", 2, h - B);
+    c.fillText("generations →", w - 90, h - 4);
+    for (const [uav, t] of curves) {
+      const hist = t.history_m, last = hist[hist.length - 1];
+      c.beginPath();
+      hist.forEach((v, k) => {
+        const px = L + (w - L - 6) * k / (hist.length - 1);
+        const py = (h - B) - (h - B - 6) * (v / last - 1) / (top - 1);
+        k ? c.lineTo(px, py) : c.moveTo(px, py);
+      });
+      c.strokeStyle = colourOf(uav); c.lineWidth = 1.5; c.stroke();
+    }
+  }
+
+  function eventClass(kind) {
+    if (["uav_lost", "agent_lost", "failed", "dropped", "bad_tour", "timeout"].includes(kind)) return "bad";
+    if (kind === "warning") return "warn";
+    if (kind === "replan") return "replan";
+    if (kind.startsWith("command") || kind === "recalled") return "command";
+    return "";
+  }
+
+  function drawEvents(full) {
+    const ol = $("event-log");
+    if (full) { ol.textContent = ""; state.eventsShown = 0; }
+    const v = model.view;
+    const t0 = v ? v.t - v.elapsed_s : 0;
+    const frag = document.createDocumentFragment();
+    for (let k = state.eventsShown; k < model.events.length; k++) {
+      const ev = model.events[k];
+      const li = document.createElement("li");
+      li.className = eventClass(ev.kind);
+      li.dataset.kind = ev.kind;
+      const time = document.createElement("time");
+      time.textContent = `${(ev.t_s - t0).toFixed(1)} s`;
+      li.append(time, document.createTextNode(" " + ev.text));
+      frag.prepend(li);
+    }
+    state.eventsShown = model.events.length;
+    ol.prepend(frag);
+    while (ol.childElementCount > 500) ol.lastElementChild.remove();
+  }
+
+  // ---- frames -----------------------------------------------------------------------
+  function sameOwners(a, b) {
+    if (!a || !b || a.length !== b.length) return false;
+    for (let i = 0; i < a.length; i++) if (a[i] !== b[i]) return false;
+    return true;
+  }
+
+  function apply(frame) {
+    const t0 = performance.now();
+    const reset = !!frame.reset;
+    if (reset) {
+      model.visits = []; model.tracks = {}; model.tours = {};
+      if (state.mode === "replay") model.events = [];
+      state.drawnVisits = 0;
+    }
+    model.t = frame.t;
+    if (frame.view) model.view = frame.view;
+    if (frame.events) model.events.push(...frame.events);
+    if (frame.visits) model.visits.push(...frame.visits);
+    let toursChanged = false;
+    for (const [uav, pts] of Object.entries(frame.tracks || {})) {
+      (model.tracks[uav] = model.tracks[uav] || []).push(...pts);
+    }
+    for (const [uav, t] of Object.entries(frame.tours || {})) { model.tours[uav] = t; toursChanged = true; }
+    const owners = model.view ? model.view.owners : null;
+    const ownersChanged = !sameOwners(owners, state.owners);
+    if (ownersChanged) state.owners = owners;
+    if (reset || ownersChanged) drawBase();
+    if (reset || ownersChanged || toursChanged) drawTours();
+    drawVisits(reset ? 0 : state.drawnVisits);
+    state.drawnVisits = model.visits.length;
+    drawTracks(reset);
+    drawUavs();
+    drawSummary();
+    drawFleet();
+    drawGa();
+    drawEvents(reset && state.mode === "replay");
+    stats.frames += 1;
+    stats.lastFrameAt = Date.now();
+    stats.applyMs.push(performance.now() - t0);
+    if (stats.applyMs.length > 5000) stats.applyMs.splice(0, 1000);
+    if (state.mode === "replay") showReplayTime();
+  }
+
+  function redrawAll() {
+    if (!model.map) return;
+    fit();
+    drawBase(); drawTours(); drawVisits(0); drawTracks(true); drawUavs();
+    state.gaSerial = ""; drawGa();
+  }
+
+  // ---- commands -------------------------------------------------------------------
+  async function send(body, what) {
+    const status = $("command-status");
+    status.className = ""; status.textContent = `${what}: sending…`;
+    try {
+      const r = await fetch(withToken("api/command"), {
+        method: "POST", headers: { "Content-Type": "application/json" },
+        body: JSON.stringify(body), credentials: "same-origin" });
+      const doc = await r.json();
+      if (!r.ok) throw new Error(doc.error || r.statusText);
+      const parts = doc.answers.map((a) => `UAV ${a.uav} ${a.accepted ? "✓" : "✗"} ${a.message}`);
+      status.className = doc.ok ? "" : "error";
+      status.textContent = `${what}: ${parts.join("; ") || "no UAV to send it to"}`;
+    } catch (err) {
+      status.className = "error"; status.textContent = `${what} failed: ${err.message}`;
+    }
+  }
+  $("pause-all").addEventListener("click", () => send({ command: "pause", all: true }, "Pause"));
+  $("resume-all").addEventListener("click", () => send({ command: "resume", all: true }, "Resume"));
+  $("rtl-all").addEventListener("click", () => {
+    if (confirm("Send every UAV home now? Their PoIs left will not be covered.")) {
+      send({ command: "rtl", all: true }, "RTL all");
+    }
+  });
+
+  // ---- the stream -----------------------------------------------------------------
+  let source = null;
+  function connect(url) {
+    if (source) source.close();
+    const conn = $("connection");
+    source = new EventSource(withToken(url));
+    source.onopen = () => { conn.textContent = state.mode === "live" ? "live" : "replay"; conn.className = "conn live"; };
+    source.onerror = () => { conn.textContent = "disconnected (retrying)"; conn.className = "conn lost"; };
+    source.onmessage = (msg) => {
+      const frame = JSON.parse(msg.data);
+      if (frame.end) { source.close(); playing(false); conn.textContent = "replay: end"; return; }
+      if (frame.error) { conn.textContent = frame.error; return; }
+      apply(frame);
+    };
+  }
+
+  // ---- replay controls ----------------------------------------------------------------
+  const replay = { t0: 0, t1: 0, playing: false };
+  const sliderT = () => replay.t0 + (replay.t1 - replay.t0) * $("slider").value / 1000;
+  function showReplayTime() {
+    $("replay-time").textContent = `${(model.t - replay.t0).toFixed(1)} / ${(replay.t1 - replay.t0).toFixed(0)} s`;
+    if (replay.playing && replay.t1 > replay.t0) {
+      $("slider").value = Math.round(1000 * (model.t - replay.t0) / (replay.t1 - replay.t0));
+    }
+  }
+  function playing(on) {
+    replay.playing = on;
+    $("play").textContent = on ? "⏸" : "▶";
+  }
+  function seek(play) {
+    playing(play);
+    connect(`api/stream?t=${sliderT()}&speed=${play ? $("speed").value : 0}`);
+  }
+
+  async function start() {
+    const r = await fetch(withToken("api/info"), { credentials: "same-origin" });
+    const info = await r.json();
+    model.map = info.map;
+    state.mode = info.mode;
+    state.commands = info.commands;
+    info.map.uavs.forEach((u) => { state.colour[u.id] = u.colour; });
+    $("mission-name").textContent = info.map.mission;
+    $("mission-mode").textContent = `${info.map.mission_id} · ${info.mode}`;
+    if (!info.commands) $("fleet-buttons").hidden = true;
+    fit();
+    drawBase(); drawTours();
+    if (info.mode === "replay") {
+      replay.t0 = info.t_start; replay.t1 = info.t_end;
+      $("replay").hidden = false;
+      $("slider").addEventListener("input", () => seek(false));
+      $("play").addEventListener("click", () => {
+        if (!replay.playing && $("slider").value >= 1000) $("slider").value = 0;
+        seek(!replay.playing);
+      });
+      $("speed").addEventListener("change", () => { if (replay.playing) seek(true); });
+      seek(true);
+    } else {
+      connect("api/stream");
+    }
+    for (const id of ["show-cells", "show-coverage", "show-tours", "show-tracks"]) {
+      $(id).addEventListener("change", redrawAll);
+    }
+    window.addEventListener("resize", redrawAll);
+  }
+  start().catch((err) => { $("connection").textContent = `failed: ${err.message}`; });
+})();

@@ -1,0 +1,207 @@
+"""Operator commands to the fleet (pure): ``rtl``, ``pause``, ``resume``, and their acks.
+
+An operator request (from the dashboard or ``ground-station rtl/pause/resume``) names a
+command and its UAVs (or all of them). :class:`CommandTracker` turns it into one
+:class:`~uavcov.common.schema.Command` per UAV (each with its own ``seq``), re-sends those
+not acknowledged every ``resend_s``, and completes the request when every UAV has answered
+with a :class:`~uavcov.common.schema.CommandAck` or ``timeout_s`` has passed. It reads no
+clock (``now_s`` is the ground's wall time) and does no I/O; the station sends what it
+returns and hands each finished request's :class:`CommandResult` to its ``done``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from uavcov.common.errors import InputError
+from uavcov.common.schema import Command, CommandAck
+
+__all__ = ["OPERATOR_COMMANDS", "CommandRequest", "CommandResult", "CommandTracker",
+           "UavAnswer", "parse_request"]
+
+#: What an operator may ask (``land`` is the ground's own landing clearance).
+OPERATOR_COMMANDS = ("rtl", "pause", "resume")
+
+
+@dataclass(frozen=True)
+class UavAnswer:
+    """One UAV's answer: ``accepted`` and the agent's ``message``; ``answered`` False when
+    no ack came (or the command was not sent: the UAV is done, lost or offline)."""
+
+    uav: int
+    accepted: bool
+    answered: bool
+    message: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"uav": self.uav, "accepted": self.accepted, "answered": self.answered,
+                "message": self.message}
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    """A finished request: its command and every targeted UAV's answer."""
+
+    command: str
+    answers: tuple[UavAnswer, ...]
+
+    @property
+    def ok(self) -> bool:
+        """Every UAV answered and accepted (and there was at least one)."""
+        return bool(self.answers) and all(a.accepted for a in self.answers)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"command": self.command, "ok": self.ok,
+                "answers": [a.to_dict() for a in self.answers]}
+
+
+@dataclass
+class CommandRequest:
+    """``command`` for ``uavs`` (None: every UAV of the mission); ``done`` is called once,
+    on the station's thread, with the result."""
+
+    command: str
+    uavs: tuple[int, ...] | None
+    done: Callable[[CommandResult], None] = field(default=lambda _result: None)
+    source: str = "operator"
+
+
+def parse_request(doc: Any, fleet: tuple[int, ...], source: str) -> tuple[str, tuple[int, ...] |
+                                                                          None]:
+    """``(command, uavs)`` of a request document ``{"command": "rtl", "uavs": [2]}`` or
+    ``{"command": "pause", "all": true}``; InputError naming ``source`` and the field."""
+    if not isinstance(doc, dict):
+        raise InputError(source, "request", "must be a JSON object")
+    command = doc.get("command")
+    if command not in OPERATOR_COMMANDS:
+        raise InputError(source, "command", f"{command!r} is not one of "
+                                            f"{', '.join(OPERATOR_COMMANDS)}")
+    every = doc.get("all", False)
+    if not isinstance(every, bool):
+        raise InputError(source, "all", f"{every!r} must be true or false")
+    unknown = set(doc) - {"command", "uavs", "all"}
+    if unknown:
+        raise InputError(source, sorted(unknown)[0], "unknown field")
+    uavs = doc.get("uavs")
+    if every:
+        if uavs is not None:
+            raise InputError(source, "uavs", "give either uavs or all, not both")
+        return command, None
+    if not isinstance(uavs, list) or not uavs:
+        raise InputError(source, "uavs", f"{uavs!r} must be a non-empty list of UAV ids "
+                                         "(or give all: true)")
+    out: list[int] = []
+    for u in uavs:
+        if isinstance(u, bool) or not isinstance(u, int) or u not in fleet:
+            raise InputError(source, "uavs", f"{u!r} is not a UAV of this mission "
+                                             f"(ids {list(fleet)})")
+        if u not in out:
+            out.append(u)
+    return command, tuple(out)
+
+
+#: A request and its result, once every targeted UAV answered (or timed out).
+Finished = tuple[CommandRequest, CommandResult]
+
+
+@dataclass
+class _Pending:
+    request: CommandRequest
+    targets: tuple[int, ...]
+    started_s: float
+    seqs: dict[int, int]                      # uav -> seq of its Command
+    answers: dict[int, UavAnswer]
+    last_sent_s: float
+
+
+class CommandTracker:
+    """Requests in flight; see the module docstring. ``mission_id`` goes into every
+    Command; ``resend_s`` and ``timeout_s`` are wall seconds."""
+
+    def __init__(self, mission_id: str, *, resend_s: float = 1.0,
+                 timeout_s: float = 5.0) -> None:
+        self.mission_id = mission_id
+        self.resend_s = resend_s
+        self.timeout_s = timeout_s
+        self._seq = 0
+        self._pending: list[_Pending] = []
+        self._by_seq: dict[int, tuple[_Pending, int]] = {}
+
+    def next_seq(self) -> int:
+        """A fresh Command sequence number (shared with the ground's landing clearances)."""
+        self._seq += 1
+        return self._seq
+
+    def start(self, request: CommandRequest, reachable: dict[int, str | None],
+              now_s: float) -> tuple[list[Command], list[Finished]]:
+        """Begin ``request``. ``reachable``: every UAV of the mission -> None if a command
+        can reach it now, else why not ("lost", "done", ...). Returns the Commands to send
+        and, if nothing was sent at all, the request's result at once."""
+        targets = tuple(reachable) if request.uavs is None else request.uavs
+        pending = _Pending(request, targets, now_s, {}, {}, now_s)
+        commands = []
+        for uav in targets:
+            why_not = reachable.get(uav, "not in this mission")
+            if why_not is not None:
+                pending.answers[uav] = UavAnswer(uav, False, False, f"not sent: UAV {uav} "
+                                                                    f"is {why_not}")
+                continue
+            seq = self.next_seq()
+            pending.seqs[uav] = seq
+            self._by_seq[seq] = (pending, uav)
+            commands.append(self._command(uav, seq, request.command, now_s))
+        if not commands:
+            return [], [(request, self._result(pending))]
+        self._pending.append(pending)
+        return commands, []
+
+    def on_ack(self, ack: CommandAck) -> tuple[UavAnswer | None, list[Finished]]:
+        """An agent's ack: its answer (None if it matches no request in flight: a late or
+        repeated ack, or the ack of a landing clearance) and the requests it completed."""
+        found = self._by_seq.get(ack.seq)
+        if found is None or ack.mission_id != self.mission_id:
+            return None, []
+        pending, uav = found
+        if uav != ack.uav or ack.command != pending.request.command or uav in pending.answers:
+            return None, []
+        answer = UavAnswer(uav, ack.accepted, True, ack.message)
+        pending.answers[uav] = answer
+        return answer, self._completed()
+
+    def tick(self, now_s: float) -> tuple[list[Command], list[Finished]]:
+        """Time passing: the Commands to send again, and the requests timed out now."""
+        resend: list[Command] = []
+        for p in self._pending:
+            if now_s - p.started_s >= self.timeout_s:
+                for uav in p.targets:
+                    p.answers.setdefault(uav, UavAnswer(
+                        uav, False, False, f"no answer from UAV {uav} within "
+                                           f"{self.timeout_s:g} s"))
+            elif now_s - p.last_sent_s >= self.resend_s:
+                p.last_sent_s = now_s
+                resend += [self._command(u, s, p.request.command, now_s)
+                           for u, s in p.seqs.items() if u not in p.answers]
+        return resend, self._completed()
+
+    @property
+    def in_flight(self) -> int:
+        """Requests still waiting for answers."""
+        return len(self._pending)
+
+    def _completed(self) -> list[Finished]:
+        done = [p for p in self._pending if len(p.answers) == len(p.targets)]
+        for p in done:
+            self._pending.remove(p)
+            for seq in p.seqs.values():
+                self._by_seq.pop(seq, None)
+        return [(p.request, self._result(p)) for p in done]
+
+    def _command(self, uav: int, seq: int, command: str, now_s: float) -> Command:
+        return Command(uav=uav, mission_id=self.mission_id, seq=seq, command=command,
+                       sent_unix_s=now_s)
+
+    @staticmethod
+    def _result(p: _Pending) -> CommandResult:
+        return CommandResult(p.request.command, tuple(p.answers[u] for u in p.targets))
