@@ -155,10 +155,10 @@ class DashboardServer:
             web.get("/api/info", self._info), web.get("/api/stream", self._stream),
             web.post("/api/command", self._command),
         ])
-        self._runner = web.AppRunner(app, access_log=None, handle_signals=False)
+        self._runner = web.AppRunner(app, access_log=None, handle_signals=False,
+                                     shutdown_timeout=1.0)
         await self._runner.setup()
-        site = web.TCPSite(self._runner, self.opts.host, self.opts.port,
-                           shutdown_timeout=1.0)
+        site = web.TCPSite(self._runner, self.opts.host, self.opts.port)
         await site.start()
         addresses = self._runner.addresses  # the port picked when asked for port 0
         self.port = int(addresses[0][1]) if addresses else self.opts.port

@@ -1,0 +1,112 @@
+"""The live dashboard in a real browser (headless Chromium) during a real mission: the
+ground station with ``--http``, four agent processes with their simulators over loopback
+Zenoh and MAVLink. The page shows the UAVs moving and the coverage rising to 100 %; the
+RTL button sends one UAV home (its PoIs re-planned onto the others); a killed agent's
+re-plan appears in the event log; a screenshot of the mid-mission page is saved."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from browser_support import chromium, page_model, wait_until
+from fleet_support import Proc, agent
+
+from uavcov.ground.local_fleet import free_loopback_port
+
+
+def _events(driver: Any) -> list[dict[str, str]]:
+    return list(driver.execute_script(
+        "return Array.from(document.querySelectorAll('#event-log li'))"
+        ".map(li => ({kind: li.dataset.kind, text: li.textContent}));"))
+
+
+def _uav(view: dict[str, Any], uav: int) -> dict[str, Any]:
+    return next(u for u in view["uavs"] if u["id"] == uav)
+
+
+def test_the_dashboard_shows_the_mission_and_sends_a_uav_home(procs: list[Proc],
+                                                              tmp_path: Path) -> None:
+    scenario = resources.files("uavcov.ground.scenarios") / "paper_scenario_2.toml"
+    mission = tmp_path / "scenario-2.toml"
+    mission.write_text(scenario.read_text())
+    port, http = free_loopback_port(), free_loopback_port()
+    gs = Proc(["-m", "uavcov.ground", "start", str(mission), "--listen",
+               f"tcp/127.0.0.1:{port}", "--state-dir", str(tmp_path / "state"),
+               "--timeout", "240", "--no-figure", "--http", f"127.0.0.1:{http}"],
+              tmp_path, tmp_path / "ground.err")
+    procs.append(gs)
+    url = gs.wait_for(lambda line: line.startswith("dashboard: "), 60).split(" ", 1)[1]
+    assert url == f"http://127.0.0.1:{http}/"
+    agents = {uav: agent(procs, tmp_path, uav, port, speedup="20") for uav in (1, 2, 3, 4)}
+
+    with chromium() as driver:
+        driver.get(url)
+
+        def log() -> str:
+            return "\n".join(gs.lines[-40:])
+
+        # the UAVs move: some UAV's position changes between two frames of the page
+        first: dict[str, Any] = wait_until("UAV positions", lambda: (
+            m := page_model(driver)) and all(u.get("pos") for u in m["view"]["uavs"]) and m,
+            90, log)
+
+        def moved() -> bool:
+            now = page_model(driver)["view"]
+            return any(math.dist(_uav(now, u["id"])["pos"], u["pos"]) > 5.0
+                       for u in first["view"]["uavs"])
+        wait_until("a UAV to move on the page", moved, 60, log)
+
+        # mid-mission: the screenshot, then RTL for UAV 2 by its button
+        wait_until("coverage above 15 %",
+                   lambda: page_model(driver)["view"]["coverage"] >= 0.15, 120, log)
+        shot = tmp_path / "dashboard-mid-mission.png"
+        assert driver.save_screenshot(str(shot))
+        assert shot.stat().st_size > 20_000
+        if os.environ.get("UAVCOV_SCREENSHOT_DIR"):
+            shutil.copy(shot, Path(os.environ["UAVCOV_SCREENSHOT_DIR"]) / shot.name)
+        pct = driver.find_element("id", "coverage-pct").text
+        assert pct.endswith("%")
+        assert 15.0 <= float(pct.split()[0]) < 100.0
+        driver.find_element("css selector", 'button.rtl[data-uav="2"]').click()
+        status = wait_until("the RTL acknowledgement", lambda: (
+            t := driver.find_element("id", "command-status").text) and "✓" in t and t, 20,
+            log)
+        assert "UAV 2" in status
+        wait_until("UAV 2's recall and re-plan in the event log", lambda: any(
+            e["kind"] == "replan" and "UAV 2: recalled" in e["text"]
+            for e in _events(driver)), 20, log)
+
+        # a UAV lost: its re-plan shows in the event log
+        agents[3].kill_group()
+        wait_until("UAV 3's loss and re-plan in the event log", lambda: any(
+            e["kind"] == "replan" and "UAV 3" in e["text"] for e in _events(driver)), 30, log)
+
+        # the coverage rises to 100 %, UAV 2 ends home (recalled, over its pad)
+        wait_until("coverage 100 %", lambda: driver.find_element(
+            "id", "coverage-pct").text == "100.0 %", 180, log)
+        home = wait_until("UAV 2 recalled", lambda: (
+            u := _uav(page_model(driver)["view"], 2))["state"] == "recalled" and u, 60, log)
+        pad = next(u["pad"] for u in json.loads(driver.execute_script(
+            "return JSON.stringify(window.uavcov.model.map.uavs)")) if u["id"] == 2)
+        assert math.dist(home["pos"], pad) < 15.0
+        row = driver.find_element("css selector", '#fleet tr[data-uav="2"] td.state').text
+        assert row == "recalled"
+        stats = page_model(driver)
+        assert stats["frames"] > 20
+        assert max(stats["applyMs"]) < 50.0, stats["applyMs"]
+
+    assert gs.finish(240) == 0, "\n".join(gs.lines)
+    report = json.loads((tmp_path / "state" / "report.json").read_text())
+    assert report["complete"]
+    by_uav = {u["uav"]: u for u in report["uavs"]}
+    assert by_uav[2]["state"] == "recalled"
+    assert by_uav[3]["state"] == "lost"
+    assert {r["from_uav"] for r in report["replans"]} == {2, 3}
+    for uav in (1, 4):
+        assert agents[uav].finish(60) == 0, "\n".join(agents[uav].lines)
