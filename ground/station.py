@@ -282,7 +282,9 @@ class _Station:
             return
         self._next_frame_s = now + FRAME_EVERY_S
         events, self._frame_events = self._frame_events, []
-        self.feed.push(self.frames.frame(now, events, self.mission_state))
+        cpu0 = time.thread_time()
+        frame = self.frames.frame(now, events, self.mission_state)
+        self.feed.push(frame, time.thread_time() - cpu0)
         self.frame_recorder.maybe_write(now, force=force)
 
     def _waiting_text(self) -> str | None:

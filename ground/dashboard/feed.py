@@ -41,12 +41,15 @@ class LiveFeed:
         self._listeners: list[Callable[[], None]] = []
         self._submit = submit
         self.serial = 0  # frames pushed so far
+        self.build_cpu_s = 0.0  # CPU the station's thread spent building them (s)
 
-    def push(self, frame: dict[str, Any]) -> None:
-        """A new frame (the station's thread); every listener is called after."""
+    def push(self, frame: dict[str, Any], build_cpu_s: float = 0.0) -> None:
+        """A new frame (the station's thread; ``build_cpu_s``: the CPU seconds it took to
+        build, for the stats); every listener is called after."""
         with self._lock:
             self._model.apply(frame)
             self.serial += 1
+            self.build_cpu_s += build_cpu_s
             listeners = list(self._listeners)
         for wake in listeners:
             wake()

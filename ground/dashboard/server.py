@@ -9,6 +9,8 @@ Routes (every one behind the token when there is one):
 * ``GET /api/stream``: server-sent events, one ``data:`` JSON frame each (the first is the
   full state, ``reset`` true); live: a frame whenever the station pushes one (a few Hz);
   replay: from ``?t=`` (wall s) at ``?speed=`` (0: that instant only);
+* ``GET /api/stats``: what the web side costs: frames pushed, CPU s the station spent
+  building them, CPU s of this server's thread, CPU s of the whole process;
 * ``POST /api/command`` (live only): ``{"command": "rtl" | "pause" | "resume", "uavs":
   [2]}`` or ``{"command": ..., "all": true}`` -> the acknowledged result
   (:class:`~uavcov.ground.fleet_commands.CommandResult` as JSON); 400 naming the bad
@@ -29,6 +31,7 @@ import json
 import logging
 import secrets
 import threading
+import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from importlib import resources
@@ -103,6 +106,7 @@ class DashboardServer:
         self._thread: threading.Thread | None = None
         self.url = ""
         self.port = 0
+        self._clients = 0  # event streams open now
 
     # ---- lifecycle --------------------------------------------------------------------
 
@@ -153,6 +157,7 @@ class DashboardServer:
         app.add_routes([
             web.get("/", self._index), web.get("/static/{name}", self._static),
             web.get("/api/info", self._info), web.get("/api/stream", self._stream),
+            web.get("/api/stats", self._stats),
             web.post("/api/command", self._command),
         ])
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False,
@@ -207,16 +212,29 @@ class DashboardServer:
             doc.update(mode="replay", commands=False, t_start=src.t_start, t_end=src.t_end)
         return web.json_response(doc)
 
+    async def _stats(self, _request: web.Request) -> web.Response:
+        src = self.source
+        frames, build = ((src.serial, src.build_cpu_s) if isinstance(src, LiveFeed)
+                         else (len(src.frames), 0.0))
+        return web.json_response({
+            "frames": frames, "frame_build_cpu_s": round(build, 6),
+            "web_thread_cpu_s": round(time.thread_time(), 6),  # this loop's thread
+            "process_cpu_s": round(time.process_time(), 6), "clients": self._clients})
+
     async def _stream(self, request: web.Request) -> web.StreamResponse:
         resp = web.StreamResponse(headers={"Content-Type": "text/event-stream",
                                            "Cache-Control": "no-cache",
                                            "X-Accel-Buffering": "no"})
         await resp.prepare(request)
-        with contextlib.suppress(ConnectionResetError, asyncio.CancelledError):
-            if isinstance(self.source, LiveFeed):
-                await self._stream_live(self.source, resp)
-            else:
-                await self._stream_replay(self.source, request, resp)
+        self._clients += 1
+        try:
+            with contextlib.suppress(ConnectionResetError, asyncio.CancelledError):
+                if isinstance(self.source, LiveFeed):
+                    await self._stream_live(self.source, resp)
+                else:
+                    await self._stream_replay(self.source, request, resp)
+        finally:
+            self._clients -= 1
         return resp
 
     @staticmethod

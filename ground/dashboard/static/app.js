@@ -12,7 +12,7 @@
   const model = { map: null, view: null, events: [], visits: [], tracks: {}, tours: {},
                   t: 0 };
   // what the page exposes for tests and benchmarks
-  const stats = { applyMs: [], frames: 0, lastFrameAt: 0 };
+  const stats = { applyMs: [], frames: 0, lastFrameAt: 0, stepMs: {} };
   window.uavcov = { model, stats };
 
   const state = { mode: "live", commands: false, colour: {}, owners: null, tf: null,
@@ -156,7 +156,7 @@
       c.strokeStyle = "#fff"; c.lineWidth = 1.2; c.stroke();
       c.restore();
       c.fillStyle = "#1d2330";
-      c.fillText(`${u.id}${u.state === "paused" ? " ⏸" : ""}`, px + 9, py - 7);
+      c.fillText(`${u.id}${u.state === "paused" ? " (paused)" : ""}`, px + 9, py - 7);
     }
   }
 
@@ -176,38 +176,50 @@
     $("mission-state").textContent = v.paused ? `${v.state} (paused)` : v.state;
   }
 
+  // one row per UAV, its cells kept; a cell is written only when its text changes
+  const rows = {};
   function fleetRow(u) {
-    let tr = document.querySelector(`#fleet tr[data-uav="${u.id}"]`);
-    if (!tr) {
-      tr = document.createElement("tr");
+    let row = rows[u.id];
+    if (!row) {
+      const tr = document.createElement("tr");
       tr.dataset.uav = u.id;
       tr.innerHTML = `<td class="swatch"><i style="background:${colourOf(u.id)}"></i></td>` +
         `<td>${u.id}</td><td class="state"></td><td class="mode"></td><td class="batt"></td>` +
         `<td class="pois"></td><td class="km"></td><td class="eta"></td>` +
         `<td><button type="button" class="rtl danger" data-uav="${u.id}">RTL</button></td>`;
-      tr.querySelector("button.rtl").addEventListener("click", () =>
-        send({ command: "rtl", uavs: [u.id] }, `RTL UAV ${u.id}`));
+      const button = tr.querySelector("button.rtl");
+      button.addEventListener("click", () => send({ command: "rtl", uavs: [u.id] }, `RTL UAV ${u.id}`));
       $("fleet").tBodies[0].appendChild(tr);
+      row = rows[u.id] = { tr, button, offline: null, disabled: null, cells: {} };
+      for (const k of ["state", "mode", "batt", "pois", "km", "eta"]) {
+        row.cells[k] = { el: tr.querySelector(`.${k}`), text: null };
+      }
     }
-    return tr;
+    return row;
+  }
+  function setCell(row, key, text, cls) {
+    const cell = row.cells[key];
+    if (cell.text === text) return;
+    cell.text = text; cell.el.textContent = text;
+    if (cls !== undefined) cell.el.className = cls;
   }
 
   function drawFleet() {
     if (!model.view) return;
+    const ended = ["done", "failed", "lost", "recalled"];
     for (const u of model.view.uavs) {
-      const tr = fleetRow(u);
-      const st = tr.querySelector(".state");
-      const label = u.alive || ["done", "failed", "lost", "recalled"].includes(u.state) ?
-        u.state : `${u.state} (offline)`;
-      if (st.textContent !== label) { st.textContent = label; st.className = `state ${u.state}`; }
-      tr.classList.toggle("offline", !u.alive);
-      tr.querySelector(".mode").textContent = u.mode || "";
-      tr.querySelector(".batt").textContent = u.battery_pct == null ? "–" : `${Math.round(u.battery_pct)}%`;
-      tr.querySelector(".pois").textContent = `${u.visited}/${u.assigned}`;
-      tr.querySelector(".km").textContent = u.flown_km.toFixed(2);
-      tr.querySelector(".eta").textContent = fmtS(u.eta_s);
-      tr.querySelector("button.rtl").disabled = !state.commands || !u.alive || u.recalled ||
-        ["done", "failed", "lost", "recalled", "landing", "landed"].includes(u.state);
+      const row = fleetRow(u);
+      const label = u.alive || ended.includes(u.state) ? u.state : `${u.state} (offline)`;
+      setCell(row, "state", label, `state ${u.state}`);
+      if (row.offline !== !u.alive) { row.offline = !u.alive; row.tr.classList.toggle("offline", row.offline); }
+      setCell(row, "mode", u.mode || "");
+      setCell(row, "batt", u.battery_pct == null ? "–" : `${Math.round(u.battery_pct)}%`);
+      setCell(row, "pois", `${u.visited}/${u.assigned}`);
+      setCell(row, "km", u.flown_km.toFixed(2));
+      setCell(row, "eta", fmtS(u.eta_s));
+      const disabled = !state.commands || !u.alive || u.recalled ||
+        [...ended, "landing", "landed"].includes(u.state);
+      if (row.disabled !== disabled) { row.disabled = disabled; row.button.disabled = disabled; }
     }
   }
 
@@ -298,16 +310,23 @@
     const owners = model.view ? model.view.owners : null;
     const ownersChanged = !sameOwners(owners, state.owners);
     if (ownersChanged) state.owners = owners;
-    if (reset || ownersChanged) drawBase();
-    if (reset || ownersChanged || toursChanged) drawTours();
-    drawVisits(reset ? 0 : state.drawnVisits);
+    // each step's slowest time so far (ms), for the benchmark's diagnosis
+    const step = (name, fn) => {
+      const s0 = performance.now();
+      fn();
+      const ms = performance.now() - s0;
+      if (!(stats.stepMs[name] >= ms)) stats.stepMs[name] = ms;
+    };
+    if (reset || ownersChanged) step("base", drawBase);
+    if (reset || ownersChanged || toursChanged) step("tours", drawTours);
+    step("coverage", () => drawVisits(reset ? 0 : state.drawnVisits));
     state.drawnVisits = model.visits.length;
-    drawTracks(reset);
-    drawUavs();
-    drawSummary();
-    drawFleet();
-    drawGa();
-    drawEvents(reset && state.mode === "replay");
+    step("tracks", () => drawTracks(reset));
+    step("uavs", drawUavs);
+    step("summary", drawSummary);
+    step("fleet", drawFleet);
+    step("ga", drawGa);
+    step("events", () => drawEvents(reset && state.mode === "replay"));
     stats.frames += 1;
     stats.lastFrameAt = Date.now();
     stats.applyMs.push(performance.now() - t0);
@@ -374,7 +393,7 @@
   }
   function playing(on) {
     replay.playing = on;
-    $("play").textContent = on ? "⏸" : "▶";
+    $("play").textContent = on ? "Pause" : "Play";
   }
   function seek(play) {
     playing(play);
