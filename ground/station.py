@@ -541,4 +541,5 @@ def run_station(plan: Plan, bus: Bus, opts: StationOptions, *,
     print(f"mission {'complete' if report['complete'] else 'INCOMPLETE'}: "
           f"{report['pois_visited']} of {total} PoIs covered in {report['duration_s']:.1f} s; "
           f"report {opts.report or opts.state_dir / REPORT_NAME}", file=out, flush=True)
+    print(f"watch it again: ground-station replay {opts.state_dir}", file=out, flush=True)
     return 0 if report["complete"] else 1
