@@ -24,8 +24,10 @@ the take-off stagger runs now) -> ``flying`` (armed, take-off accepted) -> ``ret
 (every PoI visited, or RTL after a fault) -> ``holding`` (over its pad, waiting for the
 ground's landing clearance, only with ``land_on_clearance``) -> ``landing`` (cleared,
 RTL) -> ``landed`` (landed and disarmed after returning) -> ``done`` (every PoI visited,
-landed, disarmed); ``failed`` ends any other
-run. Nothing here reads a clock (they are injected) or does I/O.
+landed, disarmed); ``failed`` ends any other run. The operator's commands add ``paused``
+(from ``flying``, or before take-off; ``resume`` goes back to the state it left) and
+``recalled`` (the end of a run cut short by ``rtl``: landed and disarmed, or never
+flown). Nothing here reads a clock (they are injected) or does I/O.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from numpy.typing import NDArray
 from uavcov.common.errors import InputError
 from uavcov.common.geometry import EnuFrame
 from uavcov.common.mission import RoutingSettings
+from uavcov.common.planning.progress import ProgressFn
 from uavcov.common.planning.routing import BASE_VERTEX, DETOUR_VERTEX, RouteResult, solve_route
 from uavcov.common.schema import Assignment, Progress, SchemaError, Telemetry, Tour, decode_as
 
@@ -82,9 +85,15 @@ __all__ = [
 MAX_HISTORY_POINTS = 200
 _MAX_MESSAGE_CHARS = 500  # Progress.message limit of the schema
 
-State = Literal["waiting", "solving", "uploading", "ready", "flying", "returning", "holding",
-                "landing", "landed", "done", "failed"]
-_TERMINAL = ("done", "failed")
+State = Literal["waiting", "solving", "uploading", "ready", "flying", "paused", "returning",
+                "holding", "landing", "landed", "done", "recalled", "failed"]
+_TERMINAL = ("done", "recalled", "failed")
+#: States a pause may come from (and a resume go back to).
+_PAUSABLE = ("waiting", "solving", "uploading", "ready", "flying")
+
+#: ``ReportingAutopilot``'s take-off stagger gate: ``go`` on, ``hold`` (paused: the stagger
+#: clock stops), ``stop`` (recalled: the wait ends at once).
+Gate = Literal["go", "hold", "stop"]
 
 
 # ---- the assignment ---------------------------------------------------------------------------
@@ -111,12 +120,15 @@ def route_rng(a: Assignment) -> np.random.Generator:
     return np.random.default_rng([a.seed, 3, a.uav])
 
 
-def solve_assignment(a: Assignment, rng: np.random.Generator, source: str) -> RouteResult:
+def solve_assignment(a: Assignment, rng: np.random.Generator, source: str,
+                     progress: ProgressFn | None = None) -> RouteResult:
     """The closed flyable tour through the assignment's PoIs; InputError (``source`` = the
-    assignment's key) when the base or a PoI lies in a no-fly zone or cannot be reached."""
+    assignment's key) when the base or a PoI lies in a no-fly zone or cannot be reached.
+    ``progress`` follows the GA (:mod:`uavcov.common.planning.progress`)."""
     try:
         return solve_route(a.pad_enu_m, np.asarray(a.pois_enu_m, dtype=float).reshape(-1, 2),
-                           a.poi_ids, a.no_fly_enu_m, routing_settings(a), rng)
+                           a.poi_ids, a.no_fly_enu_m, routing_settings(a), rng,
+                           progress=progress)
     except ValueError as exc:
         raise InputError(source, "pois_enu_m", f"cannot route: {exc}") from None
 
@@ -312,6 +324,7 @@ class FlightReporter:
         self.state: State = "waiting"
         self.visited: list[int] = []
         self._seen_armed = False
+        self._resume_to: State = "flying"  # the state a pause left
 
     @property
     def finished(self) -> bool:
@@ -326,6 +339,9 @@ class FlightReporter:
         """Enter ``state`` (one ``"state"`` message; none if already there, except the
         very first message, which announces the initial ``waiting``)."""
         if self.finished or (state == self.state and self.log.seq > 0):
+            return
+        if self.state == "paused" and state in ("uploading", "ready"):
+            self._resume_to = state  # the preparations go on quietly while paused
             return
         if state == "failed":
             self.fail(message)
@@ -367,8 +383,19 @@ class FlightReporter:
     def on_line(self, line: str) -> None:
         """A progress line of :func:`~uavcov.onboard.fly.fly`: ``warning: ...`` becomes a
         warning; ``fault: ...`` a warning and the state ``returning`` (the vehicle is sent,
-        or goes, home)."""
-        if line.startswith("holding over the base"):
+        or goes, home); ``paused...`` the state ``paused`` and ``resumed: ...`` the state
+        the pause left; ``recalled by the operator...`` ``returning``."""
+        if line.startswith("paused"):
+            if self.state in _PAUSABLE:
+                self._resume_to = self.state
+                self.set_state("paused", line)
+        elif line.startswith("resumed: "):
+            if self.state == "paused":
+                self.set_state(self._resume_to, line)
+        elif line.startswith("recalled by the operator"):
+            if self.state in ("ready", "flying", "paused"):
+                self.set_state("returning", line)
+        elif line.startswith("holding over the base"):
             self.set_state("holding", line)
         elif (self.state == "holding" and line.endswith("; RTL")) or \
                 line.startswith("the vehicle left the hold"):
@@ -377,7 +404,7 @@ class FlightReporter:
             self.warning(line[len("warning: "):])
         elif line.startswith("fault: "):
             self.warning(line)
-            if self.state in ("flying", "ready", "holding"):
+            if self.state in ("flying", "ready", "holding", "paused"):
                 self.set_state("returning", line)
 
     def on_record(self, record: TelemetryRecord) -> None:
@@ -386,7 +413,8 @@ class FlightReporter:
 
     def on_sample(self, sample: TelemetrySample) -> None:
         """A raw vehicle sample: landed and disarmed while returning -> ``landed``."""
-        if self.state in ("flying", "returning", "holding", "landing") and sample.armed:
+        if self.state in ("flying", "paused", "returning", "holding", "landing") and \
+                sample.armed:
             self._seen_armed = True
         if self.state in ("returning", "landing") and self._seen_armed and \
                 not sample.armed and \
@@ -394,9 +422,12 @@ class FlightReporter:
             self.set_state("landed", "landed and disarmed")
 
     def finish(self, outcome: Outcome) -> None:
-        """The flight's outcome: ``landed`` then ``done``, or ``failed`` with its message."""
+        """The flight's outcome: ``landed`` then ``done``, ``recalled`` (the operator's rtl:
+        its message says how many PoIs were visited), or ``failed`` with its message."""
         self.merge_visited(outcome.visited_poi_ids)
-        if outcome.ok:
+        if outcome.recalled:
+            self.set_state("recalled", outcome.message)
+        elif outcome.ok:
             self.set_state("landed", "landed and disarmed")
             self.set_state("done", f"{len(self.visited)}/{len(self.poi_ids)} PoIs visited, "
                                    "landed and disarmed")
@@ -414,12 +445,17 @@ class ReportingAutopilot:
     or the link is lost; ``arm_and_takeoff`` accepted -> ``flying``; ``return_to_launch``
     -> ``returning``; every sample polled goes to ``reporter.on_sample``. ``speedup``
     (vehicle s per wall s) converts the remaining delay into a wall poll timeout.
+    ``gate()`` is asked before each poll of the stagger (the agent answers its commands
+    there): ``hold`` stops the stagger clock (paused), ``stop`` ends the wait at once
+    (recalled before take-off).
     """
 
     def __init__(self, inner: Autopilot, reporter: FlightReporter, clock: Callable[[], float],
                  *, takeoff_delay_s: float = 0.0, speedup: float = 1.0, poll_s: float = 0.2,
-                 deadline: Callable[[], bool] = lambda: False) -> None:
+                 deadline: Callable[[], bool] = lambda: False,
+                 gate: Callable[[], Gate] = lambda: "go") -> None:
         self.inner = inner
+        self._gate = gate
         self.reporter = reporter
         self._clock = clock
         self.takeoff_delay_s = takeoff_delay_s
@@ -433,9 +469,16 @@ class ReportingAutopilot:
         delay = self.takeoff_delay_s
         self.reporter.set_state("ready", f"ready; take-off in {delay:g} s" if delay > 0
                                 else "ready")
-        start = self._clock()
+        waited, last, running = 0.0, self._clock(), True  # vehicle s of stagger run
         while not self._deadline():
-            left = delay - (self._clock() - start)
+            gate = self._gate()
+            now = self._clock()
+            if running:  # the time since the last look counts unless it was paused
+                waited += now - last
+            last, running = now, gate == "go"
+            if gate == "stop":
+                break
+            left = delay - waited
             if left <= 0:
                 break
             events = self.inner.poll(max(0.0, min(self._poll_s, left / self._speedup)))
@@ -467,11 +510,14 @@ class ReportingAutopilot:
     def start_mission(self) -> None:
         self.inner.start_mission()
 
+    def pause(self) -> None:
+        self.inner.pause()
+
     def set_current(self, seq: int) -> None:
         self.inner.set_current(seq)
 
     def return_to_launch(self) -> None:
-        if self.reporter.state in ("ready", "flying"):
+        if self.reporter.state in ("ready", "flying", "paused"):
             self.reporter.set_state("returning", "RTL commanded")
         self.inner.return_to_launch()
 

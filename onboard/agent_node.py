@@ -21,7 +21,14 @@ until the ground's router answers), then :func:`run_agent` does the work over an
    base) or ``--mavlink URL``, through :class:`~uavcov.onboard.agent.ReportingAutopilot`
    (states, take-off stagger); every telemetry record goes out as a Telemetry message,
    every state change, visited PoI and warning as a Progress message;
-5. after the last Progress (``done`` or ``failed``) it queries the ground's assignment
+5. from the assignment on, it subscribes to ``<ns>/uav/N/command`` and answers every
+   command for this UAV and mission with one CommandAck on ``<ns>/uav/N/ack`` (again,
+   with the same answer, for a resend of the same ``seq`` and command; applied once):
+   ``land`` (the landing clearance), the operator's ``rtl``, ``pause`` and ``resume``
+   (:class:`_CommandDesk`, :meth:`~uavcov.onboard.flight.FlightCore.command`). Before the
+   flight's core exists they are answered at once as a UAV on the ground would be, and
+   replayed into the core when it starts; an ``rtl`` then means no flight at all;
+6. after the last Progress (``done``, ``recalled`` or ``failed``) it queries the ground's assignment
    queryable once more before returning, and :func:`main_agent` then closes the session.
    What that relies on: the query leaves on the same client -> router link and at the
    same priority (Zenoh's default, DATA) as the puts before it, and a link delivers in
@@ -30,7 +37,8 @@ until the ground's router answers), then :func:`run_agent` does the work over an
    drops the liveliness token.
 
 Exit status: 0 when the flight succeeded (every PoI visited, landed, disarmed), when the
-assignment had no PoI, or on Ctrl-C / SIGTERM before an assignment arrived; 1 on a flight
+operator recalled it (``rtl``: landed and disarmed, or never flown; state ``recalled``),
+when the assignment had no PoI, or on Ctrl-C / SIGTERM before an assignment arrived; 1 on a flight
 failure, an interrupt after the assignment, or ``--timeout``; 2 on bad input
 (:class:`~uavcov.common.errors.InputError`: options, an assignment that cannot be routed).
 """
@@ -57,10 +65,19 @@ from uavcov.common.bus import Bus
 from uavcov.common.errors import InputError, UavcovError
 from uavcov.common.keys import DEFAULT_NAMESPACE, KeySpace
 from uavcov.common.planning.routing import solve_open_route
-from uavcov.common.schema import Assignment, Command, Progress, SchemaError, decode_as, encode
+from uavcov.common.schema import (
+    Assignment,
+    Command,
+    CommandAck,
+    Progress,
+    SchemaError,
+    decode_as,
+    encode,
+)
 
 from .agent import (
     FlightReporter,
+    Gate,
     ProgressLog,
     ReportingAutopilot,
     decode_assignment,
@@ -73,8 +90,8 @@ from .agent import (
     telemetry_message,
     tour_message,
 )
-from .autopilot.base import Autopilot, AutopilotError
-from .flight import Action, FlightCore, FlightLimits, FlightMission, Outcome
+from .autopilot.base import Autopilot, AutopilotError, ItemKind, MissionItem
+from .flight import Action, CommandAnswer, FlightCore, FlightLimits, FlightMission, Outcome
 
 if TYPE_CHECKING:
     from .telemetry import TelemetryRecord
@@ -260,11 +277,13 @@ def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory,
 
     reporter = FlightReporter(ProgressLog(uav, a.mission_id, a.revision), (), send,
                               vehicle_clock, wall)
-    ground = _GroundWatch()
+    desk = _CommandDesk(a, lambda ack: bus.put(keys.ack(uav), encode(ack)), wall)
+    commands = bus.subscribe(keys.command(uav), desk.offer)
+    ground = _GroundWatch(on_back=desk.forget)
     watch = bus.watch_alive(keys.alive_ground(), ground.on_alive)
     try:
         status = _work(bus, keys, opts, a, reporter, connect_autopilot, vehicle_clock,
-                       expired, wall, limits, ground, inbox, on_flight_start)
+                       expired, wall, limits, ground, inbox, desk, on_flight_start)
     except KeyboardInterrupt:
         reporter.fail("interrupted")
         status = 1
@@ -273,6 +292,7 @@ def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory,
         raise
     finally:
         sub.undeclare()
+        commands.undeclare()
         if not ground.alive.is_set() and ground.seen:
             log.info("waiting for the ground station to come back before exiting",
                      extra={"uav": uav, "timeout_s": final_wait_s})
@@ -285,13 +305,15 @@ def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory,
 
 class _GroundWatch:
     """The ground station's liveliness: ``alive`` while its token exists; ``back`` set
-    when it reappears after having gone (a restarted ground station)."""
+    when it reappears after having gone (a restarted ground station, whose command
+    numbering starts again: ``on_back`` runs then)."""
 
-    def __init__(self) -> None:
+    def __init__(self, on_back: Callable[[], None] = lambda: None) -> None:
         self.alive = threading.Event()
         self.back = threading.Event()
         self.seen = False
         self._gone = False
+        self._on_back = on_back
 
     def on_alive(self, key: str, alive: bool) -> None:
         if alive:
@@ -300,18 +322,130 @@ class _GroundWatch:
             if self._gone:
                 self._gone = False
                 self.back.set()
+                self._on_back()
         else:
             self.alive.clear()
             self._gone = True
+
+
+class _CommandDesk:
+    """This UAV's commands: each valid one for its mission gets exactly one CommandAck
+    through ``ack``, and a resend (the same ``seq`` and command) the same answer again
+    without being applied twice (a restarted ground numbers from 1 again:
+    :meth:`forget`). Until :meth:`attach` gives it the flight's core, a command is
+    answered at once, on the bus thread, by a stand-in core on the ground (a UAV that has
+    not taken off) and kept, to be replayed into the real core; from then on it is queued
+    and applied on the main thread by :meth:`handle`. After :meth:`close` an ended
+    flight answers for itself."""
+
+    def __init__(self, a: Assignment, ack: Callable[[CommandAck], None],
+                 wall: Callable[[], float]) -> None:
+        self.uav, self.mission_id = a.uav, a.mission_id
+        self._ack, self._wall = ack, wall
+        self._lock = threading.Lock()
+        self._answers: dict[tuple[int, str], CommandAnswer] = {}
+        self._queue: list[Command] = []
+        self._applied_early: list[str] = []  # to replay into the real core
+        stand_in = FlightMission(a.uav, 0.0, 0.0, 1.0, 1.0, tuple(
+            MissionItem(ItemKind.WAYPOINT, poi_id=p) for p in a.poi_ids))
+        self.early = FlightCore(stand_in)  # answers before the flight starts
+        self._core: FlightCore | None = None
+        self._closed = False
+
+    def offer(self, key: str, payload: bytes) -> None:
+        """A payload on the command key (a bus thread): decoded, checked, answered or
+        queued. An invalid one, or one for another UAV or mission, is logged and dropped
+        without an ack."""
+        try:
+            command = decode_as(payload, Command, key)
+        except SchemaError as exc:
+            log.warning("invalid command dropped: %s", exc, extra={
+                "uav": self.uav, "key": exc.source, "field": exc.field,
+                "problem": exc.problem})
+            return
+        if command.uav != self.uav or command.mission_id != self.mission_id:
+            log.warning("command dropped: not for this UAV's mission", extra={
+                "uav": self.uav, "key": key, "command_uav": command.uav,
+                "mission_id": command.mission_id, "seq": command.seq})
+            return
+        with self._lock:
+            if self._core is not None and not self._closed:
+                self._queue.append(command)
+                return
+            if self._closed and self._core is None:  # it never flew: nothing to change
+                self._answer(command, lambda name, now_s: CommandAnswer(
+                    False, "the flight is over"), early=False)
+                return
+            self._answer(command, (self._core or self.early).command,
+                         early=self._core is None)
+
+    def attach(self, core: FlightCore, now_s: float) -> list[str]:
+        """The flight's core from now on (main thread): the commands applied so far are
+        replayed into it; its progress lines."""
+        with self._lock:
+            self._core = core
+            replay, self._applied_early = self._applied_early, []
+        lines: list[str] = []
+        for name in replay:
+            lines += core.command(name, now_s).lines
+        return lines
+
+    def handle(self, now_s: float) -> list[str]:
+        """Apply and answer the commands queued since the last call (main thread, with a
+        core attached); their progress lines."""
+        with self._lock:
+            queued, self._queue = self._queue, []
+            core = self._core
+        lines: list[str] = []
+        for command in queued:
+            assert core is not None
+            with self._lock:
+                lines += self._answer(command, core.command, early=False, now_s=now_s)
+        return lines
+
+    def close(self, now_s: float) -> list[str]:
+        """The flight is over: the last queued commands are answered; later ones are
+        answered at once (an ended flight's answers no longer change)."""
+        lines = self.handle(now_s) if self._core is not None else []
+        with self._lock:
+            self._closed = True
+        return lines
+
+    def forget(self) -> None:
+        """Forget the answered sequence numbers (the ground restarted)."""
+        with self._lock:
+            self._answers.clear()
+
+    def _answer(self, command: Command, respond: Callable[[str, float], CommandAnswer], *,
+                early: bool, now_s: float = 0.0) -> list[str]:
+        """Apply ``command`` with ``respond`` (a core's :meth:`FlightCore.command`) unless
+        it is a resend, and acknowledge it (under the lock); the progress lines of a first
+        application."""
+        key = (command.seq, command.command)
+        answer = self._answers.get(key)
+        repeat = answer is not None
+        if answer is None:
+            answer = respond(command.command, now_s)
+            self._answers[key] = answer
+            if early:
+                self._applied_early.append(command.command)
+        log.info("command %s (seq %d)%s: %s", command.command, command.seq,
+                 " again" if repeat else "", answer.message, extra={
+                     "uav": self.uav, "seq": command.seq, "command": command.command,
+                     "accepted": answer.accepted, "repeat": repeat})
+        self._ack(CommandAck(uav=self.uav, mission_id=self.mission_id, seq=command.seq,
+                             command=command.command, accepted=answer.accepted,
+                             message=answer.message[:500], sent_unix_s=max(0.0, self._wall())))
+        return [] if repeat or early else list(answer.lines)
 
 
 def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter: FlightReporter,
           connect_autopilot: AutopilotFactory, clock: Callable[[], float],
           expired: Callable[[], bool], wall: Callable[[], float],
           limits: FlightLimits | None, ground: _GroundWatch, inbox: _Inbox,
-          on_flight_start: Callable[[], None]) -> int:
-    """Solve, publish the tour, fly (amending the mission in flight on a re-plan); the
-    exit status."""
+          desk: _CommandDesk, on_flight_start: Callable[[], None]) -> int:
+    """Solve, publish the tour, fly (amending the mission in flight on a re-plan, taking
+    the commands ``desk`` collects); the exit status: 0 also when recalled."""
     uav = opts.uav_id
     reporter.set_state("waiting", f"assignment revision {a.revision} received: "
                                   f"{len(a.poi_ids)} PoIs")
@@ -320,7 +454,11 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
         from uavcov.common.planning.tsp_kernels import warm_up
 
         warm_up()  # loads the compiled kernels, so solve_s measures the solve only
-    route = solve_assignment(a, route_rng(a), keys.assignment(uav))
+    from uavcov.common.progress_view import ProgressView
+
+    # a long solve shows a bar on a terminal, else a log line every 2 s
+    with ProgressView(f"route UAV {uav}", "generation", unit="gen", logger=log) as progress:
+        route = solve_assignment(a, route_rng(a), keys.assignment(uav), progress)
     tour = tour_message(a, route)
     log.info("tour solved", extra={"uav": uav, "pois": len(tour.poi_order),
                                    "length_m": round(tour.length_m, 1),
@@ -330,6 +468,10 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
     bus.put(keys.tour(uav), encode(tour))  # at once: the ground waits for every tour
     if not route.poi_order:
         reporter.set_state("done", "no PoI assigned: nothing to fly")
+        return 0
+    if desk.early.outcome is not None:  # the operator's rtl came first: no flight at all
+        reporter.finish(desk.early.outcome)
+        desk.close(clock())
         return 0
     mission = mission_from_assignment(a, route.path_m, route.path_poi)
 
@@ -362,23 +504,8 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
     emit(f"flying {len(mission.poi_ids)} PoIs ({len(mission.items)} mission items) from "
          f"{mission.home_lat_deg:.6f}, {mission.home_lon_deg:.6f}, take-off delay "
          f"{a.takeoff_delay_s:g} s")
-    cleared = threading.Event()
-
-    def on_command(key: str, payload: bytes) -> None:
-        try:
-            command = decode_as(payload, Command, key)
-        except SchemaError as exc:
-            log.warning("invalid command dropped: %s", exc, extra={
-                "uav": uav, "key": exc.source, "field": exc.field, "problem": exc.problem})
-            return
-        if command.uav != uav or command.mission_id != a.mission_id:
-            log.warning("command dropped: not for this UAV's mission", extra={
-                "uav": uav, "key": key, "command_uav": command.uav,
-                "mission_id": command.mission_id})
-            return
-        if command.command == "land" and not cleared.is_set():
-            log.info("landing clearance received", extra={"uav": uav, "seq": command.seq})
-            cleared.set()
+    def take_commands() -> list[str]:
+        return desk.handle(clock())
 
     def amend() -> FlightMission | None:
         """A re-plan received: the mission from here through its PoIs not yet visited to
@@ -407,7 +534,6 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
                                           "length_m": round(route.length_m, 1)})
         return mission_from_assignment(newer, route.path_m, route.path_poi, takeoff=False)
 
-    commands = bus.subscribe(keys.command(uav), on_command)
     flown = mission
     try:
         with connect_autopilot(mission) as vehicle:
@@ -421,19 +547,33 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
                 reporter.set_state("flying", f"resumed in flight: {len(core.visited_poi_ids)}"
                                              f"/{len(flown.poi_ids)} PoIs already visited")
                 reporter.merge_visited(core.visited_poi_ids)
+            for line in desk.attach(core, clock()):  # what came before the flight
+                emit(line)
+            flying = core
+
+            def gate() -> Gate:
+                """Between the polls of the take-off stagger: the commands answered."""
+                for line in take_commands():
+                    emit(line)
+                return "stop" if flying.outcome is not None else \
+                    "hold" if flying.paused else "go"
+
             proxy = ReportingAutopilot(vehicle, reporter, clock,
                                        takeoff_delay_s=a.takeoff_delay_s,
-                                       speedup=opts.speedup, deadline=expired)
+                                       speedup=opts.speedup, deadline=expired, gate=gate)
             outcome = fly(core, proxy, clock, emit,
                           ready_timeout_s=max(10.0, 120.0 / opts.speedup), deadline=expired,
-                          tracker=tracker, publish=publish, landing_cleared=cleared.is_set,
-                          amend=amend)
+                          tracker=tracker, publish=publish, amend=amend,
+                          commands=take_commands)
     except AutopilotError as exc:
         emit(f"flight failed: {exc}")
         outcome = Outcome(False, str(exc), ())
-    finally:
-        commands.undeclare()
+    for line in desk.close(clock()):
+        emit(line)
     reporter.finish(outcome)
+    if outcome.recalled:
+        log.info("recalled: %s", outcome.message, extra={"uav": uav})
+        return 0
     if outcome.ok:
         emit(f"done: {len(outcome.visited_poi_ids)}/{len(flown.poi_ids)} PoIs visited, "
              "landed and disarmed")

@@ -21,6 +21,13 @@ reads no clock and does no I/O.
 
 An agent restarted mid-flight starts its core in the air instead, with
 :meth:`FlightCore.resume_in_flight` (the vehicle's own mission, already at item k).
+
+The ground's and the operator's commands go through :meth:`FlightCore.command` (``land``,
+``rtl``, ``pause``, ``resume``), which answers each at once (:class:`CommandAnswer`, the
+agent's ack) and turns it into actions: a pause in the air is BRAKE (:data:`Action.PAUSE`)
+and stops the leg and stall clocks, a resume AUTO again (:data:`Action.RESUME_MISSION`),
+an ``rtl`` RTL (or, before take-off, the end of the flight): the flight then ends
+*recalled* (:attr:`Outcome.recalled`) once landed and disarmed.
 """
 
 from __future__ import annotations
@@ -45,7 +52,7 @@ from .autopilot.base import (
     VehicleEvent,
 )
 
-__all__ = ["Action", "FlightCore", "FlightLimits", "FlightMission", "Outcome",
+__all__ = ["Action", "CommandAnswer", "FlightCore", "FlightLimits", "FlightMission", "Outcome",
            "mission_from_plan"]
 
 _EARTH_RADIUS_M = 6_371_008.8
@@ -186,6 +193,8 @@ class Action(enum.Enum):
     WAIT_READY = "wait ready"
     ARM_AND_TAKEOFF = "arm and take off"
     START_MISSION = "start mission"
+    PAUSE = "pause"                    # BRAKE in the air (an operator's pause)
+    RESUME_MISSION = "resume mission"  # AUTO again after a pause: the current item on
     POLL = "poll"
     RETURN_TO_LAUNCH = "return to launch"
     FINISH = "finish"
@@ -233,11 +242,28 @@ class FlightLimits:
 @dataclass(frozen=True)
 class Outcome:
     """How the flight ended. ``ok`` only if every PoI was reached and the vehicle is landed
-    and disarmed; otherwise ``message`` names the step and the vehicle's answer."""
+    and disarmed; otherwise ``message`` names the step and the vehicle's answer, or, with
+    ``recalled``, says that the operator's ``rtl`` ended it (landed and disarmed, or never
+    flown): not a failure, but not every PoI visited."""
 
     ok: bool
     message: str
     visited_poi_ids: tuple[int, ...]
+    recalled: bool = False
+
+
+@dataclass(frozen=True)
+class CommandAnswer:
+    """The answer to one command (the agent's ack): ``accepted`` or not and ``message``
+    (what the UAV does, or why not); ``lines``: progress lines to show now."""
+
+    accepted: bool
+    message: str
+    lines: tuple[str, ...] = ()
+
+
+_ON_GROUND = ("UPLOAD", "FENCE", "FENCE_ENABLE", "READY", "ARM")
+_GOING_HOME_MODES = ("RTL", "LAND", "SMART_RTL")
 
 
 class FlightCore:
@@ -260,6 +286,10 @@ class FlightCore:
         self._stall: tuple[int, float, float] | None = None  # (seq, closest m, at s)
         self._cleared = False  # landing clearance received (hold_for_clearance)
         self._resumed = False  # started in the air by resume_in_flight
+        self._paused = False   # the operator's pause (on the ground, climbing, or in BRAKE)
+        self._pending: Action | None = None  # PAUSE / RESUME_MISSION to send (in FLY)
+        self._brake_seen = False  # a sample in BRAKE since the pause was sent
+        self._recalled = False  # the operator's rtl: the flight ends recalled
         self.outcome: Outcome | None = None
 
     # ----------------------------------------------------------------- queries
@@ -275,8 +305,15 @@ class FlightCore:
 
     @property
     def amendable(self) -> bool:
-        """In the air on its mission (flying it or holding): a new mission may replace it."""
-        return self._phase in (_Phase.FLY, _Phase.HOLD) and self._failure is None
+        """In the air on its mission (flying it or holding, not paused): a new mission may
+        replace it. A re-plan received while paused waits for the resume."""
+        return self._phase in (_Phase.FLY, _Phase.HOLD) and self._failure is None \
+            and not self._paused and self._pending is None
+
+    @property
+    def paused(self) -> bool:
+        """The operator paused the flight and has not resumed it yet."""
+        return self._paused
 
     def replace_mission(self, mission: FlightMission, now_s: float) -> list[str]:
         """The vehicle now flies ``mission`` (uploaded in flight, current item 1, no
@@ -332,6 +369,10 @@ class FlightCore:
                     lines.append("every PoI visited; RTL")
         elif mode == "GUIDED":
             self._enter(_Phase.CLIMB, now_s)
+        elif mode == "BRAKE":  # paused by the operator when the agent stopped
+            self._enter(_Phase.FLY, now_s)
+            self._paused = self._brake_seen = True
+            lines.append("paused: the vehicle is in BRAKE; holding position until resumed")
         elif mode in ("RTL", "LAND", "SMART_RTL"):
             if self._all_visited():
                 self._cleared = True
@@ -343,8 +384,8 @@ class FlightCore:
                                      now_s, command_rtl=False)
         else:
             lines += self._fail(f"resume: the vehicle is armed in mode {mode}, neither AUTO "
-                                "nor GUIDED nor going home: take it over, or switch it to "
-                                "AUTO and restart the agent")
+                                "nor GUIDED nor BRAKE nor going home: take it over, or "
+                                "switch it to AUTO and restart the agent")
         return lines
 
     def grant_landing(self, now_s: float, why: str = "landing clearance received") \
@@ -357,7 +398,103 @@ class FlightCore:
         self._enter(_Phase.SEND_RTL, now_s)
         return [f"{why}; RTL"]
 
+    # ----------------------------------------------------------------- commands
+
+    def command(self, name: str, now_s: float) -> CommandAnswer:
+        """The ground's ``land`` or the operator's ``rtl``, ``pause`` or ``resume``, at
+        ``now_s``: answered at once; what it takes (BRAKE, AUTO, RTL) comes as the next
+        actions. ValueError for any other name."""
+        if name == "land":
+            return self._land_command(now_s)
+        if name == "pause":
+            return self._pause()
+        if name == "resume":
+            return self._resume()
+        if name == "rtl":
+            return self._recall()
+        raise ValueError(f"unknown command {name!r}")
+
+    def _homebound(self) -> str | None:
+        """What the UAV already does on its way home (for an answer), or None."""
+        phase = self._phase
+        if phase is _Phase.DONE:
+            return "recalled" if self._recalled else "done"
+        if phase is _Phase.HOLD:
+            return "holding over its pad"
+        if phase is _Phase.HOMING:
+            return "landing" if self._cleared else "returning"
+        if phase in (_Phase.SEND_RTL, _Phase.RETURNING):
+            return "returning"
+        if phase is _Phase.FLY and self._all_visited():
+            return "returning to the hold point over its pad"
+        return None
+
+    def _on_ground(self) -> bool:
+        return self._phase.name in _ON_GROUND
+
+    def _pause(self) -> CommandAnswer:
+        home = self._homebound()
+        if home is not None:
+            return CommandAnswer(False, f"already {home}: nothing to pause")
+        if self._paused:
+            if self._pending is Action.RESUME_MISSION:
+                self._pending = None  # the resume was not sent yet: stay in BRAKE
+            return CommandAnswer(True, "already paused")
+        self._paused = True
+        if self._phase is _Phase.FLY:
+            self._pending = Action.PAUSE
+            return CommandAnswer(True, "pausing: BRAKE, holding position until resumed")
+        line = ("paused on the ground: no take-off until resumed" if self._on_ground() else
+                "paused: holding at the take-off altitude (GUIDED) until resumed")
+        return CommandAnswer(True, line, (line,))
+
+    def _resume(self) -> CommandAnswer:
+        if not self._paused:
+            return CommandAnswer(True, "not paused")
+        if self._phase is _Phase.FLY and self._pending is not Action.PAUSE:
+            self._pending = Action.RESUME_MISSION
+            return CommandAnswer(True, "resuming: AUTO from the current mission item")
+        self._paused, self._pending = False, None
+        if self._phase is _Phase.FLY:  # BRAKE was not sent yet
+            line = "resumed: the pause was not sent yet; flying on"
+        elif self._on_ground():
+            line = "resumed: the start goes on"
+        else:
+            line = "resumed: AUTO once at the take-off altitude"
+        return CommandAnswer(True, line, (line,))
+
+    def _recall(self) -> CommandAnswer:
+        home = self._homebound()
+        if home is not None:
+            already = "home" if home in ("holding over its pad", "done", "recalled") else home
+            return CommandAnswer(True, f"already {already}: no change")
+        self._recalled = True
+        self._paused, self._pending = False, None
+        if self._on_ground():
+            self._phase = _Phase.DONE
+            message = f"recalled before take-off: {self._visited_count()}; not flying"
+            self.outcome = Outcome(False, message, self.visited_poi_ids, recalled=True)
+            return CommandAnswer(True, message, (message,))
+        self._phase = _Phase.SEND_RTL
+        return CommandAnswer(True, "returning to launch", ("recalled by the operator; RTL",))
+
+    def _land_command(self, now_s: float) -> CommandAnswer:
+        home = self._homebound()
+        if home is not None and not home.startswith(("holding", "returning to the hold")):
+            return CommandAnswer(True, f"already {home}: no change")
+        lines = self.grant_landing(now_s)
+        if lines:
+            return CommandAnswer(True, "landing: RTL onto its pad", tuple(lines))
+        return CommandAnswer(True, "clearance kept: it lands on reaching the hold point")
+
+    def _visited_count(self) -> str:
+        return f"{len(self._visited)}/{len(self.mission.poi_ids)} PoIs visited"
+
     def next_action(self) -> Action:
+        if self._pending is not None and self._phase is _Phase.FLY:
+            return self._pending
+        if self._paused and self._phase in (_Phase.ARM, _Phase.START):
+            return Action.POLL  # no take-off, no AUTO while paused
         return {
             _Phase.UPLOAD: Action.UPLOAD_MISSION, _Phase.FENCE: Action.UPLOAD_FENCE,
             _Phase.FENCE_ENABLE: Action.ENABLE_FENCE,
@@ -369,8 +506,11 @@ class FlightCore:
     # ----------------------------------------------------------------- inputs
 
     def succeeded(self, action: Action, now_s: float) -> list[str]:
-        """``action`` (not POLL) completed."""
+        """``action`` (not POLL) completed (nothing, once the flight has ended: a recall
+        during the take-off stagger)."""
         m = self.mission
+        if self.outcome is not None:
+            return []
         if action is Action.UPLOAD_MISSION:
             self._phase = _Phase.FENCE if m.fence else _Phase.READY
             return [f"uploaded mission: {len(m.items)} items, {len(m.poi_ids)} PoIs "
@@ -390,7 +530,19 @@ class FlightCore:
         if action is Action.START_MISSION:
             self._enter(_Phase.FLY, now_s)
             return ["mission started (AUTO)"]
+        if action is Action.PAUSE:
+            self._pending, self._brake_seen = None, False
+            return ["paused: BRAKE, holding position until resumed"]
+        if action is Action.RESUME_MISSION:
+            self._pending, self._paused = None, False
+            self._seen_auto, self._stall = False, None  # samples queued still say BRAKE
+            self._enter(_Phase.FLY, now_s)  # the leg clock starts again now
+            return [f"resumed: AUTO from mission item {self._next_seq()}",
+                    *self._after_last_poi(now_s)]
         if action is Action.RETURN_TO_LAUNCH:
+            if self._recalled and self._failure is None:
+                self._enter(_Phase.RETURNING, now_s)
+                return ["RTL: returning to launch (operator's command)"]
             if self._cleared and self._failure is None:
                 self._enter(_Phase.HOMING, now_s)
                 return ["RTL: landing"]
@@ -400,6 +552,11 @@ class FlightCore:
 
     def failed(self, action: Action, error: AutopilotError, now_s: float) -> list[str]:
         """``action`` raised ``error``."""
+        if self.outcome is not None:
+            return []
+        if action is Action.PAUSE:  # still in AUTO: the mission goes on
+            self._pending, self._paused = None, False
+            return [f"warning: pause refused ({error}); flying on"]
         if action is Action.UPLOAD_FENCE:  # the vehicle may not do fences: fly without
             self._phase = _Phase.READY
             return [f"warning: fence not accepted ({error}); flying without it"]
@@ -457,12 +614,14 @@ class FlightCore:
 
     def _fail(self, message: str) -> list[str]:
         self._phase = _Phase.DONE
+        self._paused, self._pending = False, None
         self.outcome = Outcome(False, message, self.visited_poi_ids)
         return [f"flight failed: {message}"]
 
     def _fault(self, message: str, now_s: float, command_rtl: bool = True) -> list[str]:
         """A problem in the air: go home, then fail."""
         self._failure = message
+        self._paused, self._pending = False, None
         if command_rtl:
             self._phase = _Phase.SEND_RTL
         else:
@@ -490,13 +649,18 @@ class FlightCore:
         self._visited.append(poi)
         total = m.poi_ids
         lines = [f"PoI {len(self._visited)}/{len(total)} visited: id {poi} (mission item {seq})"]
-        if self._all_visited() and self._phase is _Phase.FLY:
-            if m.hold_for_clearance:
-                lines.append("every PoI visited; to the hold point over the base")
-            else:
-                self._enter(_Phase.HOMING, now_s)
-                lines.append("every PoI visited; RTL")
-        return lines
+        return lines + self._after_last_poi(now_s)
+
+    def _after_last_poi(self, now_s: float) -> list[str]:
+        """Every PoI visited while flying the mission (not paused: a PoI passed while
+        braking counts, the way home starts on the resume): on to the hold point, or home
+        on the mission's RTL item."""
+        if not (self._all_visited() and self._phase is _Phase.FLY and not self._paused):
+            return []
+        if self.mission.hold_for_clearance:
+            return ["every PoI visited; to the hold point over the base"]
+        self._enter(_Phase.HOMING, now_s)
+        return ["every PoI visited; RTL"]
 
     def _all_visited(self) -> bool:
         return set(self.mission.poi_ids) <= set(self._visited)
@@ -518,6 +682,11 @@ class FlightCore:
             return [f"took off: {t.rel_alt_m:.1f} m"]
         if phase in (_Phase.HOMING, _Phase.RETURNING) and self._landed(t):
             self._phase = _Phase.DONE
+            if self._recalled and self._failure is None:
+                self.outcome = Outcome(False, "returned on the operator's command: "
+                                       f"{self._visited_count()}", self.visited_poi_ids,
+                                       recalled=True)
+                return ["landed and disarmed"]
             if self._failure is None and phase is _Phase.HOMING:
                 self.outcome = Outcome(True, "every PoI visited; landed and disarmed",
                                        self.visited_poi_ids)
@@ -530,11 +699,15 @@ class FlightCore:
         if phase in (_Phase.CLIMB, _Phase.FLY) and self._seen_armed and not t.armed:
             return self._fail(self._said(f"{'takeoff' if phase is _Phase.CLIMB else 'mission'}"
                                          f": the vehicle disarmed in mode {t.mode}"))
-        if phase is _Phase.FLY:
+        if phase is _Phase.FLY or (phase is _Phase.START and self._paused):
             if t.battery_pct is not None and t.battery_pct <= lim.low_battery_pct:
-                going_home = t.mode in ("RTL", "LAND", "SMART_RTL")
+                going_home = t.mode in _GOING_HOME_MODES
                 return self._fault(self._said(f"battery: {t.battery_pct:.0f}% remaining"),
                                    now_s, command_rtl=not going_home)
+            if phase is _Phase.START:
+                return []
+            if self._paused:
+                return self._paused_checks(t, now_s)
             if self._resumed and self._at_hold_point(t):  # reached while no agent ran
                 return self._reach(len(self.mission.items), now_s)
             if self._seen_auto and t.mode != "AUTO":
@@ -546,6 +719,24 @@ class FlightCore:
                 return self._fault(self._said(why), now_s, command_rtl=not going_home)
             return self._check_stall(t, now_s)
         return []
+
+    def _paused_checks(self, t: TelemetrySample, now_s: float) -> list[str]:
+        """Paused in BRAKE (no leg or stall clock): the vehicle switched back to AUTO by
+        someone else is a resume; RTL/LAND/SMART_RTL (a failsafe, the pilot) goes home
+        and fails; any other mode is a fault."""
+        if self._pending is Action.PAUSE:
+            return []  # BRAKE not sent yet
+        self._brake_seen = self._brake_seen or t.mode == "BRAKE"
+        if not self._brake_seen or t.mode == "BRAKE":
+            return []
+        if t.mode == "AUTO":
+            self._paused, self._pending = False, None
+            self._seen_auto, self._stall = True, None
+            self._enter(_Phase.FLY, now_s)
+            return ["resumed: the vehicle is back in AUTO", *self._after_last_poi(now_s)]
+        return self._fault(self._said(f"mode: the vehicle left BRAKE for {t.mode} while "
+                                      "paused"), now_s,
+                           command_rtl=t.mode not in _GOING_HOME_MODES)
 
     def _hold_checks(self, t: TelemetrySample, now_s: float) -> list[str]:
         """Holding: a low battery lands at once; leaving AUTO for RTL/LAND (the operator)
@@ -609,7 +800,7 @@ class FlightCore:
                 return self._fault(self._said(
                     f"takeoff: at {alt:.1f} of {m.takeoff_alt_m:g} m after {waited:.0f} s"),
                     now_s)
-        elif self._phase is _Phase.FLY:
+        elif self._phase is _Phase.FLY and not self._paused:
             nxt = self._next_seq()
             limit = lim.leg_margin_s + lim.leg_factor * m.leg_m(nxt) / m.cruise_speed_mps
             if waited > limit:

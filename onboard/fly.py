@@ -17,6 +17,9 @@ filter (filterpy/scipy, about 0.5 s) on a thread of its own meanwhile
 (:class:`DeferredTracker`), so the flight does not wait for it. This module imports none
 of them at its top.
 
+The networked agent passes ``commands`` (the ground's and the operator's: landing
+clearance, rtl, pause, resume); ``fly`` alone has none.
+
 Exit status: 0 when every PoI of the tour was reached and the vehicle is landed and
 disarmed, 1 on a flight failure (the last line names the step and the vehicle's answer),
 2 on bad input.
@@ -123,7 +126,8 @@ def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
         tracker: DeferredTracker | None = None,
         publish: Callable[[TelemetryRecord], None] = lambda _record: None,
         landing_cleared: Callable[[], bool] = lambda: False,
-        amend: Callable[[], FlightMission | None] = lambda: None) -> Outcome:
+        amend: Callable[[], FlightMission | None] = lambda: None,
+        commands: Callable[[], list[str]] = list) -> Outcome:
     """Run ``core``'s actions on ``autopilot`` until it has an outcome. ``clock`` gives the
     vehicle time (s) the core reasons in; ``deadline()`` True aborts (RTL, then fail), so
     does Ctrl-C. With a ``tracker``, every vehicle event also goes to it (after the core,
@@ -132,10 +136,13 @@ def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
     landing (the ground's clearance, for a ``hold_for_clearance`` mission). ``amend()``,
     asked while the core can take a new mission in the air, may return one (a re-plan):
     it is uploaded, the vehicle is sent to its item 1, and the core flies it on; if that
-    fails the vehicle goes home."""
+    fails the vehicle goes home. ``commands()``, called at each turn of the loop, applies
+    the commands received meanwhile to ``core`` (:meth:`FlightCore.command`) and returns
+    their progress lines; the core's PAUSE is ``autopilot.pause()`` (BRAKE) and its
+    RESUME_MISSION ``autopilot.start_mission()`` (AUTO)."""
     try:
         return _fly_loop(core, autopilot, clock, emit, ready_timeout_s, poll_s, deadline,
-                         tracker, publish, landing_cleared, amend)
+                         tracker, publish, landing_cleared, amend, commands)
     except KeyboardInterrupt:
         with contextlib.suppress(AutopilotError):
             autopilot.return_to_launch()
@@ -148,8 +155,13 @@ def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float]
               deadline: Callable[[], bool], tracker: DeferredTracker | None,
               publish: Callable[[TelemetryRecord], None],
               landing_cleared: Callable[[], bool],
-              amend: Callable[[], FlightMission | None]) -> Outcome:
+              amend: Callable[[], FlightMission | None],
+              commands: Callable[[], list[str]]) -> Outcome:
     while core.outcome is None:
+        for line in commands():
+            emit(line)
+        if core.outcome is not None:  # recalled before take-off
+            break
         mission = core.mission
         if core.holding and landing_cleared():
             for line in core.grant_landing(clock()):
@@ -196,8 +208,10 @@ def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float]
                 autopilot.wait_ready(ready_timeout_s)
             elif action is Action.ARM_AND_TAKEOFF:
                 autopilot.arm_and_takeoff(mission.takeoff_alt_m)
-            elif action is Action.START_MISSION:
+            elif action in (Action.START_MISSION, Action.RESUME_MISSION):
                 autopilot.start_mission()
+            elif action is Action.PAUSE:
+                autopilot.pause()
             elif action is Action.RETURN_TO_LAUNCH:
                 autopilot.return_to_launch()
             lines = core.succeeded(action, clock())

@@ -172,7 +172,13 @@ class Autopilot(Protocol):
         """GUIDED, arm, take off towards ``alt_m``; returns once the takeoff is accepted."""
 
     def start_mission(self) -> None:
-        """Fly the uploaded mission (AUTO)."""
+        """Fly the uploaded mission (AUTO). In the air after :meth:`pause` it resumes at
+        the current item (ArduCopter with its default ``MIS_RESTART`` 0)."""
+
+    def pause(self) -> None:
+        """Stop and hold position and altitude in the air (ArduCopter's BRAKE, what
+        QGroundControl's Pause selects), confirmed by HEARTBEAT; :meth:`start_mission`
+        flies on."""
 
     def set_current(self, seq: int) -> None:
         """Fly mission item ``seq`` next (MISSION_SET_CURRENT, confirmed by the vehicle's

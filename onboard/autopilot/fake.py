@@ -1,7 +1,8 @@
 """An in-memory vehicle behind the :class:`~uavcov.onboard.autopilot.base.Autopilot` port.
 
 It follows ArduCopter's rules that matter to the agent (seq 0 is home, AUTO refused on
-the ground unless the mission starts with a TAKEOFF, RTL lands and disarms) but jumps from
+the ground unless the mission starts with a TAKEOFF, RTL lands and disarms, BRAKE holds
+where it is and AUTO then goes on at the current item) but jumps from
 item to item: every :meth:`FakeAutopilot.poll` advances the vehicle clock by ``step_s``
 and completes at most one mission item. Faults are constructor arguments, named like the
 simulator's ``--fault-*`` flags. No clock, thread or socket is involved.
@@ -127,6 +128,9 @@ class FakeAutopilot:
             raise AutopilotError("set mode AUTO", "MAV_RESULT_FAILED; vehicle said: "
                                                   "'Auto: Missing Takeoff Cmd'")
         self._set_mode("AUTO")
+
+    def pause(self) -> None:
+        self._set_mode("BRAKE")
 
     def set_current(self, seq: int) -> None:
         self._check_link("set current item")

@@ -19,6 +19,7 @@ messages with ArduCopter's documented behaviour:
 * **Commands** (``COMMAND_LONG`` -> ``COMMAND_ACK``) are resent with an incremented
   ``confirmation`` when unanswered; a refusal names its ``MAV_RESULT`` and the vehicle's
   last STATUSTEXT. A mode change is confirmed by the next HEARTBEATs, arming likewise.
+  A pause is the mode BRAKE (17), as QGroundControl's Pause on ArduCopter; AUTO resumes.
 * **Streams**: at connect the agent asks with ``MAV_CMD_SET_MESSAGE_INTERVAL`` for the
   messages it reads, at the rates it needs them (:data:`_STREAMS_HZ`: position at 10 Hz,
   status at 2 Hz), and leaves every other stream at the vehicle's own rate.
@@ -260,6 +261,9 @@ class MavlinkAutopilot:
 
     def start_mission(self) -> None:
         self._set_mode("AUTO")
+
+    def pause(self) -> None:
+        self._set_mode("BRAKE")
 
     def set_current(self, seq: int) -> None:
         step = "set current item"

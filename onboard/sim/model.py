@@ -8,7 +8,10 @@ items come in and telemetry goes out, through :class:`uavcov.common.geometry.Enu
 
 What the vehicle does mirrors ArduCopter (V4.x) where a ground station can see it:
 
-* custom modes STABILIZE 0, AUTO 3, GUIDED 4, RTL 6, LAND 9; GUIDED is accepted at boot;
+* custom modes STABILIZE 0, AUTO 3, GUIDED 4, RTL 6, LAND 9, BRAKE 17; GUIDED is accepted
+  at boot; BRAKE (what QGroundControl's Pause selects on ArduCopter) once the position is
+  good: it stops at the acceleration limit and holds position and altitude, and AUTO then
+  continues the current mission item (ArduCopter's default ``MIS_RESTART`` 0);
 * arming is refused until the vehicle is *ready* (GPS 3D fix and EKF good), which happens
   ``ready_after_s`` after boot; armed on the ground without a takeoff it disarms itself
   after ``auto_disarm_s``; it disarms itself after landing in LAND, RTL or AUTO;
@@ -83,6 +86,7 @@ class Mode(IntEnum):
     GUIDED = 4
     RTL = 6
     LAND = 9
+    BRAKE = 17
 
 
 class LandedState(IntEnum):
@@ -415,6 +419,9 @@ class Vehicle:
         if self.config.faults.mode_reject == new:
             return self._refuse(MAV_RESULT_FAILED,
                                 f"Flight mode change to {new.name} failed (injected)")
+        if new == Mode.BRAKE and not self.ready:
+            return self._refuse(MAV_RESULT_FAILED, "Flight mode change failed: BRAKE needs "
+                                                   "a position estimate")
         if new == Mode.AUTO:
             if len(self.mission) <= 1:
                 return self._refuse(MAV_RESULT_FAILED, "Mode change to AUTO failed: no mission")
@@ -468,6 +475,9 @@ class Vehicle:
         elif self.mode == Mode.RTL:
             self._phase = "climb"
             self._target = None
+        elif self.mode == Mode.BRAKE:
+            self._phase = "brake"
+            self._target = None  # set where it comes to a stop
         elif self.mode == Mode.AUTO and self.armed:
             self._start_mission_item(max(1, self.mission_current) if not self.landed else 1)
 
@@ -650,6 +660,8 @@ class Vehicle:
             self._rtl(dt)
         elif self.mode == Mode.LAND:
             self._descend(dt)
+        elif self.mode == Mode.BRAKE:
+            self._brake_and_hold(dt)
         elif self.mode == Mode.AUTO:
             self._auto(dt)
         else:  # GUIDED / STABILIZE: go to the target (takeoff altitude or hold)
@@ -733,6 +745,18 @@ class Vehicle:
         self._say("Land complete")
         self._disarm("Disarming motors: landed")
         return True
+
+    def _brake_and_hold(self, dt: float) -> None:
+        """BRAKE: decelerate at the acceleration limit, keeping the altitude, then hold the
+        point where the vehicle came to a stop (against any wind)."""
+        if self._target is None:
+            if float(np.hypot(*self.vel_h_mps)) > 0.05:
+                self._brake(dt)
+                self.climb_rate_mps = 0.0
+                return
+            self.vel_h_mps[:] = 0.0
+            self._target = self.pos_m.copy()
+        self._move_towards(self._target, dt)
 
     def _brake(self, dt: float) -> None:
         speed = float(np.hypot(*self.vel_h_mps))

@@ -23,6 +23,7 @@ from uavcov.common.schema import (
     AGENT_STATES,
     Assignment,
     Command,
+    CommandAck,
     Progress,
     SchemaError,
     Telemetry,
@@ -89,6 +90,7 @@ class Ground:
         self.bus.subscribe("uavcov/uav/*/tour", self._collect)
         self.bus.subscribe("uavcov/uav/*/progress", self._collect)
         self.bus.subscribe("uavcov/uav/*/telemetry", self._collect)
+        self.bus.subscribe("uavcov/uav/*/ack", self._collect)
         self.bus.watch_alive(KEYS.every_alive_uav(), self._on_alive)
 
     def _answer(self, key: str) -> list[tuple[str, bytes]]:
@@ -111,16 +113,18 @@ class Vehicle:
     """The autopilot factory: a FakeAutopilot at the mission's home; ``clock`` is its
     vehicle time (what the agent's clock would be on a real vehicle)."""
 
-    def __init__(self, faults: FakeFaults | None = None) -> None:
+    def __init__(self, faults: FakeFaults | None = None,
+                 cls: type[FakeAutopilot] = FakeAutopilot) -> None:
         self.faults = faults
+        self.cls = cls
         self.fake: FakeAutopilot | None = None
         self.mission: FlightMission | None = None
 
     @contextlib.contextmanager
     def __call__(self, mission: FlightMission) -> Iterator[FakeAutopilot]:
         self.mission = mission
-        self.fake = FakeAutopilot(mission.home_lat_deg, mission.home_lon_deg,
-                                  faults=self.faults, step_s=1.0)
+        self.fake = self.cls(mission.home_lat_deg, mission.home_lon_deg,
+                             faults=self.faults, step_s=1.0)
         with self.fake:
             yield self.fake
 
@@ -204,6 +208,10 @@ def test_with_land_on_clearance_the_uav_holds_over_its_pad_until_the_ground_clea
     texts = [r.getMessage() for r in agent_log]
     assert any("invalid command dropped" in t for t in texts)
     assert any("command dropped: not for this UAV's mission" in t for t in texts)
+    # only the valid land for this mission is answered
+    assert ground.of(CommandAck) == [CommandAck(
+        uav=1, mission_id="m-1", seq=2, command="land", accepted=True,
+        message="landing: RTL onto its pad", sent_unix_s=ground.of(CommandAck)[0].sent_unix_s)]
 
 
 def test_without_clearance_the_uav_lands_after_the_hold_timeout() -> None:
@@ -335,6 +343,193 @@ def test_malformed_assignment_is_logged_and_dropped_then_a_valid_one_is_used(
                for r in dropped)
     assert ground.of(Progress)[-1].state == "done"
     assert ground.of(Tour)[0].revision == a.revision
+
+
+# ------------------------------------------------------------------ operator commands
+
+
+def command(seq: int, name: str, mission_id: str = "m-1") -> bytes:
+    return encode(Command(uav=1, mission_id=mission_id, seq=seq, command=name,
+                          sent_unix_s=1.0))
+
+
+class ScriptedGround(Ground):
+    """A ground that puts commands when the agent says something: ``script`` maps a
+    trigger (``(event, state, message start)`` of a Progress, or ``("telemetry", mode,
+    "")``) to the commands to put, each trigger used once."""
+
+    def __init__(self, net: MemoryNetwork, a: Assignment,
+                 script: list[tuple[tuple[str, str, str], list[bytes]]]) -> None:
+        super().__init__(net, a)
+        self.script = list(script)
+
+    def _collect(self, key: str, payload: bytes) -> None:
+        super()._collect(key, payload)
+        last = self.messages[-1]
+        if isinstance(last, Telemetry):
+            seen = ("telemetry", last.mode, "")
+        elif isinstance(last, Progress):
+            seen = (last.event, last.state, last.message)
+        else:
+            return
+        for k, ((event, state, starts), puts) in enumerate(self.script):
+            if seen[:2] == (event, state) and seen[2].startswith(starts):
+                del self.script[k]
+                for payload_out in puts:
+                    self.bus.put(KEYS.command(1), payload_out)
+                return
+
+    def acks(self, seq: int) -> list[CommandAck]:
+        return [m for m in self.of(CommandAck) if m.seq == seq]
+
+    def states(self) -> list[str]:
+        return [p.state for p in self.of(Progress) if p.event == "state"]
+
+
+def test_pause_and_resume_in_flight_are_acked_once_each_and_resends_are_not_re_applied() -> None:
+    net = MemoryNetwork()
+    ground = ScriptedGround(net, assignment(), [
+        (("visited", "flying", "PoI 1/"), [command(5, "pause"), command(5, "pause"),
+                                           command(7, "pause", mission_id="other")]),
+        (("telemetry", "BRAKE", ""), [command(6, "resume"), command(6, "resume")]),
+        (("state", "flying", "resumed: "), [command(5, "pause")]),  # a late resend
+    ])
+    vehicle = Vehicle()
+    status, _ = run(net, vehicle)
+
+    assert status == 0
+    assert not ground.script  # every trigger came
+    pause_acks = ground.acks(5)
+    assert len(pause_acks) == 3  # once per copy received, the same answer each time
+    assert {(a.command, a.accepted, a.message) for a in pause_acks} == {
+        ("pause", True, "pausing: BRAKE, holding position until resumed")}
+    assert [(a.accepted, a.message) for a in ground.acks(6)] == \
+        [(True, "resuming: AUTO from the current mission item")] * 2
+    assert ground.acks(7) == []  # another mission's: dropped, not answered
+    states = ground.states()
+    assert states.count("paused") == 1  # the late resend paused nothing
+    assert states[-2:] == ["landed", "done"]
+    paused = next(p for p in ground.of(Progress) if p.state == "paused")
+    assert paused.message == "paused: BRAKE, holding position until resumed"
+    modes = [t.mode for t in ground.of(Telemetry)]
+    assert "BRAKE" in modes
+    assert modes.index("BRAKE") < len(modes) - 1 - modes[::-1].index("AUTO")  # AUTO again
+
+
+def test_rtl_in_flight_goes_home_and_the_run_ends_recalled_with_exit_0() -> None:
+    net = MemoryNetwork()
+    ground = ScriptedGround(net, assignment(), [
+        (("visited", "flying", "PoI 2/"), [command(1, "rtl")])])
+    status, _ = run(net, Vehicle())
+
+    assert status == 0
+    (ack,) = ground.acks(1)
+    assert (ack.command, ack.accepted, ack.message) == ("rtl", True, "returning to launch")
+    assert ground.states()[-3:] == ["returning", "landed", "recalled"]
+    last = ground.of(Progress)[-1]
+    assert (last.event, last.state) == ("state", "recalled")
+    assert last.message == "returned on the operator's command: 2/5 PoIs visited"
+    assert len(last.visited) == 2
+
+
+def test_rtl_before_take_off_ends_the_run_recalled_without_flying() -> None:
+    net = MemoryNetwork()
+    ground = ScriptedGround(net, assignment(), [
+        (("state", "waiting", ""), [command(3, "pause"), command(4, "rtl"), command(4, "rtl")])])
+    vehicle = Vehicle()
+    status, _ = run(net, vehicle)
+
+    assert status == 0
+    assert vehicle.fake is None  # never even connected
+    assert ground.states() == ["waiting", "solving", "recalled"]
+    assert [(a.accepted, a.message) for a in ground.acks(3)] == [
+        (True, "paused on the ground: no take-off until resumed")]
+    assert [(a.accepted, a.message) for a in ground.acks(4)] == [
+        (True, "recalled before take-off: 0/5 PoIs visited; not flying")] * 2
+
+
+def test_rtl_during_the_take_off_stagger_cuts_it_short() -> None:
+    net = MemoryNetwork()
+    ground = ScriptedGround(net, assignment(takeoff_delay_s=5000.0), [
+        (("state", "ready", ""), [command(9, "rtl")])])
+    vehicle = Vehicle()
+    status, _ = run(net, vehicle)
+
+    assert status == 0
+    assert vehicle.fake is not None
+    assert vehicle.fake.time_s < 50.0  # not 5000 s of stagger
+    assert not vehicle.fake.armed
+    assert ground.states()[-2:] == ["ready", "recalled"]
+    assert "flying" not in ground.states()
+
+
+def test_a_pause_before_take_off_holds_the_start_until_resumed() -> None:
+    net = MemoryNetwork()
+    ground = ScriptedGround(net, assignment(), [
+        (("state", "waiting", ""), [command(1, "pause")]),
+        (("state", "paused", ""), [command(2, "resume")])])
+    status, _ = run(net, Vehicle())
+
+    assert status == 0
+    states = ground.states()
+    assert states.index("paused") < states.index("flying")
+    assert [(a.accepted, a.message) for a in ground.acks(2)] == [
+        (True, "resumed: the start goes on")]
+    assert states[-1] == "done"
+
+
+def test_a_re_plan_received_while_paused_is_flown_only_after_the_resume() -> None:
+    net = MemoryNetwork()
+    a = assignment()
+    ground = ScriptedGround(net, a, [
+        (("visited", "flying", "PoI 1/"), [command(1, "pause")])])
+    replan = dataclasses.replace(a, revision=1)
+
+    def on_paused(key: str, payload: bytes) -> None:
+        p = decode(payload, key)
+        if isinstance(p, Progress) and p.state == "paused" and p.event == "state":
+            ground.bus.put(KEYS.assignment(1), encode(replan))
+            ground.bus.put(KEYS.command(1), command(2, "resume"))
+
+    class AmendableFake(FakeAutopilot):
+        """Takes a mission upload in the air (ArduCopter 4.x does, in AUTO too)."""
+
+        def upload_mission(self, items: Sequence[MissionItem]) -> None:
+            armed, self.armed = self.armed, False
+            try:
+                super().upload_mission(items)
+            finally:
+                self.armed = armed
+
+    ground.bus.subscribe(KEYS.progress(1), on_paused)
+    run(net, Vehicle(cls=AmendableFake))
+    # (the fake's one-item-per-poll flight does not take an in-air upload well, pause or
+    # no pause: only the order is checked here, the flight's end is not)
+    order = [f"tour {m.revision}" if isinstance(m, Tour) else f"{m.state}: {m.message}"
+             for m in ground.messages if isinstance(m, Tour) or (
+                 isinstance(m, Progress) and m.event == "state")]
+    resumed = next(i for i, o in enumerate(order) if o.startswith("flying: resumed: "))
+    assert order.index("paused: paused: BRAKE, holding position until resumed") < resumed \
+        < order.index("tour 1")
+
+
+def test_the_stagger_clock_stops_while_paused_and_a_recall_ends_it_at_once() -> None:
+    def stagger(gate_at: dict[float, str]) -> float:
+        fake = FakeAutopilot(45.0, 7.6, step_s=1.0)
+        reporter = FlightReporter(ProgressLog(1, "m", 0), (), lambda p: None,
+                                  lambda: fake.time_s, lambda: 0.0)
+
+        def gate() -> Any:
+            return next((g for t, g in sorted(gate_at.items(), reverse=True)
+                         if fake.time_s >= t), "go")
+        proxy = ReportingAutopilot(fake, reporter, lambda: fake.time_s, takeoff_delay_s=10.0,
+                                   gate=gate)
+        proxy.wait_ready(1.0)
+        return fake.time_s
+
+    assert stagger({}) == 10.0
+    assert stagger({4.0: "hold", 30.0: "go"}) == 36.0  # 26 s paused do not count
+    assert stagger({4.0: "stop"}) == 4.0
 
 
 def test_takeoff_waits_for_the_stagger_in_vehicle_seconds() -> None:

@@ -56,6 +56,8 @@ FAULTS: dict[str, tuple[dict[str, object], list[str]]] = {
     "mode-reject-auto": ({"mode_reject": frozenset({"AUTO"})}, ["--fault-mode-reject", "AUTO"]),
     "heartbeat-stop": ({"heartbeat_stop_at_s": 30.0}, ["--fault-heartbeat-stop-at", "30"]),
     "fence-enable-refuse": ({"fence_enable_refuse": True}, ["--fault-fence-enable-refuse"]),
+    "mode-reject-brake": ({"mode_reject": frozenset({"BRAKE"})},
+                          ["--fault-mode-reject", "BRAKE"]),
 }
 
 class Factory:
@@ -131,6 +133,13 @@ def airborne(ap: Autopilot, seen: list[VehicleEvent]) -> None:
     poll_until(ap, lambda t: t.armed and t.rel_alt_m >= 0.9 * ALT_M, seen)
 
 
+def past_item_2(ap: Autopilot, seen: list[VehicleEvent]) -> None:
+    """Airborne, in AUTO, once mission item 2 is reached."""
+    airborne(ap, seen)
+    ap.start_mission()
+    poll_until(ap, lambda t: any(isinstance(e, ItemReached) and e.seq == 2 for e in seen), seen)
+
+
 def landed(t: TelemetrySample) -> bool:
     return not t.armed and t.landed is not False and t.rel_alt_m < 1.0
 
@@ -199,9 +208,7 @@ def test_a_second_connection_mid_flight_reads_the_mission_and_current_item_back(
         make_autopilot: Factory) -> None:
     ap = make_autopilot("none")
     seen: list[VehicleEvent] = []
-    airborne(ap, seen)
-    ap.start_mission()
-    poll_until(ap, lambda t: any(isinstance(e, ItemReached) and e.seq == 2 for e in seen), seen)
+    past_item_2(ap, seen)
     before = max(e.seq for e in seen if isinstance(e, ItemReached))
 
     again = make_autopilot.reconnect()  # the agent restarted; the vehicle flew on
@@ -216,6 +223,51 @@ def test_a_second_connection_mid_flight_reads_the_mission_and_current_item_back(
     assert after
     assert min(after) >= stored.current_seq - 1
     assert max(after) >= len(MISSION) - 1  # the last PoI (the RTL item may say nothing)
+
+
+def test_pause_holds_in_brake_and_start_mission_flies_on_from_the_current_item(
+        make_autopilot: Factory) -> None:
+    ap = make_autopilot("none")
+    seen: list[VehicleEvent] = []
+    past_item_2(ap, seen)
+    ap.pause()
+    assert ap.status().mode == "BRAKE"
+    stopped = poll_until(ap, lambda t: t.mode == "BRAKE" and math.hypot(
+        t.vel_north_mps, t.vel_east_mps) < 0.1, seen)
+    during: list[VehicleEvent] = []
+    later = poll_until(ap, lambda t: t.time_s >= stopped.time_s + 20.0, during)
+    samples = [e for e in during if isinstance(e, TelemetrySample)]
+    assert all(t.mode == "BRAKE" and t.armed for t in samples)
+    assert all(math.hypot(t.vel_north_mps, t.vel_east_mps) < 0.3 for t in samples)
+    moved_m = math.hypot((later.lat_deg - stopped.lat_deg) * 111_195.0,
+                         (later.lon_deg - stopped.lon_deg) * 111_195.0 *
+                         math.cos(math.radians(HOME[0])))
+    assert moved_m < 3.0  # GPS noise only
+    assert abs(later.rel_alt_m - stopped.rel_alt_m) < 2.0
+    assert not [e for e in during if isinstance(e, ItemReached)]  # no progress while paused
+
+    ap.start_mission()
+    assert ap.status().mode == "AUTO"
+    after: list[VehicleEvent] = []
+    poll_until(ap, lambda t: t.time_s > later.time_s and landed(t), after)
+    reached = [e.seq for e in after if isinstance(e, ItemReached)]
+    assert 3 in reached  # the item it was flying to when paused
+    assert min(reached) >= 3  # not the mission from its start again
+
+
+def test_a_refused_pause_names_the_brake_mode_and_the_mission_goes_on(
+        make_autopilot: Factory) -> None:
+    ap = make_autopilot("mode-reject-brake")
+    seen: list[VehicleEvent] = []
+    airborne(ap, seen)
+    ap.start_mission()
+    with pytest.raises(AutopilotError) as err:
+        ap.pause()
+    assert err.value.step == "set mode BRAKE"
+    assert err.value.answer.startswith("MAV_RESULT_")
+    assert ap.status().mode == "AUTO"
+    ap.return_to_launch()
+    poll_until(ap, landed, seen)
 
 
 def test_the_fence_is_accepted(make_autopilot: Factory) -> None:

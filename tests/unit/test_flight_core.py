@@ -19,7 +19,14 @@ from uavcov.onboard.autopilot import (
     StatusText,
     TelemetrySample,
 )
-from uavcov.onboard.flight import Action, FlightCore, FlightMission, mission_from_plan
+from uavcov.onboard.flight import (
+    Action,
+    CommandAnswer,
+    FlightCore,
+    FlightMission,
+    Outcome,
+    mission_from_plan,
+)
 
 HOME = (45.0, 7.6)
 #: the steps before arming, in order, for a plan with no-fly zones
@@ -556,3 +563,308 @@ def test_the_loop_resumes_on_the_fake_without_uploading_or_arming_again() -> Non
     assert outcome.visited_poi_ids == (3, 2, 1, 0)
     assert lines[0].startswith("resumed in flight at mission item 4 of 7 (AUTO): 1/4 PoIs")
     assert [ln for ln in lines if "visited: id 3" in ln] == []  # not reported again
+
+
+# ------------------------------------------------------------------ operator commands
+
+
+def paused_in_brake(core: FlightCore, now_s: float) -> None:
+    """Pause a flying core at ``now_s``: accepted, BRAKE sent and confirmed."""
+    answer = core.command("pause", now_s)
+    assert (answer.accepted, answer.lines) == (True, ())
+    assert answer.message.startswith("pausing: BRAKE")
+    assert core.next_action() is Action.PAUSE
+    assert core.succeeded(Action.PAUSE, now_s) == [
+        "paused: BRAKE, holding position until resumed"]
+    assert core.next_action() is Action.POLL
+
+
+def test_a_pause_in_flight_is_brake_and_stops_the_leg_and_stall_clocks() -> None:
+    core = core_flying()
+    core.observe([ItemReached(1)], 12.0)  # up: the 111 m leg to PoI 3 (item 2) runs
+    paused_in_brake(core, 20.0)
+    assert core.paused
+    here = (45.0005, 7.6)
+    for t in range(21, 1000, 5):  # far past the stall (30 s) and leg (~93 s) limits
+        assert core.observe([sample(float(t), mode="BRAKE", lat_lon=here)], float(t)) == []
+    assert core.outcome is None
+    assert core.next_action() is Action.POLL
+
+
+def test_resume_is_auto_again_and_the_clocks_start_from_the_resume() -> None:
+    core = core_flying()
+    core.observe([ItemReached(1)], 12.0)
+    paused_in_brake(core, 20.0)
+    core.observe([sample(500.0, mode="BRAKE")], 500.0)
+    answer = core.command("resume", 600.0)
+    assert (answer.accepted, answer.message) == (True, "resuming: AUTO from the current "
+                                                       "mission item")
+    assert core.next_action() is Action.RESUME_MISSION
+    assert core.succeeded(Action.RESUME_MISSION, 600.0) == ["resumed: AUTO from mission item 2"]
+    assert not core.paused
+    assert core.next_action() is Action.POLL
+    # a sample queued before the switch still says BRAKE: not a mode change
+    assert core.observe([sample(600.1, mode="BRAKE")], 600.1) == []
+    assert core.observe([sample(620.0)], 620.0) == []  # the stall clock runs from 600.1 s
+    lines = core.observe([sample(631.5)], 631.5)
+    assert any("not reached: no progress for 31 s" in ln for ln in lines), lines
+
+
+def test_the_leg_clock_restarts_at_the_resume() -> None:
+    core = core_flying()
+    core.observe([ItemReached(1)], 12.0)
+    paused_in_brake(core, 20.0)
+    core.command("resume", 300.0)
+    core.succeeded(Action.RESUME_MISSION, 300.0)
+    leg_limit = 60.0 + 3.0 * core.mission.leg_m(2) / 10.0
+    assert core.observe([], 300.0 + leg_limit - 1.0) == []
+    lines = core.observe([], 300.0 + leg_limit + 1.0)
+    assert any(ln.startswith("fault: waypoint: mission item 2 (PoI 3) not reached after")
+               for ln in lines), lines
+
+
+def test_a_re_plan_waits_while_paused_and_is_taken_after_the_resume() -> None:
+    core = core_flying(hold_mission((5, 6)))
+    core.observe([ItemReached(1)], 12.0)
+    assert core.amendable
+    core.command("pause", 13.0)
+    assert not core.amendable  # BRAKE not even sent yet
+    core.succeeded(Action.PAUSE, 13.0)
+    assert not core.amendable
+    with pytest.raises(ValueError, match="cannot amend"):
+        core.replace_mission(hold_mission((6, 9), takeoff=False), 14.0)
+    core.command("resume", 20.0)
+    assert not core.amendable  # AUTO not sent yet
+    core.succeeded(Action.RESUME_MISSION, 20.0)
+    assert core.amendable
+    assert core.replace_mission(hold_mission((6, 9), takeoff=False), 21.0) == [
+        "mission amended in flight: 2 PoIs to go (3 items)"]
+
+
+def test_a_pause_the_vehicle_refuses_is_a_warning_and_the_mission_goes_on() -> None:
+    core = core_flying()
+    core.command("pause", 20.0)
+    lines = core.failed(Action.PAUSE, AutopilotError("set mode BRAKE", "MAV_RESULT_DENIED"),
+                        20.5)
+    assert lines == ["warning: pause refused (set mode BRAKE: MAV_RESULT_DENIED); flying on"]
+    assert not core.paused
+    assert core.amendable
+    assert core.next_action() is Action.POLL
+
+
+def test_a_resume_before_brake_was_sent_cancels_the_pause() -> None:
+    core = core_flying()
+    core.command("pause", 20.0)
+    answer = core.command("resume", 20.1)
+    assert answer.accepted
+    assert answer.lines == ("resumed: the pause was not sent yet; flying on",)
+    assert core.next_action() is Action.POLL
+    assert not core.paused
+
+
+def test_pause_and_resume_repeated_or_out_of_turn_are_harmless() -> None:
+    core = core_flying()
+    assert core.command("resume", 15.0) == CommandAnswer(True, "not paused")
+    paused_in_brake(core, 20.0)
+    assert core.command("pause", 21.0) == CommandAnswer(True, "already paused")
+    assert core.next_action() is Action.POLL
+    core.command("resume", 22.0)
+    assert core.command("pause", 22.5) == CommandAnswer(True, "already paused")
+    assert core.next_action() is Action.POLL  # the resume was taken back: still in BRAKE
+    with pytest.raises(ValueError, match="unknown command 'hover'"):
+        core.command("hover", 23.0)
+
+
+def test_a_pause_before_take_off_keeps_the_uav_on_the_ground_until_resumed() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "plan.json"))
+    answer = core.command("pause", 0.0)
+    assert answer.accepted
+    assert answer.lines == ("paused on the ground: no take-off until resumed",)
+    for action in GROUND_STEPS:  # the preparations go on
+        assert core.next_action() is action
+        core.succeeded(action, 1.0)
+    for t in (2.0, 50.0, 500.0):
+        core.observe([sample(t, alt_m=0.0, mode="STABILIZE", armed=False, landed=True)], t)
+        assert core.next_action() is Action.POLL  # no arming
+    assert core.command("resume", 600.0).lines == ("resumed: the start goes on",)
+    assert core.next_action() is Action.ARM_AND_TAKEOFF
+
+
+def test_a_pause_during_the_climb_holds_at_take_off_altitude_without_auto() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "plan.json"))
+    for action in (*GROUND_STEPS, Action.ARM_AND_TAKEOFF):
+        core.succeeded(action, 0.0)
+    answer = core.command("pause", 2.0)
+    assert answer.lines == ("paused: holding at the take-off altitude (GUIDED) until resumed",)
+    assert core.observe([sample(8.0, mode="GUIDED")], 8.0) == ["took off: 40.0 m"]
+    for t in (10.0, 100.0, 400.0):
+        assert core.observe([sample(t, mode="GUIDED")], t) == []
+        assert core.next_action() is Action.POLL  # no AUTO while paused
+    lines = core.observe([sample(401.0, mode="GUIDED", battery_pct=19.0)], 401.0)
+    assert lines[0].startswith("fault: battery: 19% remaining")  # still watched
+
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "plan.json"))
+    for action in (*GROUND_STEPS, Action.ARM_AND_TAKEOFF):
+        core.succeeded(action, 0.0)
+    core.command("pause", 2.0)
+    core.observe([sample(8.0, mode="GUIDED")], 8.0)
+    assert core.command("resume", 9.0).lines == ("resumed: AUTO once at the take-off altitude",)
+    assert core.next_action() is Action.START_MISSION
+
+
+@pytest.mark.parametrize(("situation", "says"), [
+    ("holding", "already holding over its pad: nothing to pause"),
+    ("to the hold point", "already returning to the hold point over its pad: nothing to pause"),
+    ("after a fault", "already returning: nothing to pause"),
+    ("after the last PoI", "already returning: nothing to pause"),
+    ("landing", "already landing: nothing to pause"),
+    ("done", "already done: nothing to pause"),
+])
+def test_a_pause_on_the_way_home_is_refused_saying_why(situation: str, says: str) -> None:
+    core = in_situation(situation)
+    answer = core.command("pause", 100.0)
+    assert (answer.accepted, answer.message, answer.lines) == (False, says, ())
+    assert not core.paused
+
+
+def in_situation(situation: str) -> FlightCore:
+    """A core on its way home (or home) in one of the ways it can be."""
+    if situation in ("holding", "to the hold point", "landing"):
+        core = core_flying(hold_mission())
+        core.observe([ItemReached(1), ItemReached(2), ItemReached(3)], 20.0)
+        if situation != "to the hold point":
+            core.observe([ItemReached(4)], 30.0)
+        if situation == "landing":
+            core.grant_landing(31.0)
+            core.succeeded(Action.RETURN_TO_LAUNCH, 31.0)
+        return core
+    core = core_flying()
+    if situation == "after a fault":
+        core.observe([sample(20.0, battery_pct=10.0)], 20.0)
+    else:
+        core.observe([ItemReached(seq) for seq in range(1, 7)], 20.0)
+        if situation == "done":
+            core.observe([sample(90.0, alt_m=0.0, armed=False, landed=True)], 90.0)
+            assert core.outcome is not None
+    return core
+
+
+def test_rtl_in_flight_sends_the_vehicle_home_and_ends_recalled_once_landed() -> None:
+    core = core_flying()
+    core.observe([ItemReached(1), ItemReached(2)], 20.0)  # PoI 3
+    answer = core.command("rtl", 25.0)
+    assert answer == CommandAnswer(True, "returning to launch",
+                                   ("recalled by the operator; RTL",))
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+    assert core.succeeded(Action.RETURN_TO_LAUNCH, 25.0) == [
+        "RTL: returning to launch (operator's command)"]
+    assert not core.amendable
+    core.observe([sample(40.0, mode="RTL")], 40.0)  # not a mode fault
+    assert core.outcome is None
+    assert core.observe([sample(80.0, mode="RTL", alt_m=0.0, armed=False, landed=True)],
+                        80.0) == ["landed and disarmed"]
+    assert core.outcome == Outcome(False, "returned on the operator's command: 1/4 PoIs "
+                                          "visited", (3,), recalled=True)
+    assert core.next_action() is Action.FINISH
+    assert core.command("rtl", 81.0) == CommandAnswer(True, "already home: no change")
+
+
+def test_rtl_while_paused_goes_home_too() -> None:
+    core = core_flying()
+    paused_in_brake(core, 20.0)
+    core.command("rtl", 30.0)
+    assert not core.paused
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+    core.succeeded(Action.RETURN_TO_LAUNCH, 30.0)
+    core.observe([sample(60.0, mode="RTL", alt_m=0.0, armed=False, landed=True)], 60.0)
+    assert core.outcome is not None
+    assert core.outcome.recalled
+
+
+def test_rtl_before_take_off_ends_the_flight_at_once_without_flying() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "plan.json"))
+    core.succeeded(Action.UPLOAD_MISSION, 0.0)
+    core.command("pause", 0.5)
+    answer = core.command("rtl", 1.0)
+    assert answer.accepted
+    assert answer.message == "recalled before take-off: 0/4 PoIs visited; not flying"
+    assert core.outcome == Outcome(False, answer.message, (), recalled=True)
+    assert core.next_action() is Action.FINISH
+    # a step that was under way when it came (the take-off stagger) changes nothing
+    assert core.succeeded(Action.WAIT_READY, 2.0) == []
+    assert core.next_action() is Action.FINISH
+
+
+@pytest.mark.parametrize(("situation", "says"), [
+    ("holding", "already home: no change"),
+    ("landing", "already landing: no change"),
+    ("after a fault", "already returning: no change"),
+    ("to the hold point", "already returning to the hold point over its pad: no change"),
+    ("done", "already home: no change"),
+])
+def test_rtl_on_the_way_home_is_accepted_and_changes_nothing(situation: str, says: str) -> None:
+    core = in_situation(situation)
+    action = core.next_action()
+    answer = core.command("rtl", 100.0)
+    assert (answer.accepted, answer.message, answer.lines) == (True, says, ())
+    assert core.next_action() is action
+    if situation == "holding":  # it still waits for its landing clearance
+        assert core.holding
+
+
+def test_the_vehicle_leaving_brake_while_paused() -> None:
+    core = core_flying()
+    paused_in_brake(core, 20.0)
+    core.observe([sample(21.0, mode="BRAKE")], 21.0)
+    # the pilot switched it back to AUTO: resumed
+    assert core.observe([sample(30.0)], 30.0) == ["resumed: the vehicle is back in AUTO"]
+    assert not core.paused
+
+    core = core_flying()
+    paused_in_brake(core, 20.0)
+    core.observe([sample(21.0, mode="BRAKE")], 21.0)
+    lines = core.observe([sample(30.0, mode="RTL")], 30.0)  # a failsafe: home by itself
+    assert lines == ["fault: mode: the vehicle left BRAKE for RTL while paused; the vehicle "
+                     "is going home by itself"]
+    core = core_flying()
+    paused_in_brake(core, 20.0)
+    core.observe([sample(21.0, mode="BRAKE")], 21.0)
+    lines = core.observe([sample(30.0, mode="LOITER")], 30.0)
+    assert lines[0].startswith("fault: mode: the vehicle left BRAKE for LOITER while paused")
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+
+
+def test_the_last_poi_passed_while_braking_counts_and_the_way_home_starts_on_resume() -> None:
+    core = core_flying()
+    core.observe([ItemReached(seq) for seq in range(1, 6)], 20.0)  # up to PoI 1
+    paused_in_brake(core, 21.0)
+    lines = core.observe([ItemReached(6)], 22.0)  # PoI 0, passed while braking
+    assert lines == ["PoI 4/4 visited: id 0 (mission item 6)"]
+    assert core.next_action() is Action.POLL
+    core.command("resume", 30.0)
+    assert core.succeeded(Action.RESUME_MISSION, 30.0) == [
+        "resumed: AUTO from mission item 7", "every PoI visited; RTL"]
+    core.observe([sample(90.0, alt_m=0.0, armed=False, landed=True)], 90.0)
+    assert core.outcome is not None
+    assert core.outcome.ok
+
+
+def test_land_before_the_hold_is_kept_and_while_holding_lands() -> None:
+    core = core_flying(hold_mission())
+    assert core.command("land", 15.0) == CommandAnswer(
+        True, "clearance kept: it lands on reaching the hold point")
+    core = in_situation("holding")
+    answer = core.command("land", 40.0)
+    assert (answer.accepted, answer.message) == (True, "landing: RTL onto its pad")
+    assert answer.lines == ("landing clearance received; RTL",)
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+
+
+def test_a_vehicle_found_in_brake_by_a_restarted_agent_is_paused() -> None:
+    core = FlightCore(mission_from_plan(plan_doc(), 1, "plan.json"))
+    lines = core.resume_in_flight(3, "BRAKE", 50.0)
+    assert lines[-1] == "paused: the vehicle is in BRAKE; holding position until resumed"
+    assert core.paused
+    assert core.observe([sample(500.0, mode="BRAKE")], 500.0) == []
+    core.command("resume", 510.0)
+    assert core.next_action() is Action.RESUME_MISSION

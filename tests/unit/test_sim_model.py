@@ -6,6 +6,7 @@ the last ones drive the I/O shell's schedule with a fake link and a fake clock.
 
 from __future__ import annotations
 
+import itertools
 import math
 import socket
 from typing import Any
@@ -368,6 +369,83 @@ def test_fault_arm_refuse_and_mode_reject() -> None:
     refusal = v.set_mode(Mode.AUTO)
     assert refusal is not None
     assert "AUTO" in refusal.text
+
+
+
+# ---- BRAKE (pause) ---------------------------------------------------------------------------
+
+
+def cruising_to_the_far_waypoint() -> Vehicle:
+    """In AUTO at full speed on the long leg to item 3 (100 m up the east-west line, then
+    300 m further east)."""
+    v = make(speed_mps=10.0)
+    v.set_mission(mission([(100.0, 0.0), (100.0, 300.0), (0.0, 300.0)]))
+    ready_and_armed_in_guided(v)
+    assert v.set_mode(Mode.AUTO) is None
+    run(v, 300.0, until=lambda veh: veh.mission_current == 3 and
+        float(np.hypot(*veh.vel_h_mps)) > 9.5 and veh.position_enu_m()[1] > 100.0)
+    assert v.mission_current == 3
+    return v
+
+
+def test_brake_stops_at_the_acceleration_limit_and_holds_position_and_altitude() -> None:
+    v = cruising_to_the_far_waypoint()
+    speed0 = float(np.hypot(*v.vel_h_mps))
+    alt0 = v.position_enu_m()[2]
+    assert v.set_mode(Mode.BRAKE) is None
+    speeds = []
+    for _ in range(100):  # 10 s
+        v.step(0.1)
+        speeds.append(float(np.hypot(*v.vel_h_mps)))
+    assert all(b <= a + 1e-9 for a, b in itertools.pairwise(speeds[:40]))  # slowing only
+    # no faster than the acceleration limit allows: at least speed0 / accel to stop
+    stop_s = 0.1 * next(i for i, sp in enumerate(speeds) if sp < 0.05)
+    assert speed0 / v.config.accel_mps2 - 0.2 <= stop_s <= speed0 / v.config.accel_mps2 + 0.5
+    here = v.position_enu_m()
+    run(v, 60.0)  # a minute later: still there, same altitude, same item
+    later = v.position_enu_m()
+    assert math.dist(here[:2], later[:2]) < 0.05
+    assert later[2] == pytest.approx(alt0, abs=0.05)
+    assert float(np.hypot(*v.vel_h_mps)) < 0.05
+    assert v.mission_current == 3
+    assert v.armed
+    assert v.landed_state == LandedState.IN_AIR
+
+
+def test_auto_after_brake_continues_the_current_item_not_the_mission_start() -> None:
+    v = cruising_to_the_far_waypoint()
+    v.set_mode(Mode.BRAKE)
+    run(v, 20.0)
+    assert v.set_mode(Mode.AUTO) is None
+    assert v.mission_current == 3
+    reached = run(v, 600.0, until=lambda veh: not veh.armed)
+    assert reached[:2] == [3, 4]  # item 3, then on: items 1 and 2 are not flown again
+    assert 1 not in reached
+    assert 2 not in reached
+    assert not v.armed
+
+
+def test_brake_holds_against_the_wind() -> None:
+    v = make(wind_en_mps=(3.0, -2.0))
+    v.set_mission(mission([(300.0, 0.0)]))
+    ready_and_armed_in_guided(v)
+    v.set_mode(Mode.AUTO)
+    run(v, 40.0)
+    v.set_mode(Mode.BRAKE)
+    run(v, 10.0)
+    here = v.position_enu_m()
+    run(v, 60.0)
+    assert math.dist(here[:2], v.position_enu_m()[:2]) < 0.5
+
+
+def test_brake_is_refused_before_the_position_is_good() -> None:
+    v = make(ready_after_s=5.0)
+    refusal = v.set_mode(Mode.BRAKE)
+    assert refusal is not None
+    assert "BRAKE" in refusal.text
+    assert v.mode == Mode.STABILIZE
+    run(v, 5.5)
+    assert v.set_mode(Mode.BRAKE) is None
 
 
 # ---- the geofence ----------------------------------------------------------------------------
