@@ -369,15 +369,15 @@ class _CommandDesk:
                 "mission_id": command.mission_id, "seq": command.seq})
             return
         with self._lock:
-            if self._core is not None and not self._closed:
+            if self._closed:  # an ended flight's answers no longer change
+                ended = self._core or self.early
+                self._answer(command, ended.command if ended.outcome is not None else
+                             lambda name, now_s: CommandAnswer(False, "the flight is over"),
+                             early=False)
+            elif self._core is not None:
                 self._queue.append(command)
-                return
-            if self._closed and self._core is None:  # it never flew: nothing to change
-                self._answer(command, lambda name, now_s: CommandAnswer(
-                    False, "the flight is over"), early=False)
-                return
-            self._answer(command, (self._core or self.early).command,
-                         early=self._core is None)
+            else:
+                self._answer(command, self.early.command, early=True)
 
     def attach(self, core: FlightCore, now_s: float) -> list[str]:
         """The flight's core from now on (main thread): the commands applied so far are

@@ -852,3 +852,33 @@ def test_a_restarted_agent_leaves_a_vehicle_flying_another_mission_alone() -> No
     (failed,) = [p for p in ground.of(Progress) if p.event == "failed"]
     assert failed.message.startswith("resume: the vehicle (armed, AUTO) flies a mission that "
                                      "is not this assignment's: ")
+
+
+def test_the_command_desk_answers_early_replays_into_the_flight_and_forgets_on_request(
+        ) -> None:
+    from uavcov.onboard.agent_node import _CommandDesk
+    from uavcov.onboard.flight import FlightCore
+
+    acks: list[CommandAck] = []
+    desk = _CommandDesk(assignment(), acks.append, lambda: 5.0)
+    desk.offer("k", command(1, "pause"))  # before the flight: answered at once
+    desk.offer("k", command(1, "pause"))  # a resend: the same answer, applied once
+    assert [(a.seq, a.accepted, a.message, a.sent_unix_s) for a in acks] == [
+        (1, True, "paused on the ground: no take-off until resumed", 5.0)] * 2
+    core = FlightCore(flown_mission(assignment()))
+    assert desk.attach(core, 0.0) == ["paused on the ground: no take-off until resumed"]
+    assert core.paused
+    desk.offer("k", command(2, "resume"))  # in flight: queued for the main thread
+    assert len(acks) == 2
+    assert desk.handle(1.0) == ["resumed: the start goes on"]
+    assert acks[-1].message == "resumed: the start goes on"
+    desk.offer("k", command(1, "pause"))
+    assert desk.handle(2.0) == []  # seq 1 was answered: not paused again
+    assert not core.paused
+    desk.forget()  # the ground restarted: its seq 1 is a new command
+    desk.offer("k", command(1, "pause"))
+    assert desk.handle(3.0) == ["paused on the ground: no take-off until resumed"]
+    desk.close(4.0)
+    desk.offer("k", command(9, "resume"))  # after the end: answered at once, changing nothing
+    assert (acks[-1].seq, acks[-1].accepted, acks[-1].message) == \
+        (9, False, "the flight is over")
