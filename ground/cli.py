@@ -337,13 +337,21 @@ def _plan(load: Callable[[], Mission], *, preload_figures: bool) -> Plan:
         if worker is not None:
             stack.enter_context(worker)
         from uavcov.common.planning.allocation import AllocateFn, allocate
+        from uavcov.common.planning.progress import PlanProgress
+        from uavcov.common.progress_view import ProgressView
 
         from .planner import plan_mission
 
         log.info("planning", extra={"mission": mission.name, "seed": mission.seed,
                                     "uavs": len(mission.fleet)})
         allocate_fn: AllocateFn = worker.allocate if worker is not None else allocate
-        return plan_mission(mission, allocate_fn=allocate_fn)
+        # a bar on a terminal, else a status line every 2 s; nothing for work under 1 s
+        noun = "Lloyd iteration" if mission.mesh.method == "lloyd" else "iteration"
+        progress = PlanProgress(
+            mesh=stack.enter_context(ProgressView("mesh", noun, logger=log)),
+            route=stack.enter_context(ProgressView("route", "generation", unit="gen",
+                                                   logger=log)))
+        return plan_mission(mission, allocate_fn=allocate_fn, progress=progress)
 
 
 def _write_plan(plan: Plan, out_dir: Path, *, figure: bool) -> list[Path]:

@@ -21,7 +21,8 @@ from uavcov.common.planning.coverage import cover_region
 from uavcov.common.planning.flyable import FlyableSpace
 from uavcov.common.planning.lloyd import mesh
 from uavcov.common.planning.makespan import balance_makespan, solve_cluster_tours
-from uavcov.common.planning.routing import flyable_route, tour_solver
+from uavcov.common.planning.progress import PlanProgress
+from uavcov.common.planning.routing import TourSolver, flyable_route, tour_solver
 from uavcov.common.planning.tsp_ga import TourResult
 from uavcov.common.planning.voronoi import Domain, PriorityZone, clipped_voronoi
 
@@ -31,17 +32,20 @@ __all__ = ["plan_mission", "tour_solver"]  # tour_solver lives in common.plannin
 
 FloatArray = NDArray[np.float64]
 
+NO_PROGRESS = PlanProgress()
+
 
 def plan_mission(
     mission: Mission,
     *,
     clock: Callable[[], float] = time.perf_counter,
     allocate_fn: AllocateFn = allocate,
+    progress: PlanProgress = NO_PROGRESS,
 ) -> Plan:
     """Mesh, cluster and route a mission. Raises InfeasibleMissionError with the numbers.
 
     ``allocate_fn`` computes the K-means clusters (by default :func:`allocate`, in this
-    process).
+    process); ``progress`` follows the meshing and every GA solve (nothing by default).
     """
     timings: dict[str, float] = {}
     t0 = clock()
@@ -53,7 +57,8 @@ def plan_mission(
         try:
             search = cover_region(domain, mission.footprint, rng, method=settings.method,
                                   max_iterations=settings.max_iterations,
-                                  tolerance_m=settings.tolerance_m, min_pois=len(mission.fleet))
+                                  tolerance_m=settings.tolerance_m, min_pois=len(mission.fleet),
+                                  progress=progress.mesh)
         except ValueError as exc:
             raise InfeasibleMissionError(f"{mission.source}: meshing.pois: auto: {exc};"
                                          " use a larger footprint or split the region") from None
@@ -61,7 +66,7 @@ def plan_mission(
     else:
         mesh_result = mesh(domain, settings.pois, rng, method=settings.method,
                            max_iterations=settings.max_iterations,
-                           tolerance_m=settings.tolerance_m)
+                           tolerance_m=settings.tolerance_m, progress=progress.mesh)
         pois_m = mesh_result.pois_m
     if pois_m is mesh_result.pois_m:
         cells = mesh_result.cells
@@ -88,7 +93,8 @@ def plan_mission(
     t3 = clock()
     timings["flyable_distances_s"] = t3 - t2
 
-    labels, shares = _allocate_and_route(mission, pois_m, dist, space, nodes_m, allocate_fn)
+    labels, shares = _allocate_and_route(mission, pois_m, dist, space, nodes_m, allocate_fn,
+                                         tour_solver(mission.routing, progress.route))
     timings["allocation_and_routing_s"] = clock() - t3
     _check_flyable(mission, shares)
 
@@ -111,16 +117,16 @@ def plan_mission(
 
 def _allocate_and_route(
     mission: Mission, pois_m: FloatArray, dist: FloatArray, space: FlyableSpace,
-    nodes_m: FloatArray, allocate_fn: AllocateFn,
+    nodes_m: FloatArray, allocate_fn: AllocateFn, solver: TourSolver,
 ) -> tuple[NDArray[np.intp], tuple[UavShare, ...]]:
-    """Cluster the PoIs, give each cluster to a UAV, solve and expand each UAV's tour."""
+    """Cluster the PoIs, give each cluster to a UAV, solve (``solver``) and expand each
+    UAV's tour."""
     fleet = mission.fleet
     k = len(fleet)
     autonomy = np.array([u.autonomy_m for u in fleet])
     speeds = np.array([u.speed_mps for u in fleet])
     reserve = mission.allocation.reserve_fraction
     limits = np.array([u.endurance_s for u in fleet]) * (1.0 - reserve)
-    solver = tour_solver(mission.routing)
     rng = np.random.default_rng([mission.seed, 3])  # the routing stream
     mode = mission.allocation.mode
     alloc = allocate_fn(pois_m, autonomy, mission.seed,

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from ..footprint import Footprint
 from .lloyd import MeshMethod, MeshResult, mesh
+from .progress import ProgressFn
 from .voronoi import Domain, clipped_voronoi
 
 __all__ = ["CoverageSearch", "cover_region", "minimax_refine", "worst_cover_ratio"]
@@ -108,6 +109,7 @@ def cover_region(
     max_pois: int = 20_000,
     min_pois: int = 1,
     minimax_steps: int = 60,
+    progress: ProgressFn | None = None,
 ) -> CoverageSearch:
     """Find close to the fewest PoIs whose footprints cover ``domain`` completely.
 
@@ -115,6 +117,7 @@ def cover_region(
     candidate (CVT) and refining it with minimax steps. Each candidate gets its own
     generator spawned from ``rng``, so the outcome depends only on the seed.
     ``minimax_steps = 0`` keeps the plain CVT (the reference the benchmark compares with).
+    ``progress`` is given to every :func:`~.lloyd.mesh` run (one per PoI count tried).
     Raises ValueError when even ``max_pois`` PoIs do not cover the region.
     """
     bound = footprint.lower_bound_pois(domain.area_m2)
@@ -132,7 +135,7 @@ def cover_region(
         nonlocal evaluations
         sub = seeds[len(tried) % len(seeds)]
         m = mesh(domain, n, sub, method=method, max_iterations=max_iterations,
-                 tolerance_m=tolerance_m)
+                 tolerance_m=tolerance_m, progress=progress)
         if minimax_steps > 0:
             z, ratio, used = minimax_refine(m.pois_m, domain, footprint, steps=minimax_steps)
         else:

@@ -24,6 +24,7 @@ import shapely
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
+from .progress import ProgressFn
 from .voronoi import CellMoments, Domain, clipped_voronoi
 
 __all__ = ["MeshMethod", "MeshResult", "lloyd_step", "mesh", "random_points_in"]
@@ -139,6 +140,7 @@ def mesh(
     initial_m: FloatArray | None = None,
     starts: int = 3,
     screening_tolerance_m: float = 2.0,
+    progress: ProgressFn | None = None,
 ) -> MeshResult:
     """Mesh ``domain`` into ``n_pois`` centroidal Voronoi cells.
 
@@ -147,14 +149,17 @@ def mesh(
     region's edges, the others at random angles), takes each to ``screening_tolerance_m``
     with L-BFGS, and polishes the lowest-energy one to ``tolerance_m``. ``initial_m``
     (n, 2) replaces the initial generators (one start). ``max_iterations`` caps the total
-    Voronoi evaluations (the paper's numIter).
+    Voronoi evaluations (the paper's numIter). ``progress(evaluations, max_iterations,
+    {"shift_m", "n_pois"})`` is called after every Voronoi evaluation (``shift_m``: the
+    largest generator-to-centroid distance there, inf while a generator is outside).
     """
     if n_pois < 1:
         raise ValueError("n_pois must be at least 1")
+    ticker = _Ticker(progress, max_iterations, n_pois)
     trace = _Trace()
     if method == "lloyd":
         z = random_points_in(domain, n_pois, rng) if initial_m is None else initial_m.copy()
-        z, move = _lloyd_until(z, domain, max_iterations, tolerance_m, trace)
+        z, move = _lloyd_until(z, domain, max_iterations, tolerance_m, trace, ticker)
     elif method == "lbfgs":
         if initial_m is not None:
             candidates = [initial_m.copy()]
@@ -169,15 +174,16 @@ def mesh(
         spent = 0
         for z0 in candidates:
             start_trace = _Trace()
-            z = _lbfgs(z0, domain, per_start, screen_tol, start_trace)
+            z = _lbfgs(z0, domain, per_start, screen_tol, start_trace, ticker)
             spent += start_trace.evaluations
             if start_trace.best() < best_trace.best():
                 best_z, best_trace = z, start_trace
         trace = best_trace
         trace.evaluations = spent
-        z = _lbfgs(best_z, domain, max(max_iterations - trace.evaluations, 1), tolerance_m, trace)
+        z = _lbfgs(best_z, domain, max(max_iterations - trace.evaluations, 1), tolerance_m,
+                   trace, ticker)
         z, move = _lloyd_until(z, domain, max(max_iterations - trace.evaluations, 1),
-                               tolerance_m, trace)
+                               tolerance_m, trace, ticker)
     else:
         raise ValueError(f"unknown meshing method {method!r}")
     final = clipped_voronoi(z, domain, with_cells=True)
@@ -193,6 +199,19 @@ def mesh(
     )
 
 
+class _Ticker:
+    """Counts every Voronoi evaluation of one :func:`mesh` call for its ``progress``."""
+
+    def __init__(self, progress: ProgressFn | None, total: int, n_pois: int) -> None:
+        self.progress, self.total, self.n_pois = progress, total, n_pois
+        self.done = 0
+
+    def tick(self, shift_m: float) -> None:
+        self.done += 1
+        if self.progress is not None:
+            self.progress(self.done, self.total, {"shift_m": shift_m, "n_pois": self.n_pois})
+
+
 class _Trace:
     """Voronoi evaluations spent, and the energy (m^4) at each accepted iterate."""
 
@@ -205,7 +224,8 @@ class _Trace:
 
 
 def _lloyd_until(
-    z: FloatArray, domain: Domain, budget: int, tolerance_m: float, trace: _Trace
+    z: FloatArray, domain: Domain, budget: int, tolerance_m: float, trace: _Trace,
+    ticker: _Ticker,
 ) -> tuple[FloatArray, float]:
     """Lloyd steps until the move is within tolerance or ``budget`` evaluations are spent.
 
@@ -216,6 +236,7 @@ def _lloyd_until(
     for _ in range(budget):
         target, mom, move = lloyd_step(z, domain)
         trace.evaluations += 1
+        ticker.tick(move)
         trace.energies.append(float(mom.energy.sum()))
         if move <= tolerance_m:
             return z, move
@@ -228,7 +249,8 @@ class _ConvergedError(Exception):
 
 
 def _lbfgs(
-    z0: FloatArray, domain: Domain, budget: int, tolerance_m: float, trace: _Trace
+    z0: FloatArray, domain: Domain, budget: int, tolerance_m: float, trace: _Trace,
+    ticker: _Ticker,
 ) -> FloatArray:
     """Minimise the CVT energy with scipy's L-BFGS-B from ``z0`` (n, 2).
 
@@ -251,6 +273,7 @@ def _lbfgs(
         inside = bool(domain.contains(z).all())
         state.last_flat = flat.copy()
         state.last_move = float(np.max(np.hypot(*(mom.centroid - z).T))) if inside else math.inf
+        ticker.tick(state.last_move)
         if inside and f < state.best_f:
             state.best_z, state.best_f = z.copy(), f
         grad = 2.0 * mom.mass[:, None] * (z - mom.centroid)

@@ -24,6 +24,7 @@ from shapely.geometry import Polygon
 from uavcov.common.mission import RoutingSettings
 
 from .flyable import FlyableSpace
+from .progress import ProgressFn
 from .tsp_ga import TourResult, solve_enhanced, solve_paper
 
 __all__ = ["BASE_VERTEX", "DETOUR_VERTEX", "RouteResult", "TourSolver", "flyable_route",
@@ -61,14 +62,16 @@ class RouteResult:
     history_m: FloatArray
 
 
-def tour_solver(routing: RoutingSettings) -> TourSolver:
-    """The GA the routing settings ask for, as ``solver(dist, rng) -> TourResult``."""
+def tour_solver(routing: RoutingSettings, progress: ProgressFn | None = None) -> TourSolver:
+    """The GA the routing settings ask for, as ``solver(dist, rng) -> TourResult``;
+    every solve reports to ``progress`` (see :mod:`.progress`)."""
     if routing.ga == "paper":
         population = routing.population or 20
         generations = routing.generations or 100
 
         def paper(dist: FloatArray, rng: np.random.Generator) -> TourResult:
-            return solve_paper(dist, rng, population=population, generations=generations)
+            return solve_paper(dist, rng, population=population, generations=generations,
+                               progress=progress)
 
         return paper
     population = routing.population or 8
@@ -77,7 +80,8 @@ def tour_solver(routing: RoutingSettings) -> TourSolver:
 
     def enhanced(dist: FloatArray, rng: np.random.Generator) -> TourResult:
         return solve_enhanced(dist, rng, population=population,
-                              max_generations=max_generations, time_budget_s=budget)
+                              max_generations=max_generations, time_budget_s=budget,
+                              progress=progress)
 
     return enhanced
 
@@ -119,14 +123,16 @@ def flyable_route(order: NDArray[np.integer], result: TourResult, space: Flyable
 
 def solve_route(base_m: ArrayLike, pois_m: ArrayLike, poi_ids: Sequence[int],
                 no_fly: Sequence[Polygon | Sequence[tuple[float, float]]],
-                routing: RoutingSettings, rng: np.random.Generator) -> RouteResult:
+                routing: RoutingSettings, rng: np.random.Generator, *,
+                progress: ProgressFn | None = None) -> RouteResult:
     """The closed flyable tour from ``base_m`` (2,) through ``pois_m`` (n, 2).
 
     ``poi_ids`` (n,) name the PoIs; ``no_fly`` holds the no-fly zones as shapely polygons
     or rings of (x, y) vertices (ENU m); ``routing`` picks the GA and the detour clearance;
     ``rng`` is the only source of randomness. With no PoI the route is the base alone
-    (length 0, no generation). Raises ValueError naming the point when the base or a PoI
-    lies inside a zone or cannot be reached, or when the inputs disagree in shape.
+    (length 0, no generation); ``progress`` follows the GA (see :mod:`.progress`).
+    Raises ValueError naming the point when the base or a PoI lies inside a zone or
+    cannot be reached, or when the inputs disagree in shape.
     """
     base = np.asarray(base_m, dtype=np.float64).reshape(2)
     pois, ids, space = _inputs(pois_m, poi_ids, no_fly, routing)
@@ -137,7 +143,7 @@ def solve_route(base_m: ArrayLike, pois_m: ArrayLike, poi_ids: Sequence[int],
         empty = TourResult(np.zeros(1, dtype=np.intp), 0.0, np.zeros(0), 0, 0.0)
         return flyable_route(np.zeros(0, dtype=np.intp), empty, space, nodes_m, ids)
     dist = space.distances(nodes_m, names)
-    result = tour_solver(routing)(dist, rng)
+    result = tour_solver(routing, progress)(dist, rng)
     order = np.asarray(result.order[1:], dtype=np.intp) - 1
     return flyable_route(order, result, space, nodes_m, ids)
 
@@ -158,14 +164,15 @@ def _inputs(pois_m: ArrayLike, poi_ids: Sequence[int],
 def solve_open_route(start_m: ArrayLike, end_m: ArrayLike, pois_m: ArrayLike,
                      poi_ids: Sequence[int],
                      no_fly: Sequence[Polygon | Sequence[tuple[float, float]]],
-                     routing: RoutingSettings, rng: np.random.Generator) -> RouteResult:
+                     routing: RoutingSettings, rng: np.random.Generator, *,
+                     progress: ProgressFn | None = None) -> RouteResult:
     """The flyable path from ``start_m`` (2,) through ``pois_m`` (n, 2) to ``end_m`` (2,),
     e.g. from where a UAV is when it is re-planned in flight, to its pad.
 
     Solved as a closed tour in which the edge end -> start is forced (every other edge at
     either of them costs a constant more, so a tour without it costs more than any tour
     with it). ``path_m`` runs start -> ... -> end; its first and last vertices are tagged
-    :data:`BASE_VERTEX`. Raises ValueError as :func:`solve_route` does.
+    :data:`BASE_VERTEX`. ``progress`` and ValueError as for :func:`solve_route`.
     """
     start = np.asarray(start_m, dtype=np.float64).reshape(2)
     end = np.asarray(end_m, dtype=np.float64).reshape(2)
@@ -180,7 +187,7 @@ def solve_open_route(start_m: ArrayLike, end_m: ArrayLike, pois_m: ArrayLike,
         forced[:2, 2:] += big
         forced[2:, :2] += big
         forced[0, 1] = forced[1, 0] = 0.0
-        result = tour_solver(routing)(forced, rng)
+        result = tour_solver(routing, progress)(forced, rng)
         cycle = [int(i) for i in result.order]
         rest = cycle[1:]
         if rest and rest[0] == 1:  # the forced edge is first: fly the cycle the other way

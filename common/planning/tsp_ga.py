@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .progress import ProgressFn
+
 __all__ = [
     "TourResult",
     "nearest_neighbour_order",
@@ -37,6 +39,10 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+#: :func:`solve_paper` reports its progress every this many generations (one generation
+#: is tens of microseconds for the paper's populations).
+PAPER_PROGRESS_EVERY = 50
 
 
 @dataclass(frozen=True)
@@ -84,10 +90,12 @@ def _trivial(dist: FloatArray, start: float) -> TourResult:
 
 
 def solve_paper(dist: FloatArray, rng: np.random.Generator, *, population: int = 20,
-                generations: int = 100) -> TourResult:
+                generations: int = 100, progress: ProgressFn | None = None) -> TourResult:
     """The paper's GA (groups of 4, flip / swap / slide, no crossover), node 0 anchored.
 
     ``population`` is rounded up to a multiple of 4. Vectorised with numpy over groups.
+    ``progress(generation, generations, {"best_m", "n_nodes"})`` is called every
+    :data:`PAPER_PROGRESS_EVERY` generations and after the last.
     """
     t0 = time.perf_counter()
     n = _check(dist)
@@ -112,6 +120,8 @@ def solve_paper(dist: FloatArray, rng: np.random.Generator, *, population: int =
         if d[i_best] < best_len:
             best_len, best_route = float(d[i_best]), pop[i_best].copy()
         history[g] = best_len
+        if progress is not None and (g + 1) % PAPER_PROGRESS_EVERY == 0:
+            progress(g + 1, generations, {"best_m": best_len, "n_nodes": n})
         order = rng.permutation(size).reshape(groups, 4)
         winners = pop[order[np.arange(groups), np.argmin(d[order], axis=1)]]  # (groups, m)
         # One pair of cut points I <= J per group, shared by its three mutations (Kirk:
@@ -134,6 +144,8 @@ def solve_paper(dist: FloatArray, rng: np.random.Generator, *, population: int =
     if d[i_best] < best_len:
         best_len, best_route = float(d[i_best]), pop[i_best].copy()
         history[-1] = best_len
+    if progress is not None:
+        progress(generations, generations, {"best_m": best_len, "n_nodes": n})
     order_out = np.concatenate([[0], best_route]).astype(np.intp)
     return TourResult(order_out, tour_length(dist, order_out), history, generations,
                       time.perf_counter() - t0)
@@ -177,12 +189,15 @@ def solve_enhanced(
     time_budget_s: float | None = None,
     neighbours: int = 10,
     clock: Callable[[], float] = time.perf_counter,
+    progress: ProgressFn | None = None,
 ) -> TourResult:
     """Memetic GA: the paper's frame with locally optimised children (see module doc).
 
     Stops after ``stall_generations`` generations without a better tour (default
     ``50 + n``), ``max_generations``, or once ``time_budget_s`` seconds have passed on
-    ``clock``. ``population`` is rounded up to a multiple of 4.
+    ``clock``. ``population`` is rounded up to a multiple of 4. ``progress(generations,
+    None, {"best_m", "n_nodes"})`` is called after every block of generations (up to 64;
+    the total is open: the GA stops on stall).
     """
     from . import tsp_kernels as k
 
@@ -230,6 +245,8 @@ def solve_enhanced(
             best = float(block[improved[-1]])
         else:
             since_better += steps
+        if progress is not None:
+            progress(generations, None, {"best_m": best, "n_nodes": n})
     winner = pop[int(np.argmin(lengths))]
     order = _anchored(winner)
     # no generation (the budget went on the initial population): an empty history
