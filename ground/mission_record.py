@@ -257,7 +257,8 @@ class MissionRecord:
 
     ``state``: ``complete``, ``failed``, ``interrupted`` or ``running`` (no end recorded:
     still flying, or the ground station was killed); ``assignments`` and ``tours``: per
-    UAV, by revision (tours in arrival order); ``report``: report.json's document.
+    UAV, by revision (tours in arrival order); ``report``: report.json's document;
+    ``warnings``: what the reader skipped; ``sources``: the names of the files it read.
     """
 
     state_dir: Path
@@ -275,6 +276,7 @@ class MissionRecord:
     events: tuple[EventRecord, ...]
     report: Mapping[str, Any] | None
     warnings: tuple[str, ...] = ()
+    sources: tuple[str, ...] = ()
 
     # ---- times ------------------------------------------------------------------------
 
@@ -541,13 +543,14 @@ def _read_jsonl(path: Path, warnings: list[str]) -> Iterator[_Line]:
     for number, raw in enumerate(lines, start=1):
         if not raw.strip():
             continue
+        problem = ""
         try:
             doc = json.loads(raw)
         except UnicodeDecodeError:
-            doc, problem = None, "is not UTF-8 text"
+            problem = "is not UTF-8 text"
         except json.JSONDecodeError as exc:
-            doc, problem = None, f"is not valid JSON ({exc.msg} at column {exc.colno})"
-        if doc is None:
+            problem = f"is not valid JSON ({exc.msg} at column {exc.colno})"
+        if problem:
             if number == len(lines):  # no newline after it: the mission may be writing it
                 text = f"{path} line {number}: truncated last line skipped ({problem})"
                 warnings.append(text)
@@ -859,11 +862,14 @@ def load_record(state_dir: Path) -> MissionRecord:
 
     db = _read_db(state_dir / "mission.db")
     report = _json_file(state_dir / "report.json")
+    sources = [name for name in ("plan.json", "plan.geojson", "report.json", "mission.db")
+               if (state_dir / name).is_file()]
 
     def lines(stream: str, stored: list[dict[str, Any]]) -> Iterator[_Line]:
         """The stream's JSONL file, else what mission.db stored of it."""
         path = state_dir / f"{stream}.jsonl"
         if path.is_file():
+            sources.append(path.name)
             return _read_jsonl(path, warnings)
         return _docs_as_lines(state_dir / "mission.db", stored)
 
@@ -900,6 +906,7 @@ def load_record(state_dir: Path) -> MissionRecord:
 
     telemetry = state_dir / "telemetry.jsonl"
     if telemetry.is_file():
+        sources.append(telemetry.name)
         rows = _telemetry(telemetry, warnings)
     else:
         rows = {}
@@ -922,7 +929,7 @@ def load_record(state_dir: Path) -> MissionRecord:
         assignments={u: tuple(v) for u, v in sorted(assignments.items())},
         tours={u: tuple(v) for u, v in sorted(tours.items())}, tracks=tracks,
         progress=tuple(progress), events=tuple(sorted(events, key=lambda e: e.t_unix_s)),
-        report=report, warnings=tuple(warnings))
+        report=report, warnings=tuple(warnings), sources=tuple(sorted(sources)))
 
 
 def _identity(report: dict[str, Any] | None, meta: dict[str, str],

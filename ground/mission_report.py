@@ -258,8 +258,7 @@ def report_markdown(record: MissionRecord, figure_name: str | None = FIGURE_NAME
     out += _problem_lines(record)
     out += ["", "## Record", "",
             f"Read from `{record.state_dir}`: "
-            + ", ".join(f"`{p.name}`" for p in sorted(record.state_dir.iterdir())
-                        if p.suffix in (".jsonl", ".json", ".db", ".geojson")) + "."]
+            + ", ".join(f"`{name}`" for name in record.sources) + "."]
     for w in record.warnings:
         out.append(f"* warning: {_cell(w)}")
     return "\n".join(out) + "\n"

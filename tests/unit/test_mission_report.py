@@ -8,11 +8,14 @@ import io
 import json
 import re
 import shutil
+import tempfile
 import threading
 from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from matplotlib.image import imread
 from shapely.geometry import Polygon
 
@@ -204,6 +207,9 @@ def test_the_record_holds_every_revision_tour_track_and_visit(recorded: Path,
     assert states == sorted(states, key=order.index)
     assert states[0] == "not joined"
     assert not rec.warnings
+    assert rec.sources == ("assignments.jsonl", "events.jsonl", "mission.db", "plan.geojson",
+                           "plan.json", "progress.jsonl", "report.json", "telemetry.jsonl",
+                           "tours.jsonl")
 
 
 def test_the_flown_distance_of_each_track_is_the_ground_s(recorded: Path,
@@ -223,6 +229,8 @@ def test_unknown_fields_and_files_of_newer_recordings_are_ignored(recorded: Path
     (state / "views.jsonl").write_text('{"anything": true}\n')
 
     rec = load_record(state)
+
+    assert "views.jsonl" not in rec.sources
 
     assert [t.rx_unix_s for t in rec.tours[1]] == [1.0e9, 1.0e9]
 
@@ -264,6 +272,24 @@ def test_a_running_mission_is_reported_from_its_records(recorded: Path, tmp_path
         assert got.flown_m == pytest.approx(want["flown_distance_m"], abs=0.1)
         assert got.battery_end_pct == want["battery_end_pct"]
     assert "running (no end recorded" in report_markdown(rec)
+
+
+def test_without_the_jsonl_files_mission_db_gives_the_assignments_tours_and_events(
+        recorded: Path, tmp_path: Path, report: dict[str, Any]) -> None:
+    state = _copy(recorded, tmp_path)
+    for path in state.glob("*.jsonl"):
+        path.unlink()
+
+    rec = load_record(state)
+
+    assert rec.sources == ("mission.db", "plan.geojson", "plan.json", "report.json")
+    assert rec.mission_id == report["mission_id"]
+    assert [a.revision for a in rec.assignments[1]] == [0, 1]
+    assert [t.revision for t in rec.tours[1]] == [0, 1]
+    assert rec.state == "failed"
+    assert [rp.from_uav for rp in rec.replans()] == [2]
+    assert all(rec.tracks[u].t_s.shape[0] > 0 for u in (1, 2))
+    assert "| Final state | failed |" in report_markdown(rec)
 
 
 # ---- bad input ----------------------------------------------------------------------------
@@ -314,6 +340,35 @@ def test_a_missing_or_wrong_field_is_named_with_its_line(
         load_record(state)
 
     assert str(err.value) == f"{state / 'events.jsonl'}: line 2: {field}: {problem}"
+
+
+_JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+                     lambda inner: st.lists(inner, max_size=4)
+                     | st.dictionaries(st.text(max_size=8), inner, max_size=4), max_leaves=12)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(stream=st.sampled_from(["events", "telemetry", "tours", "progress", "assignments"]),
+       line=st.one_of(st.binary(max_size=60),
+                      _JSON.map(lambda v: json.dumps(v).encode()),
+                      st.dictionaries(st.sampled_from(
+                          ["t_s", "kind", "uav", "text", "revision", "poi_ids", "pois_enu_m",
+                           "poi_order", "path_enu_m", "length_m", "lat_deg", "lon_deg",
+                           "alt_m", "seq", "event", "state", "history_m", "visited"]),
+                          _JSON, max_size=10).map(lambda v: json.dumps(v).encode())))
+def test_any_bad_line_is_an_input_error_never_a_crash(recorded: Path, stream: str,
+                                                      line: bytes) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        state = _copy(recorded, Path(tmp))
+        path = state / f"{stream}.jsonl"
+        lines = path.read_bytes().splitlines()
+        path.write_bytes(b"\n".join([lines[0], line, *lines[1:]]) + b"\n")
+        error: InputError | None = None
+        try:
+            report_markdown(load_record(state))
+        except InputError as exc:
+            error = exc
+        assert error is None or f"{stream}.jsonl" in str(error)
 
 
 # ---- the report ---------------------------------------------------------------------------
