@@ -84,6 +84,7 @@ _ROW_IN = 0.36          # timeline height per UAV
 _TITLE_Y = 1.015
 _MAX_TRACK_POINTS = 10000
 _MAX_LISTED = 20        # problems listed one by one per kind in the Markdown
+_LEGEND_UAVS = 10       # larger fleets get no per-UAV legend lines on the maps
 
 
 # ------------------------------------------------------------------------ pure views
@@ -377,14 +378,15 @@ def _draw_tours(ax: Axes, record: MissionRecord, colour_of: dict[int, Rgba],
         handles.append(Line2D([], [], color=colour, linewidth=1.5,
                               label=f"UAV {uav}: planned {_km(planned)} km, "
                               f"flown {flown / 1000:.2f} km"))
+    if len(handles) > _LEGEND_UAVS:
+        handles = []  # a large fleet: the timeline's coloured labels name the UAVs
     handles += [Line2D([], [], color="black", linestyle="--", linewidth=1.2,
                        label="planned tour (last revision)"),
                 Line2D([], [], color="black", linewidth=1.5, label="flown track")]
     if any(len(v) > 1 for v in record.tours.values()):
         handles.append(Line2D([], [], color="black", linestyle=":", linewidth=0.9,
                               label="earlier revisions"))
-    ax.legend(handles=handles, loc="upper left", fontsize="small", framealpha=0.85,
-              ncols=1 if len(handles) <= 12 else 2)
+    ax.legend(handles=handles, loc="upper left", fontsize="small", framealpha=0.85)
     ax.set_title("(a) Planned tours vs flown tracks", y=_TITLE_Y, parse_math=False)
     return drawn
 
@@ -429,13 +431,13 @@ def _draw_coverage(ax: Axes, record: MissionRecord, colour_of: dict[int, Rgba],
     counts = {u: sum(1 for v in by.values() if v == u) for u in colour_of}
     handles: list[Patch | Line2D] = [
         Patch(facecolor=(*c[:3], 0.32), edgecolor=c, label=f"UAV {u}: {counts[u]} PoIs")
-        for u, c in colour_of.items()]
+        for u, c in colour_of.items()] if len(colour_of) <= _LEGEND_UAVS else []
     missing = cov.total - len(by)
     if missing > 0:
         handles.append(Patch(facecolor=(1.0, 0.9, 0.9, 0.5), edgecolor=_UNVISITED_RED,
                              hatch="xxx", label=f"unvisited ({missing})"))
-    ax.legend(handles=handles, loc="upper left", fontsize="small", framealpha=0.85,
-              ncols=1 if len(handles) <= 12 else 2)
+    if handles:
+        ax.legend(handles=handles, loc="upper left", fontsize="small", framealpha=0.85)
     area = "" if cov.area_fraction is None else (
         f", area {format_coverage(cov.area_fraction)}")
     ax.set_title(f"(b) Coverage: {cov.visited}/{cov.total} PoIs "
