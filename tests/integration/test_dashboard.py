@@ -34,7 +34,10 @@ def test_the_dashboard_shows_the_mission_and_sends_a_uav_home(procs: list[Proc],
                                                               tmp_path: Path) -> None:
     scenario = resources.files("uavcov.ground.scenarios") / "paper_scenario_2.toml"
     mission = tmp_path / "scenario-2.toml"
-    mission.write_text(scenario.read_text())
+    # the simulators' batteries last 1500 s: the UAVs may take on that much work when two
+    # of the four drop out (the scenario's own 1200 s leaves some PoIs nobody can fly)
+    mission.write_text(scenario.read_text().replace("endurance_s = 1200.0",
+                                                    "endurance_s = 1500.0"))
     port, http = free_loopback_port(), free_loopback_port()
     gs = Proc(["-m", "uavcov.ground", "start", str(mission), "--listen",
                f"tcp/127.0.0.1:{port}", "--state-dir", str(tmp_path / "state"),
@@ -83,9 +86,19 @@ def test_the_dashboard_shows_the_mission_and_sends_a_uav_home(procs: list[Proc],
             for e in _events(driver)), 20, log)
 
         # a UAV lost: its re-plan shows in the event log
+        wait_until("coverage above 40 %",
+                   lambda: page_model(driver)["view"]["coverage"] >= 0.40, 120, log)
         agents[3].kill_group()
         wait_until("UAV 3's loss and re-plan in the event log", lambda: any(
             e["kind"] == "replan" and "UAV 3" in e["text"] for e in _events(driver)), 30, log)
+
+        # after both re-plans: the cells re-coloured, the second screenshot
+        wait_until("coverage above 60 %",
+                   lambda: page_model(driver)["view"]["coverage"] >= 0.60, 120, log)
+        after = tmp_path / "dashboard-after-replans.png"
+        assert driver.save_screenshot(str(after))
+        if os.environ.get("UAVCOV_SCREENSHOT_DIR"):
+            shutil.copy(after, Path(os.environ["UAVCOV_SCREENSHOT_DIR"]) / after.name)
 
         # the coverage rises to 100 %, UAV 2 ends home (recalled, over its pad)
         wait_until("coverage 100 %", lambda: driver.find_element(
@@ -102,6 +115,7 @@ def test_the_dashboard_shows_the_mission_and_sends_a_uav_home(procs: list[Proc],
         assert max(stats["applyMs"]) < 50.0, stats["applyMs"]
 
     assert gs.finish(240) == 0, "\n".join(gs.lines)
+    assert gs.lines[-1] == f"watch it again: ground-station replay {tmp_path / 'state'}"
     report = json.loads((tmp_path / "state" / "report.json").read_text())
     assert report["complete"]
     by_uav = {u["uav"]: u for u in report["uavs"]}
@@ -110,3 +124,40 @@ def test_the_dashboard_shows_the_mission_and_sends_a_uav_home(procs: list[Proc],
     assert {r["from_uav"] for r in report["replans"]} == {2, 3}
     for uav in (1, 4):
         assert agents[uav].finish(60) == 0, "\n".join(agents[uav].lines)
+
+
+def test_the_replay_serves_the_recorded_mission_with_a_time_slider(procs: list[Proc],
+                                                                   tmp_path: Path,
+                                                                   mission: Path) -> None:
+    port = free_loopback_port()
+    gs = Proc(["-m", "uavcov.ground", "start", str(mission), "--listen",
+               f"tcp/127.0.0.1:{port}", "--state-dir", str(tmp_path / "state"),
+               "--timeout", "150", "--no-figure"], tmp_path, tmp_path / "ground.err")
+    procs.append(gs)
+    gs.wait_for(lambda line: line.startswith("ground station on"), 60)
+    agents = [agent(procs, tmp_path, uav, port) for uav in (1, 2)]
+    assert gs.finish(150) == 0, "\n".join(gs.lines)
+    for a in agents:
+        assert a.finish(30) == 0
+
+    http = free_loopback_port()
+    rp = Proc(["-m", "uavcov.ground", "replay", str(tmp_path / "state"), "--http",
+               f"127.0.0.1:{http}"], tmp_path, tmp_path / "replay.err")
+    procs.append(rp)
+    line = rp.wait_for(lambda line: line.startswith("replay of fleet-small"), 30)
+    url = line.rsplit(" ", 1)[1]
+    with chromium() as driver:
+        driver.get(url)
+        wait_until("the replay's controls", lambda: driver.find_element(
+            "id", "replay").is_displayed(), 20)
+        assert not driver.find_element("id", "fleet-buttons").is_displayed()  # no commands
+        # played to the end: the recorded mission's full coverage
+        driver.find_element("css selector", "#speed option[value='64']").click()
+        wait_until("the end of the replay at 100 %", lambda: driver.find_element(
+            "id", "coverage-pct").text == "100.0 %", 60)
+        # back to the start with the slider: nothing covered yet
+        driver.execute_script("const s = document.getElementById('slider'); s.value = 0;"
+                              "s.dispatchEvent(new Event('input'));")
+        wait_until("the slider's start at 0 %", lambda: driver.find_element(
+            "id", "coverage-pct").text == "0.0 %", 20)
+        assert driver.find_element("id", "play").text == "Play"
