@@ -257,12 +257,26 @@ def report_markdown(record: MissionRecord, figure_name: str | None = FIGURE_NAME
         out += ["", f"PoIs never flown by anyone: {', '.join(map(str, unassigned))}."]
     out += ["", "## Warnings, failures and losses", ""]
     out += _problem_lines(record)
+    out += ["", "## Operator commands", ""]
+    out += _command_lines(record)
     out += ["", "## Record", "",
             f"Read from `{record.state_dir}`: "
             + ", ".join(f"`{name}`" for name in record.sources) + "."]
     for w in record.warnings:
         out.append(f"* warning: {_cell(w)}")
     return "\n".join(out) + "\n"
+
+
+def _command_lines(record: MissionRecord) -> list[str]:
+    """The operator's commands (dashboard or CLI) and how each ended, in time order."""
+    rows = [e for e in record.events if e.kind in ("command", "command_result", "recalled")]
+    if not rows:
+        return ["None."]
+    lines = ["| at (s) | UAV | what |", "|---:|---:|---|"]
+    for e in rows:
+        who = "fleet" if e.uav == 0 else str(e.uav)
+        lines.append(f"| {record.mission_s(e.t_unix_s):.1f} | {who} | {_cell(e.text)} |")
+    return lines
 
 
 def _problem_lines(record: MissionRecord) -> list[str]:
