@@ -10,7 +10,7 @@ Prints one JSON object; every figure carries its budget and ``ratio`` (figure / 
   the same window (budget 10 %). ``--clients`` pages are connected.
 * ``apply_ms``: in the browser, the time to apply each frame (fold + redraw of every
   layer that changed + the side panels), p50 / p99 / max over the window (budget 50 ms
-  each).
+  each); beside it ``first_draw_ms``, the page's first full draw (a load, not an update).
 * the load itself, so that the figures above are read against it: telemetry messages
   per UAV per wall second received by the ground (10 Hz) and frames per second the page
   applied.
@@ -108,6 +108,7 @@ def bench(n: int, window_s: float, clients: int, work: Path) -> dict[str, Any]:
         "apply_ms_p50": round(float(np.percentile(applied, 50)), 2),
         "apply_ms_p99": round(float(np.percentile(applied, 99)), 2),
         "apply_ms_max": round(float(applied.max()), 2), "budget_apply_ms": APPLY_BUDGET_MS,
+        "first_draw_ms": round(max(ms for p in pages for ms in p["resetMs"]), 2),
         "ratio_apply_max": ratio(float(applied.max()), APPLY_BUDGET_MS),
     }
 

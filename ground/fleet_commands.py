@@ -118,14 +118,16 @@ class _Pending:
 
 class CommandTracker:
     """Requests in flight; see the module docstring. ``mission_id`` goes into every
-    Command; ``resend_s`` and ``timeout_s`` are wall seconds."""
+    Command; ``resend_s`` and ``timeout_s`` are wall seconds; Commands are numbered from
+    ``first_seq`` (the station starts from its start time in ms, so that the numbers keep
+    growing across its restarts and an agent never takes a new command for a resend)."""
 
-    def __init__(self, mission_id: str, *, resend_s: float = 1.0,
-                 timeout_s: float = 5.0) -> None:
+    def __init__(self, mission_id: str, *, resend_s: float = 1.0, timeout_s: float = 5.0,
+                 first_seq: int = 1) -> None:
         self.mission_id = mission_id
         self.resend_s = resend_s
         self.timeout_s = timeout_s
-        self._seq = 0
+        self._seq = first_seq - 1
         self._pending: list[_Pending] = []
         self._by_seq: dict[int, tuple[_Pending, int]] = {}
 

@@ -168,7 +168,7 @@ class _Station:
         self.mission_state = "assigning"
         self._next_status_s = 0.0
         self._next_waiting_s = 0.0
-        self.commands = CommandTracker(self.mission_id)
+        self.commands = CommandTracker(self.mission_id, first_seq=int(time.time() * 1000))
         self._next_snapshot_s = 0.0
         self._dirty = False
         pads = {uid: a.pad_enu_m for uid, a in self.assignments.items()}

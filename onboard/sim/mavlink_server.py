@@ -78,7 +78,9 @@ _DENIED: int = mavlink.MAV_RESULT_DENIED
 _UNSUPPORTED: int = mavlink.MAV_RESULT_UNSUPPORTED
 
 #: ArduPilot re-requests a missing item after this long, and gives the upload up after
-#: ``UPLOAD_TIMEOUT_S`` without an item (both simulated seconds).
+#: ``UPLOAD_TIMEOUT_S`` without an item (both wall seconds: the link runs in real time
+#: whatever the speedup; in simulated seconds, 8 s were 0.16 s of wall time at 50x, and
+#: an agent held up that long on a busy machine had its upload cancelled).
 REREQUEST_S = 1.0
 UPLOAD_TIMEOUT_S = 8.0
 #: A stream message up to this late (simulated s; or ``CATCH_UP_WALL_S`` wall seconds at a
@@ -342,8 +344,8 @@ class _Upload:
     count: int
     items: list[MissionItem] = field(default_factory=list)
     peer: tuple[int, int] = (255, 0)
-    last_request_s: float = 0.0
-    last_progress_s: float = 0.0
+    last_request_s: float = 0.0   # wall clock (the server's ``clock``), s
+    last_progress_s: float = 0.0  # wall clock, s
 
 
 class _Writer:
@@ -467,13 +469,14 @@ class SimServer:
         if due is not None and due <= now_us:
             self.lateness.add((now - due * 1e-6) / self.options.speedup * 1000.0)
         self._catch_up(now_us)
-        self._upload_timers(now)
+        self._upload_timers(self.clock())
         self.writer.flush()
         nxt = min(min(self.next_due_us.values(), default=self._next_model_us),
                   self._next_model_us) * 1e-6
+        wait = (nxt - self.sim_now_s()) / self.options.speedup
         if self.upload is not None:
-            nxt = min(nxt, self.upload.last_request_s + REREQUEST_S)
-        return max(0.0, (nxt - self.sim_now_s()) / self.options.speedup)
+            wait = min(wait, self.upload.last_request_s + REREQUEST_S - self.clock())
+        return max(0.0, wait)
 
     def _catch_up(self, now_us: int) -> None:
         """Handle every event due by ``now_us`` at its own simulated time, oldest first: the
@@ -789,7 +792,7 @@ class SimServer:
         if msg.count > 700:
             self._mission_ack(mavlink.MAV_MISSION_NO_SPACE, mtype)
             return
-        now = self.sim_now_s()
+        now = self.clock()
         self.upload = _Upload(mtype, msg.count, peer=self.gcs, last_progress_s=now)
         log.info("mission upload started", extra={"count": msg.count, "mission_type": mtype})
         self._request_next(now)
@@ -838,7 +841,7 @@ class SimServer:
             self._mission_ack(error, up.mission_type)
             return
         up.items.append(item)
-        now = self.sim_now_s()
+        now = self.clock()
         up.last_progress_s = now
         if len(up.items) < up.count:
             self._request_next(now)

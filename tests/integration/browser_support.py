@@ -53,7 +53,8 @@ def page_model(driver: Any) -> dict[str, Any]:
         "const u = window.uavcov; if (!u || !u.model.view) return 'null';"
         "return JSON.stringify({view: u.model.view, events: u.model.events.length,"
         " visits: u.model.visits.length, frames: u.stats.frames,"
-        " applyMs: u.stats.applyMs});") or "null") or {}
+        " applyMs: u.stats.applyMs, resetMs: u.stats.resetMs, stepMs: u.stats.stepMs});")
+        or "null") or {}
     return doc
 
 

@@ -353,7 +353,8 @@ def test_silent_client_gets_the_item_re_requested_then_cancelled(start_sim: Star
     first = gcs.recv("MISSION_REQUEST", cond=lambda m: m.seq == 0)
     again = gcs.recv("MISSION_REQUEST", cond=lambda m: m.seq == 0)
     assert first.seq == again.seq == 0
-    ack = gcs.recv("MISSION_ACK", timeout_s=5.0)
+    # given up 8 wall seconds after the last progress, whatever the speedup
+    ack = gcs.recv("MISSION_ACK", timeout_s=12.0)
     assert ack.type == mavutil.mavlink.MAV_MISSION_OPERATION_CANCELLED
 
 

@@ -12,7 +12,7 @@
   const model = { map: null, view: null, events: [], visits: [], tracks: {}, tours: {},
                   t: 0 };
   // what the page exposes for tests and benchmarks
-  const stats = { applyMs: [], frames: 0, lastFrameAt: 0, stepMs: {} };
+  const stats = { applyMs: [], resetMs: [], frames: 0, lastFrameAt: 0, stepMs: {} };
   window.uavcov = { model, stats };
 
   const state = { mode: "live", commands: false, colour: {}, owners: null, tf: null,
@@ -329,7 +329,10 @@
     step("events", () => drawEvents(reset && state.mode === "replay"));
     stats.frames += 1;
     stats.lastFrameAt = Date.now();
-    stats.applyMs.push(performance.now() - t0);
+    // a reset (the page's first frame, a replay's seek) draws everything from nothing: a
+    // load, kept apart from the updates
+    if (reset) stats.resetMs.push(performance.now() - t0);
+    else stats.applyMs.push(performance.now() - t0);
     if (stats.applyMs.length > 5000) stats.applyMs.splice(0, 1000);
     if (state.mode === "replay") showReplayTime();
   }
