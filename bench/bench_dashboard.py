@@ -15,9 +15,17 @@ Prints one JSON object; every figure carries its budget and ``ratio`` (figure / 
   per UAV per wall second received by the ground (10 Hz) and frames per second the page
   applied.
 
+* the machine's noise, as the reference of the apply times: in the same page, a timer
+  every 10 ms records how late it fires (p99 / max, ms) over the window: a frame's apply
+  time includes any such stall of the browser's main thread.
+
 ``--agents`` (50) real ``uav-agent`` processes with their simulators at speedup 1 fly the
-synthetic mission of bench_fleet (one UAV per 10 PoIs). Runs outside the test suite:
-``python bench/bench_dashboard.py [--agents 50] [--window 20] [--clients 1]``.
+synthetic mission of bench_fleet (one UAV per 10 PoIs). In the field the agents run on
+the UAVs, not beside the ground station; here 100 agent and simulator processes share
+the 2 cores with the ground and the browser, so they run at ``--agents-nice`` (10): the
+ground and the browser get the CPU first, as on a machine of their own. Runs outside the
+test suite: ``python bench/bench_dashboard.py [--agents 50] [--window 20] [--clients 1]
+[--agents-nice 10]``.
 """
 
 from __future__ import annotations
@@ -52,12 +60,21 @@ def _stats(url: str) -> dict[str, Any]:
         return doc
 
 
-def bench(n: int, window_s: float, clients: int, work: Path) -> dict[str, Any]:
+_PROBE_JS = """
+const late = [];
+let due = performance.now() + 10;
+window.uavcovProbe = late;
+setInterval(() => { const now = performance.now(); late.push(now - due); due = now + 10; }, 10);
+"""
+
+
+def bench(n: int, window_s: float, clients: int, work: Path,
+          agents_nice: int = 10) -> dict[str, Any]:
     mission = work / "mission.toml"
     fleet_mission(n, mission)
     port, http = free_loopback_port(), free_loopback_port()
     url = f"http://127.0.0.1:{http}/"
-    agents = _agents(n, port, work, 1.0)
+    agents = _agents(n, port, work, 1.0, nice=agents_nice)
     gs: Proc | None = None
     try:
         with (work / "ground.log").open("wb") as log:
@@ -79,11 +96,14 @@ def bench(n: int, window_s: float, clients: int, work: Path) -> dict[str, Any]:
                     time.sleep(0.2)  # polling the page: a condition check
                 for d in drivers:
                     d.execute_script("window.uavcov.stats.applyMs = [];"
-                                     "window.uavcov.stats.frames = 0;")
+                                     "window.uavcov.stats.frames = 0;" + _PROBE_JS)
                 s0, t0 = _stats(url), time.time()
                 _wait_until(gs, t0 + window_s)
                 s1, t1 = _stats(url), time.time()
                 pages = [page_model(d) for d in drivers]
+                probe = np.array([ms for d in drivers
+                                  for ms in d.execute_script("return window.uavcovProbe;")],
+                                 dtype=float)
     finally:
         if gs is not None:
             gs.stop()
@@ -97,7 +117,8 @@ def bench(n: int, window_s: float, clients: int, work: Path) -> dict[str, Any]:
     in_window = [r for r in rows if t0 <= r["rx_unix_s"] <= t1]
     hz = len(in_window) / max(1, len({r["uav"] for r in in_window})) / (t1 - t0)
     return {
-        "agents": n, "window_s": round(t1 - t0, 2), "clients": clients,
+        "agents": n, "agents_nice": agents_nice, "window_s": round(t1 - t0, 2),
+        "clients": clients,
         "telemetry_hz_per_uav": round(hz, 2),
         "ground_cpu_s": round(total, 3), "web_cpu_s": round(web, 3),
         "frame_build_cpu_s": round(s1["frame_build_cpu_s"] - s0["frame_build_cpu_s"], 3),
@@ -110,6 +131,8 @@ def bench(n: int, window_s: float, clients: int, work: Path) -> dict[str, Any]:
         "apply_ms_max": round(float(applied.max()), 2), "budget_apply_ms": APPLY_BUDGET_MS,
         "first_draw_ms": round(max(ms for p in pages for ms in p["resetMs"]), 2),
         "ratio_apply_max": ratio(float(applied.max()), APPLY_BUDGET_MS),
+        "page_timer_late_ms_p99": round(float(np.percentile(probe, 99)), 2),
+        "page_timer_late_ms_max": round(float(probe.max()), 2),
     }
 
 
@@ -118,12 +141,15 @@ def main() -> None:
     p.add_argument("--agents", type=int, default=50)
     p.add_argument("--window", type=float, default=20.0, help="measured window, wall s")
     p.add_argument("--clients", type=int, default=1, help="browser pages connected")
+    p.add_argument("--agents-nice", type=int, default=10,
+                   help="niceness of the agents and their simulators (10)")
     p.add_argument("--keep", type=Path, help="keep the run's folder here")
     args = p.parse_args()
     with tempfile.TemporaryDirectory(prefix="uavcov-bench-dash-") as tmp:
         work = args.keep or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
-        print(json.dumps(bench(args.agents, args.window, args.clients, work), indent=2))
+        print(json.dumps(bench(args.agents, args.window, args.clients, work,
+                               args.agents_nice), indent=2))
 
 
 if __name__ == "__main__":

@@ -61,9 +61,11 @@ class Proc:
     """A child process in its own process group; its stdout lines are kept with their
     wall arrival times."""
 
-    def __init__(self, args: list[str], cwd: Path, err: IO[bytes] | int) -> None:
+    def __init__(self, args: list[str], cwd: Path, err: IO[bytes] | int,
+                 nice: int = 0) -> None:
         self.t0 = time.monotonic()
-        self.proc = subprocess.Popen([sys.executable, "-u", *args], cwd=cwd,
+        niced = ["nice", "-n", str(nice)] if nice else []  # nice execs: the same pid
+        self.proc = subprocess.Popen([*niced, sys.executable, "-u", *args], cwd=cwd,
                                      stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=err, text=True, start_new_session=True)
         self.lines: list[tuple[float, str]] = []
@@ -116,12 +118,12 @@ def stop_all(procs: list[Proc]) -> None:
         p.stop()
 
 
-def _agents(n: int, port: int, cwd: Path, speedup: float) -> list[Proc]:
-    """``n`` agents, returned once each is up: it logged its first attempt to reach the
-    (not yet started) ground router."""
+def _agents(n: int, port: int, cwd: Path, speedup: float, nice: int = 0) -> list[Proc]:
+    """``n`` agents (at ``nice``, their simulators too), returned once each is up: it
+    logged its first attempt to reach the (not yet started) ground router."""
     agents = [Proc(["-m", "uavcov.onboard", "--id", str(i), "--connect",
                     f"tcp/127.0.0.1:{port}", "--speedup", f"{speedup:g}",
-                    "--log-format", "json"], cwd, subprocess.STDOUT)
+                    "--log-format", "json"], cwd, subprocess.STDOUT, nice=nice)
               for i in range(1, n + 1)]
     for a in agents:
         a.wait_count("no zenoh router yet", 1, 60.0 + 2.0 * n)

@@ -16,6 +16,7 @@
   window.uavcov = { model, stats };
 
   const state = { mode: "live", commands: false, colour: {}, owners: null, tf: null,
+                  view: { zoom: 1, dx: 0, dy: 0 },
                   drawnVisits: 0, drawnTrack: {}, eventsShown: 0, gaSerial: "" };
 
   // ---- geometry -------------------------------------------------------------------
@@ -28,9 +29,39 @@
     }
     const [x0, y0, x1, y1] = model.map.bounds;
     const pad = 24;
-    const s = Math.min((w - 2 * pad) / Math.max(1, x1 - x0), (h - 2 * pad) / Math.max(1, y1 - y0));
-    const ox = (w - s * (x1 - x0)) / 2, oy = (h - s * (y1 - y0)) / 2;
-    state.tf = { s, x: (e) => ox + s * (e - x0), y: (n) => h - oy - s * (n - y0), w, h };
+    const fitS = Math.min((w - 2 * pad) / Math.max(1, x1 - x0), (h - 2 * pad) / Math.max(1, y1 - y0));
+    // the view: zoomed (wheel) about, and panned (drag) from, the fitted map
+    const { zoom, dx, dy } = state.view;
+    const s = fitS * zoom;
+    const ox = (w - fitS * (x1 - x0)) / 2, oy = (h - fitS * (y1 - y0)) / 2;
+    const cx = w / 2, cy = h / 2;
+    const x = (e) => cx + zoom * (ox + fitS * (e - x0) - cx) + dx;
+    const y = (n) => cy + zoom * (h - oy - fitS * (n - y0) - cy) + dy;
+    state.tf = { s, x, y, w, h };
+  }
+
+  // ---- zoom and pan: wheel zooms about the pointer, drag pans, double-click refits ------
+  function zoomPan() {
+    const el = $("map");
+    el.addEventListener("wheel", (ev) => {
+      ev.preventDefault();
+      const r = el.getBoundingClientRect();
+      const px = ev.clientX - r.left - r.width / 2, py = ev.clientY - r.top - r.height / 2;
+      const v = state.view;
+      const k = Math.min(40, Math.max(1, v.zoom * Math.exp(-ev.deltaY * 0.0015))) / v.zoom;
+      v.dx = px - k * (px - v.dx); v.dy = py - k * (py - v.dy); v.zoom *= k;
+      redrawAll();
+    }, { passive: false });
+    let drag = null;
+    el.addEventListener("mousedown", (ev) => { drag = { x: ev.clientX, y: ev.clientY }; });
+    window.addEventListener("mouseup", () => { drag = null; });
+    window.addEventListener("mousemove", (ev) => {
+      if (!drag) return;
+      state.view.dx += ev.clientX - drag.x; state.view.dy += ev.clientY - drag.y;
+      drag = { x: ev.clientX, y: ev.clientY };
+      redrawAll();
+    });
+    el.addEventListener("dblclick", () => { state.view = { zoom: 1, dx: 0, dy: 0 }; redrawAll(); });
   }
   const ctx = (id) => $(id).getContext("2d");
   function path(c, ring) {
@@ -337,11 +368,16 @@
     if (state.mode === "replay") showReplayTime();
   }
 
-  function redrawAll() {
-    if (!model.map) return;
-    fit();
-    drawBase(); drawTours(); drawVisits(0); drawTracks(true); drawUavs();
-    state.gaSerial = ""; drawGa();
+  let redrawPending = false;
+  function redrawAll() {  // at most once per animation frame
+    if (!model.map || redrawPending) return;
+    redrawPending = true;
+    requestAnimationFrame(() => {
+      redrawPending = false;
+      fit();
+      drawBase(); drawTours(); drawVisits(0); drawTracks(true); drawUavs();
+      state.gaSerial = ""; drawGa();
+    });
   }
 
   // ---- commands -------------------------------------------------------------------
@@ -412,7 +448,7 @@
     info.map.uavs.forEach((u) => { state.colour[u.id] = u.colour; });
     $("mission-name").textContent = info.map.mission;
     $("mission-mode").textContent = `${info.map.mission_id} · ${info.mode}`;
-    if (!info.commands) $("fleet-buttons").hidden = true;
+    if (!info.commands) { $("fleet-buttons").hidden = true; document.body.classList.add("no-commands"); }
     fit();
     drawBase(); drawTours();
     if (info.mode === "replay") {
@@ -432,6 +468,7 @@
       $(id).addEventListener("change", redrawAll);
     }
     window.addEventListener("resize", redrawAll);
+    zoomPan();
   }
   start().catch((err) => { $("connection").textContent = `failed: ${err.message}`; });
 })();
