@@ -158,6 +158,20 @@ def test_the_replay_serves_the_recorded_mission_with_a_time_slider(procs: list[P
         driver.find_element("css selector", "#speed option[value='64']").click()
         wait_until("the end of the replay at 100 %", lambda: driver.find_element(
             "id", "coverage-pct").text == "100.0 %", 60)
+        # hovering a UAV shows its details
+        x, y = driver.execute_script(
+            "const u = window.uavcov.model.view.uavs.find(u => u.pos && u.id === 2);"
+            "return window.uavcov.toScreen(u.pos[0], u.pos[1]);")
+        driver.execute_script(  # the pointer over it
+            "document.getElementById('map').dispatchEvent(new MouseEvent('mousemove',"
+            " {clientX: arguments[0], clientY: arguments[1], bubbles: true}));", x, y)
+        tip = wait_until("the hovered UAV's details", lambda: (
+            el := driver.find_element("id", "uav-tip")).is_displayed() and el.text, 10,
+            lambda: f"{x}, {y}: " + driver.execute_script(
+                "return document.getElementById('uav-tip').outerHTML") + str(
+                driver.get_log("browser")))
+        assert tip.startswith("UAV ")  # at the end they are all at their pads, 5 m apart
+        assert "battery" in tip
         # back to the start with the slider: nothing covered yet
         driver.execute_script("const s = document.getElementById('slider'); s.value = 0;"
                               "s.dispatchEvent(new Event('input'));")

@@ -13,7 +13,12 @@
                   t: 0 };
   // what the page exposes for tests and benchmarks
   const stats = { applyMs: [], resetMs: [], frames: 0, lastFrameAt: 0, stepMs: {} };
-  window.uavcov = { model, stats };
+  window.uavcov = { model, stats,
+                    // ENU m -> page pixels of the map (for tests)
+                    toScreen: (e, n) => {
+                      const r = $("map").getBoundingClientRect();
+                      return [r.left + state.tf.x(e), r.top + state.tf.y(n)];
+                    } };
 
   const state = { mode: "live", commands: false, colour: {}, owners: null, tf: null,
                   view: { zoom: 1, dx: 0, dy: 0 },
@@ -62,6 +67,31 @@
       redrawAll();
     });
     el.addEventListener("dblclick", () => { state.view = { zoom: 1, dx: 0, dy: 0 }; redrawAll(); });
+    // hovering a UAV: its details
+    const tip = $("uav-tip");
+    el.addEventListener("mousemove", (ev) => {
+      if (drag || !model.view || !state.tf) { tip.hidden = true; return; }
+      const r = el.getBoundingClientRect();
+      const mx = ev.clientX - r.left, my = ev.clientY - r.top;
+      let best = null, bestD = 14;
+      for (const u of model.view.uavs) {
+        if (!u.pos) continue;
+        const d = Math.hypot(state.tf.x(u.pos[0]) - mx, state.tf.y(u.pos[1]) - my);
+        if (d < bestD) { best = u; bestD = d; }
+      }
+      if (!best) { tip.hidden = true; return; }
+      const f = (v, unit, k = 1) => v == null ? "–" : `${v.toFixed(k)} ${unit}`;
+      tip.textContent = [`UAV ${best.id}: ${best.state} (${best.mode || "–"})`,
+        `alt ${f(best.alt_m, "m")}, ${f(best.speed_mps, "m/s")}, heading ${f(best.heading_deg, "°", 0)}`,
+        `battery ${f(best.battery_pct, "%", 0)}, position σ ${f(best.pos_std_m, "m", 2)}`,
+        `PoIs ${best.visited}/${best.assigned}, ${best.flown_km.toFixed(2)} km flown`].join("\n");
+      tip.hidden = false;
+      // beside the pointer, flipped to stay inside the map
+      const tw = tip.offsetWidth, th = tip.offsetHeight;
+      tip.style.left = `${mx + 14 + tw > r.width ? Math.max(0, mx - 14 - tw) : mx + 14}px`;
+      tip.style.top = `${my + 14 + th > r.height ? Math.max(0, my - 14 - th) : my + 14}px`;
+    });
+    el.addEventListener("mouseleave", () => { tip.hidden = true; });
   }
   const ctx = (id) => $(id).getContext("2d");
   function path(c, ring) {
@@ -454,7 +484,11 @@
     if (info.mode === "replay") {
       replay.t0 = info.t_start; replay.t1 = info.t_end;
       $("replay").hidden = false;
-      $("slider").addEventListener("input", () => seek(false));
+      let seekTimer = null;  // a dragged slider fires many inputs: seek once it rests
+      $("slider").addEventListener("input", () => {
+        clearTimeout(seekTimer);
+        seekTimer = setTimeout(() => seek(false), 120);
+      });
       $("play").addEventListener("click", () => {
         if (!replay.playing && $("slider").value >= 1000) $("slider").value = 0;
         seek(!replay.playing);
