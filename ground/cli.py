@@ -10,7 +10,10 @@ Subcommands:
   (see :mod:`uavcov.ground.station`); ``--local-fleet N`` also starts N agents, each with
   its own simulated quadcopter;
 * ``demo [--out DIR]``: the main job on the embedded default, the paper's scenario 2,
-  flown by a local fleet of 4.
+  flown by a local fleet of 4, with the live dashboard (``--http``, 127.0.0.1:8080);
+* ``rtl``, ``pause``, ``resume``, ``replay STATE_DIR`` (:mod:`uavcov.ground.operator_cli`)
+  and ``report STATE_DIR`` (:mod:`uavcov.ground.mission_report`);
+* ``certs``, ``acl``: TLS certificates and Zenoh access-control configs.
 
 Exit status: 0 done (``start``: every PoI covered), 1 failure or incomplete coverage,
 2 bad input or an infeasible mission (nothing written), 130 interrupted.
