@@ -1,6 +1,6 @@
 """The live dashboard in a real browser (headless Chromium) during a real mission: the
-ground station with ``--http``, four agent processes with their simulators over loopback
-Zenoh and MAVLink. The page shows the UAVs moving and the coverage rising to 100 %; the
+ground station with ``--http`` and ``--local-fleet 4`` (four agent processes with their
+simulators over loopback Zenoh and MAVLink). The page shows the UAVs moving and the coverage rising to 100 %; the
 RTL button sends one UAV home (its PoIs re-planned onto the others); a killed agent's
 re-plan appears in the event log; a screenshot of the mid-mission page is saved."""
 
@@ -10,6 +10,7 @@ import json
 import math
 import os
 import shutil
+import signal
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,23 @@ def _events(driver: Any) -> list[dict[str, str]]:
     return list(driver.execute_script(
         "return Array.from(document.querySelectorAll('#event-log li'))"
         ".map(li => ({kind: li.dataset.kind, text: li.textContent}));"))
+
+
+def _local_agent_pid(port: int, uav: int) -> int:
+    """The pid of the local fleet's agent ``uav`` (``uavcov.onboard --id N --connect
+    tcp/127.0.0.1:PORT``), from /proc."""
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            argv = (proc / "cmdline").read_bytes().decode().split("\0")
+        except OSError:
+            continue
+        if "uavcov.onboard" in argv and "--id" in argv and \
+                argv[argv.index("--id") + 1] == str(uav) and \
+                f"tcp/127.0.0.1:{port}" in argv:
+            return int(proc.name)
+    raise AssertionError(f"no local agent {uav} on port {port}")
 
 
 def _uav(view: dict[str, Any], uav: int) -> dict[str, Any]:
@@ -41,12 +59,12 @@ def test_the_dashboard_shows_the_mission_and_sends_a_uav_home(procs: list[Proc],
     port, http = free_loopback_port(), free_loopback_port()
     gs = Proc(["-m", "uavcov.ground", "start", str(mission), "--listen",
                f"tcp/127.0.0.1:{port}", "--state-dir", str(tmp_path / "state"),
-               "--timeout", "240", "--no-figure", "--http", f"127.0.0.1:{http}"],
+               "--timeout", "240", "--no-figure", "--http", f"127.0.0.1:{http}",
+               "--local-fleet", "4", "--speedup", "20"],
               tmp_path, tmp_path / "ground.err")
     procs.append(gs)
     url = gs.wait_for(lambda line: line.startswith("dashboard: "), 60).split(" ", 1)[1]
     assert url == f"http://127.0.0.1:{http}/"
-    agents = {uav: agent(procs, tmp_path, uav, port, speedup="20") for uav in (1, 2, 3, 4)}
 
     with chromium() as driver:
         driver.get(url)
@@ -88,7 +106,7 @@ def test_the_dashboard_shows_the_mission_and_sends_a_uav_home(procs: list[Proc],
         # a UAV lost: its re-plan shows in the event log
         wait_until("coverage above 40 %",
                    lambda: page_model(driver)["view"]["coverage"] >= 0.40, 120, log)
-        agents[3].kill_group()
+        os.kill(_local_agent_pid(port, 3), signal.SIGKILL)  # its simulator follows it
         wait_until("UAV 3's loss and re-plan in the event log", lambda: any(
             e["kind"] == "replan" and "UAV 3" in e["text"] for e in _events(driver)), 30, log)
 
@@ -125,8 +143,11 @@ def test_the_dashboard_shows_the_mission_and_sends_a_uav_home(procs: list[Proc],
     assert by_uav[2]["state"] == "recalled"
     assert by_uav[3]["state"] == "lost"
     assert {r["from_uav"] for r in report["replans"]} == {2, 3}
-    for uav in (1, 4):
-        assert agents[uav].finish(60) == 0, "\n".join(agents[uav].lines)
+    for uav in (1, 4):  # the local fleet's agents that flew to the end
+        log_lines = (tmp_path / "state" / "agents" / f"uav-{uav}.log").read_text()
+        states = [doc.get("state") for doc in map(json.loads, (
+            line for line in log_lines.splitlines() if line.startswith("{")))]
+        assert "done" in states
 
 
 def test_the_replay_serves_the_recorded_mission_with_a_time_slider(procs: list[Proc],
