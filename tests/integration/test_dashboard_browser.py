@@ -1,8 +1,9 @@
 """The live dashboard in a real browser (headless Chromium) during a real mission: the
 ground station with ``--http`` and ``--local-fleet 4`` (four agent processes with their
-simulators over loopback Zenoh and MAVLink). The page shows the UAVs moving and the coverage rising to 100 %; the
-RTL button sends one UAV home (its PoIs re-planned onto the others); a killed agent's
-re-plan appears in the event log; a screenshot of the mid-mission page is saved."""
+simulators over loopback Zenoh and MAVLink). The page shows the UAVs moving and the
+coverage rising to 100 %; the RTL button sends one UAV home (its PoIs re-planned onto the
+others); a killed agent's re-plan appears in the event log; screenshots of the
+mid-mission page are saved."""
 
 from __future__ import annotations
 
