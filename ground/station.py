@@ -61,8 +61,10 @@ REPORT_NAME = "report.json"
 #: every PoI visited, so a crash loses nothing that matters. (With 50 UAVs a snapshot is
 #: ~1 ms to build and as much to serialise: every 0.5 s it was a third of persistence.)
 SNAPSHOT_EVERY_S = 2.0
-#: The dashboard's frames are built this often (wall s): a few Hz, whatever the telemetry.
+#: The dashboard's frames are built this often (wall s): a few Hz, whatever the telemetry;
+#: with no web server, only as often as they are recorded (RECORD_EVERY_S).
 FRAME_EVERY_S = 0.25
+RECORD_EVERY_S = 1.0
 #: While agents have not all joined and reported their tours, a status line this often (s).
 WAITING_EVERY_S = 2.0
 TRACKS_NAME = "tracks.geojson"
@@ -174,7 +176,8 @@ class _Station:
         pads = {uid: a.pad_enu_m for uid, a in self.assignments.items()}
         self.feed = LiveFeed(static_map(plan, self.mission_id, pads), submit=self.submit)
         self.frames = FrameBuilder(self.core)
-        self.frame_recorder = FrameRecorder(opts.state_dir / DASHBOARD_RECORD, self.feed)
+        self.frame_recorder = FrameRecorder(opts.state_dir / DASHBOARD_RECORD, self.feed,
+                                            every_s=RECORD_EVERY_S)
         self._frame_events: list[dict[str, Any]] = []
         self._next_frame_s = 0.0
 
@@ -277,10 +280,12 @@ class _Station:
         return events + self._finish_requests(finished, now)
 
     def _push_frame(self, now: float, *, force: bool = False) -> None:
-        """A dashboard frame every FRAME_EVERY_S, recorded once a second."""
+        """A dashboard frame every FRAME_EVERY_S (RECORD_EVERY_S without a web server),
+        recorded once a second."""
         if not force and now < self._next_frame_s:
             return
-        self._next_frame_s = now + FRAME_EVERY_S
+        self._next_frame_s = now + (FRAME_EVERY_S if self.opts.http is not None
+                                    else RECORD_EVERY_S)
         events, self._frame_events = self._frame_events, []
         cpu0 = time.thread_time()
         frame = self.frames.frame(now, events, self.mission_state)
