@@ -364,7 +364,8 @@ class MissionControl:
             return []
         st.recalled = True
         orphans = self.unvisited(uav)
-        done = tuple(i for i in st.assignment.poi_ids if i not in set(orphans))
+        left = set(orphans)
+        done = tuple(i for i in st.assignment.poi_ids if i not in left)
         st.assignment = replace(st.assignment, revision=st.assignment.revision + 1,
                                 poi_ids=done, pois_enu_m=tuple(self.pois_m[i] for i in done))
         # published and stored like any revision; the agent, already going home, flies

@@ -32,6 +32,7 @@ from uavcov.common.bus import Bus
 from uavcov.common.errors import InputError
 from uavcov.common.keys import KeySpace, UavTopic
 from uavcov.common.schema import (
+    Command,
     CommandAck,
     MissionSummary,
     Progress,
@@ -235,8 +236,6 @@ class _Station:
     def _command(self, uav: int, command: str) -> None:
         """The ground's own command (a landing clearance), unacknowledged: re-sent by
         MissionControl's rules."""
-        from uavcov.common.schema import Command
-
         self.bus.put(self.keys.command(uav), encode(Command(
             uav=uav, mission_id=self.mission_id, seq=self.commands.next_seq(),
             command=command, sent_unix_s=time.time())))
