@@ -7,6 +7,12 @@ default, :attr:`~uavcov.onboard.flight.FlightLimits.capture_tolerance_m`). The
 :class:`~uavcov.onboard.autopilot.base.Capture` and keeps the :class:`CaptureMatch`
 results; :class:`CapturePublisher` turns the new ones into
 :class:`~uavcov.common.schema.Capture` messages, one per photo.
+
+:class:`ShotWatch` decides when a shot was missed (pure, on the vehicle's own clock): once
+a PoI's waypoint completes (its CAMERA_TRIGGER runs then), its photo must be confirmed
+before the vehicle's telemetry is stamped ``wait_s`` later (the feedback comes on the same
+link, ahead of that telemetry); otherwise the PoI is due for a retake, at most
+``max_retakes`` times, then given up (reported). See docs/flight.md "Photos".
 """
 
 from __future__ import annotations
@@ -20,7 +26,8 @@ from uavcov.common.schema import Capture as CaptureMessage
 from .autopilot.base import Capture
 from .mission_items import distance_m
 
-__all__ = ["CaptureMatch", "CapturePublisher", "capture_message", "match_capture"]
+__all__ = ["CaptureMatch", "CapturePublisher", "Miss", "ShotWatch", "capture_message",
+           "match_capture"]
 
 
 @dataclass(frozen=True)
@@ -82,3 +89,66 @@ class CapturePublisher:
             self._send(capture_message(self.uav, self.mission_id, m))
         self.sent = len(matches)
         return len(new)
+
+
+@dataclass(frozen=True)
+class Miss:
+    """PoI ``poi_id`` (its waypoint at mission seq ``seq``) has no confirmed photo after
+    ``attempts`` shots: ``retake`` says whether to fly back to it for another."""
+
+    poi_id: int
+    seq: int
+    attempts: int
+    retake: bool
+
+
+class ShotWatch:
+    """Which PoIs' shots are awaited, and which were missed; times are the vehicle's
+    telemetry stamps (s, ``TelemetrySample.time_s``)."""
+
+    def __init__(self, wait_s: float, max_retakes: int) -> None:
+        self.wait_s, self.max_retakes = wait_s, max_retakes
+        self._due: dict[int, tuple[int, float]] = {}  # PoI -> (seq, deadline stamp)
+        self._shots: dict[int, int] = {}              # PoI -> shots triggered
+        self.given_up: list[int] = []                 # PoIs missed past max_retakes
+
+    def shot(self, poi_id: int, seq: int, stamp_s: float) -> bool:
+        """PoI ``poi_id``'s waypoint (seq ``seq``) completed after telemetry stamped
+        ``stamp_s``: its shot runs now. False (nothing to watch) while one is already
+        awaited, or once the PoI is given up."""
+        if poi_id in self._due or poi_id in self.given_up:
+            return False
+        self._shots[poi_id] = self._shots.get(poi_id, 0) + 1
+        self._due[poi_id] = (seq, stamp_s + self.wait_s)
+        return True
+
+    def confirmed(self, poi_id: int) -> None:
+        """A photo of ``poi_id`` was confirmed: nothing awaited there any more."""
+        self._due.pop(poi_id, None)
+        if poi_id in self.given_up:
+            self.given_up.remove(poi_id)
+
+    def overdue(self, stamp_s: float) -> list[Miss]:
+        """The shots still unconfirmed at telemetry stamped ``stamp_s`` past their
+        deadline (no longer awaited: a retake's shot is watched again by :meth:`shot`)."""
+        misses = []
+        for poi, (seq, deadline) in list(self._due.items()):
+            if stamp_s < deadline:
+                continue
+            del self._due[poi]
+            shots = self._shots[poi]
+            retake = shots <= self.max_retakes
+            if not retake:
+                self.given_up.append(poi)
+            misses.append(Miss(poi, seq, shots, retake))
+        return misses
+
+    def give_up(self, poi_id: int) -> None:
+        """No more retakes for ``poi_id`` (the vehicle refused one, or a re-plan)."""
+        self._due.pop(poi_id, None)
+        if poi_id not in self.given_up:
+            self.given_up.append(poi_id)
+
+    def clear(self) -> None:
+        """Forget what is awaited (a new mission: its seqs differ); given-up PoIs stay."""
+        self._due.clear()

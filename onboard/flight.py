@@ -9,7 +9,11 @@ item counts as reached with the navigation item before it.
 With a camera the core also takes the vehicle's photo confirmations (:class:`Capture`):
 each is logged (``photo 3 at PoI 12 (1.2 m from it)``) and a PoI counts as captured when
 a confirmed photo lies within :attr:`FlightLimits.capture_tolerance_m` of it
-(:attr:`FlightCore.captured_poi_ids`); on landing the PoIs without one are named.
+(:attr:`FlightCore.captured_poi_ids`). A shot not confirmed within
+:attr:`FlightLimits.shot_wait_s` of vehicle time after its waypoint completes is retaken
+before the UAV flies on (:data:`Action.RETAKE_PHOTO`: back to that waypoint, which holds
+and shoots again, and on through the mission from there), at most
+:attr:`FlightLimits.max_retakes` times; on landing the PoIs still without one are named.
 
 :class:`FlightCore` decides what to do next from what the autopilot reported::
 
@@ -54,7 +58,7 @@ from .autopilot.base import (
     TelemetrySample,
     VehicleEvent,
 )
-from .captures import CaptureMatch, match_capture
+from .captures import CaptureMatch, ShotWatch, match_capture
 from .mission_items import CameraSettings, FlightMission, mission_from_plan
 from .mission_items import distance_m as _distance_m
 
@@ -77,6 +81,7 @@ class Action(enum.Enum):
     ARM_AND_TAKEOFF = "arm and take off"
     START_MISSION = "start mission"
     PAUSE = "pause"                    # BRAKE in the air (an operator's pause)
+    RETAKE_PHOTO = "retake photo"      # fly PoI waypoint FlightCore.retake_seq again
     RESUME_MISSION = "resume mission"  # AUTO again after a pause: the current item on
     POLL = "poll"
     RETURN_TO_LAUNCH = "return to launch"
@@ -121,6 +126,8 @@ class FlightLimits:
     took_off_fraction: float = 0.9
     hold_reached_m: float = 5.0  # resumed at the hold point: within this of it = reached
     capture_tolerance_m: float = 5.0  # a photo this close to a PoI (horizontally) is its
+    shot_wait_s: float = 2.0  # vehicle s after a PoI's shot before it counts as missed
+    max_retakes: int = 2      # retakes of a missed shot before the PoI is given up
 
 
 @dataclass(frozen=True)
@@ -176,6 +183,9 @@ class FlightCore:
         self._recalled = False  # the operator's rtl: the flight ends recalled
         self._captures: list[CaptureMatch] = []
         self._captured: set[int] = set()  # PoIs with a confirmed photo within tolerance
+        self._poi_positions = mission.poi_positions()  # of every mission flown (re-plans)
+        self._watch = ShotWatch(self.limits.shot_wait_s, self.limits.max_retakes)
+        self._retakes: list[tuple[int, int]] = []  # (PoI, seq) to fly back to, in order
         self.outcome: Outcome | None = None
 
     # ----------------------------------------------------------------- queries
@@ -208,6 +218,13 @@ class FlightCore:
         return tuple(p for p in self.mission.poi_ids if p not in self._captured)
 
     @property
+    def retake_seq(self) -> int:
+        """The PoI waypoint to fly again for :data:`Action.RETAKE_PHOTO` (mission seq)."""
+        if not self._retakes:
+            raise ValueError("no retake is due")
+        return self._retakes[0][1]
+
+    @property
     def holding(self) -> bool:
         """Over home, waiting for :meth:`grant_landing`."""
         return self._phase is _Phase.HOLD
@@ -217,7 +234,7 @@ class FlightCore:
         """In the air on its mission (flying it or holding, not paused): a new mission may
         replace it. A re-plan received while paused waits for the resume."""
         return self._phase in (_Phase.FLY, _Phase.HOLD) and self._failure is None \
-            and not self._paused and self._pending is None
+            and not self._paused and self._pending is None and not self._retakes
 
     @property
     def paused(self) -> bool:
@@ -231,6 +248,8 @@ class FlightCore:
         if not self.amendable:
             raise ValueError(f"cannot amend the mission in phase {self._phase.name}")
         self.mission = mission
+        self._poi_positions.update(mission.poi_positions())
+        self._watch.clear()
         self._reached = set()
         self._last_current = 0
         self._stall = None
@@ -378,7 +397,7 @@ class FlightCore:
             already = "home" if home in ("holding over its pad", "done", "recalled") else home
             return CommandAnswer(True, f"already {already}: no change")
         self._recalled = True
-        self._paused, self._pending = False, None
+        self._paused, self._pending, self._retakes = False, None, []
         if self._on_ground():
             self._phase = _Phase.DONE
             message = f"recalled before take-off: {self._visited_count()}; not flying"
@@ -402,6 +421,9 @@ class FlightCore:
     def next_action(self) -> Action:
         if self._pending is not None and self._phase is _Phase.FLY:
             return self._pending
+        if self._retakes and not self._paused and self._failure is None and \
+                self._phase in (_Phase.FLY, _Phase.HOMING, _Phase.HOLD):
+            return Action.RETAKE_PHOTO
         if self._paused and self._phase in (_Phase.ARM, _Phase.START):
             return Action.POLL  # no take-off, no AUTO while paused
         return {
@@ -442,6 +464,13 @@ class FlightCore:
         if action is Action.PAUSE:
             self._pending, self._brake_seen = None, False
             return ["paused: BRAKE, holding position until resumed"]
+        if action is Action.RETAKE_PHOTO:
+            poi, seq = self._retakes.pop(0)
+            # the vehicle flies on from there again: the items after it are to come
+            self._reached -= set(range(seq, len(m.items) + 1))
+            self._stall = None
+            self._enter(_Phase.FLY, now_s)
+            return [f"retaking the photo at PoI {poi}: back to mission item {seq}"]
         if action is Action.RESUME_MISSION:
             self._pending, self._paused = None, False
             self._seen_auto, self._stall = False, None  # samples queued still say BRAKE
@@ -466,6 +495,10 @@ class FlightCore:
         if action is Action.PAUSE:  # still in AUTO: the mission goes on
             self._pending, self._paused = None, False
             return [f"warning: pause refused ({error}); flying on"]
+        if action is Action.RETAKE_PHOTO:  # the mission goes on without that photo
+            poi, _ = self._retakes.pop(0)
+            self._watch.give_up(poi)
+            return [f"warning: retake at PoI {poi} refused ({error}); flying on"]
         if action is Action.UPLOAD_FENCE:  # the vehicle may not do fences: fly without
             self._phase = _Phase.READY
             return [f"warning: fence not accepted ({error}); flying without it"]
@@ -512,6 +545,7 @@ class FlightCore:
                 lines += self._capture(ev)
             else:
                 lines += self._telemetry(ev, now_s)
+                lines += self._check_shots(ev)
         if check_timeouts and self._phase is not _Phase.DONE:
             lines += self._check_timeouts(now_s)
         return lines
@@ -534,7 +568,7 @@ class FlightCore:
     def _fault(self, message: str, now_s: float, command_rtl: bool = True) -> list[str]:
         """A problem in the air: go home, then fail."""
         self._failure = message
-        self._paused, self._pending = False, None
+        self._paused, self._pending, self._retakes = False, None, []
         if command_rtl:
             self._phase = _Phase.SEND_RTL
         else:
@@ -559,8 +593,9 @@ class FlightCore:
                 line = f"holding over the base at {m.takeoff_alt_m:g} m for landing clearance"
                 return [line, *self.grant_landing(now_s)] if self._cleared else [line]
             return []
-        if poi in self._visited:
-            return []
+        self._watch_shot(poi, seq)
+        if poi in self._visited:  # flown again for a retake: home after the last one
+            return self._after_last_poi(now_s)
         self._visited.append(poi)
         total = m.poi_ids
         lines = [f"PoI {len(self._visited)}/{len(total)} visited: id {poi} (mission item {seq})"]
@@ -569,7 +604,7 @@ class FlightCore:
     def _capture(self, c: Capture) -> list[str]:
         """A photo the vehicle confirmed: which PoI it shows (the nearest PoI waypoint,
         horizontally), if one lies within the tolerance (:func:`match_capture`)."""
-        m = match_capture(c, self.mission.poi_positions(), self.limits.capture_tolerance_m)
+        m = match_capture(c, self._poi_positions, self.limits.capture_tolerance_m)
         self._captures.append(m)
         if m.distance_m is None:
             return [f"photo {c.image_index} taken (no PoI on this mission)"]
@@ -577,7 +612,32 @@ class FlightCore:
             return [f"photo {c.image_index} at no PoI (the nearest, PoI {m.nearest_poi_id}, "
                     f"is {m.distance_m:.1f} m away)"]
         self._captured.add(m.poi_id)
+        self._watch.confirmed(m.poi_id)
         return [f"photo {c.image_index} at PoI {m.poi_id} ({m.distance_m:.1f} m from it)"]
+
+    def _watch_shot(self, poi: int, seq: int) -> None:
+        """PoI ``poi``'s waypoint (seq ``seq``) completed: with a camera its shot runs
+        now; watch for its confirmation (from the newest telemetry stamp on)."""
+        if self.mission.camera is not None and poi not in self._captured:
+            self._watch.shot(poi, seq, self._last.time_s if self._last else 0.0)
+
+    def _check_shots(self, t: TelemetrySample) -> list[str]:
+        """The shots not confirmed by telemetry stamp ``t.time_s``: each retaken (flown
+        back to, in AUTO on the mission) or, past the retakes, given up."""
+        flying = self._phase in (_Phase.FLY, _Phase.HOMING, _Phase.HOLD) and \
+            self._failure is None and t.mode == "AUTO"
+        lines = []
+        for miss in self._watch.overdue(t.time_s):
+            shots = f"{miss.attempts} shot{'s' if miss.attempts > 1 else ''}"
+            if miss.retake and flying:
+                self._retakes.append((miss.poi_id, miss.seq))
+                lines.append(f"no photo confirmed at PoI {miss.poi_id} after {shots}: "
+                             "retaking it")
+            else:
+                self._watch.give_up(miss.poi_id)
+                lines.append(f"warning: no photo confirmed at PoI {miss.poi_id} after "
+                             f"{shots}; flying on without it")
+        return lines
 
     def _photo_summary(self) -> list[str]:
         """With a camera: how many PoIs have a confirmed photo, and which have none."""

@@ -25,8 +25,9 @@ What the vehicle does mirrors ArduCopter (V4.x) where a ground station can see i
   refused while landed unless the first item after home is a NAV_TAKEOFF;
 * RTL climbs to ``rtl_alt_m`` (or keeps a higher altitude), flies home, lands, disarms;
 * a NAV_WAYPOINT with a hold (param1 s) stops there and hovers that long, turning to face
-  param4 (degrees from north; at :data:`YAW_RATE_DPS`) while it hovers; DO items run when
-  the navigation item before them completes (after the hold) and are never current;
+  param4 (degrees from north; at :data:`YAW_RATE_DPS`) while it hovers; it is *reached*
+  (MISSION_ITEM_REACHED, "Reached command #N") once it completes, after the hold, as
+  ArduCopter's ``verify_command_callback`` says it; DO items run then and are never current;
 * a servo camera, like ArduCopter with ``CAM1_TYPE`` 1: ``MAV_CMD_DO_DIGICAM_CONTROL``
   with param5 1 (in a mission or as a command) takes a photo there and then, confirmed by
   a :class:`Shot` (the shell's CAMERA_FEEDBACK, ``img_idx`` counting photos from 1);
@@ -791,10 +792,11 @@ class Vehicle:
         dist = float(np.linalg.norm(self._goal - self.pos_m))
         if self._hold_until_s is None and dist < self._radius(item):
             self._hold_until_s = self.time_s + max(0.0, item.param1)
-            self._reached(seq)
         if self._hold_until_s is not None and item.param1 > 0 and math.isfinite(item.param4):
             self._turn_to(item.param4, dt)
         if self._hold_until_s is not None and self.time_s >= self._hold_until_s:
+            # like ArduCopter, "reached" once the item completes: after its hold
+            self._reached(seq)
             self._start_mission_item(seq + 1)
 
     def _turn_to(self, yaw_deg: float, dt: float) -> None:

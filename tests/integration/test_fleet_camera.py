@@ -1,8 +1,8 @@
 """A camera mission end to end over loopback Zenoh: real ``ground-station start`` and two
 ``uav-agent`` processes, each with its built-in simulator's camera. Every photo goes to
 the ground as a ``capture``; the mission ends with photos.geojson and geo.txt holding one
-photo per PoI, or, when a simulator drops a shot, with that PoI reported without a photo
-(retakes are not made yet)."""
+photo per PoI; a shot a simulator drops is retaken, and a PoI whose retakes are all
+dropped too is reported without a photo."""
 
 from __future__ import annotations
 
@@ -36,8 +36,8 @@ def camera_agent(procs: list[Proc], tmp_path: Path, uav: int, port: int,
     return p
 
 
-def fly(procs: list[Proc], tmp_path: Path, uav2_sim: tuple[str, ...] = ()) -> tuple[
-        int, dict[str, Any], list[Proc]]:
+def fly(procs: list[Proc], tmp_path: Path, uav1_sim: tuple[str, ...] = (),
+        uav2_sim: tuple[str, ...] = ()) -> tuple[int, dict[str, Any], list[Proc]]:
     mission = tmp_path / "fleet-camera.toml"
     assert "[camera]" in CAMERA_TOML
     assert "[sensor]" not in CAMERA_TOML
@@ -45,12 +45,12 @@ def fly(procs: list[Proc], tmp_path: Path, uav2_sim: tuple[str, ...] = ()) -> tu
     port = free_loopback_port()
     gs = ground(procs, tmp_path, mission, port)
     gs.wait_for(lambda line: line.startswith("ground station on"), 60)
-    agents = [camera_agent(procs, tmp_path, 1, port),
+    agents = [camera_agent(procs, tmp_path, 1, port, *uav1_sim),
               camera_agent(procs, tmp_path, 2, port, *uav2_sim)]
     status = gs.finish(150)
     for p in agents:
         assert p.finish(30) == 0, "\n".join(p.lines)
-    return status, report(tmp_path), [gs]
+    return status, report(tmp_path), [gs, *agents]
 
 
 def photos(tmp_path: Path) -> tuple[dict[str, Any], list[str]]:
@@ -61,7 +61,7 @@ def photos(tmp_path: Path) -> tuple[dict[str, Any], list[str]]:
 
 def test_a_camera_mission_ends_with_one_confirmed_photo_per_poi(
         procs: list[Proc], tmp_path: Path) -> None:
-    status, doc, (gs,) = fly(procs, tmp_path)
+    status, doc, (gs, *_) = fly(procs, tmp_path)
     assert status == 0, "\n".join(gs.lines)
     n = doc["pois"]
     assert 6 <= n <= 12
@@ -87,20 +87,28 @@ def test_a_camera_mission_ends_with_one_confirmed_photo_per_poi(
     assert f"{n} of {n} PoIs covered" in "\n".join(gs.lines)
 
 
-def test_a_shot_the_simulator_drops_leaves_its_poi_reported_without_a_photo(
+def test_dropped_shots_are_retaken_and_a_poi_past_its_retakes_is_reported(
         procs: list[Proc], tmp_path: Path) -> None:
-    status, doc, (gs,) = fly(procs, tmp_path, uav2_sim=("--fault-drop-shots=1",))
-    assert status == 1, "\n".join(gs.lines)  # incomplete: no retakes yet
+    # UAV 1's first shot is lost once (retaken); UAV 2's first PoI loses its shot and
+    # both retakes (2 by default): reported without a photo
+    status, doc, (gs, *_) = fly(procs, tmp_path, uav1_sim=("--fault-drop-shots=1",),
+                                uav2_sim=("--fault-drop-shots=1,2,3",))
+    assert status == 1, "\n".join(gs.lines)  # incomplete: one PoI has no photo
     n = doc["pois"]
     assert not doc["complete"]
     assert doc["pois_visited"] == n  # every PoI was flown to ...
-    assert len(doc["uncaptured"]) == 1  # ... but UAV 2's first shot was lost
+    assert len(doc["uncaptured"]) == 1  # ... and all but one photographed
     assert doc["pois_captured"] == doc["captures"] == n - 1
     rows = {u["uav"]: u for u in doc["uavs"]}
+    assert rows[1]["pois_captured"] == rows[1]["pois_assigned"]  # thanks to its retake
     assert rows[2]["pois_captured"] == rows[2]["pois_assigned"] - 1
-    assert rows[1]["pois_captured"] == rows[1]["pois_assigned"]
+    one, two = ((tmp_path / f"agent-{k}.err").read_text() for k in (1, 2))  # agents' logs
+    assert one.count("retaking the photo at PoI") == 1, one
+    assert two.count("retaking the photo at PoI") == 2, two
+    missing = doc["uncaptured"][0]
+    assert f"warning: no photo confirmed at PoI {missing} after 3 shots" in two
     geo, lines = photos(tmp_path)
     shown = {f["properties"]["poi_id"] for f in geo["features"]}
-    assert doc["uncaptured"][0] not in shown
+    assert shown == set(range(n)) - {missing}
     assert len(lines) == n  # EPSG line + n - 1 photos
     assert "1 without a photo: PoI" in "\n".join(gs.lines)

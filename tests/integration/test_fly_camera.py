@@ -2,7 +2,7 @@
 ``camera`` object on the built-in simulator (real processes, MAVLink 2 over loopback UDP,
 speedup 50): a hold and a DO_DIGICAM_CONTROL at every PoI, the simulator's
 CAMERA_FEEDBACK for each shot, one confirmed photo per PoI within 5 m; with
-``--fault-drop-shots`` the PoIs without a photo are named.
+``--fault-drop-shots`` a lost shot is retaken, and a PoI whose retakes are all lost named.
 
 The plan is made with ``ground-station plan`` (no camera table), then the ``camera``
 object the planner writes is added to it, so the test does not depend on the planning
@@ -81,12 +81,24 @@ def test_every_poi_gets_one_confirmed_photo_within_5_m(plan: Path) -> None:
     assert f"{len(pois)}/{len(pois)} with a confirmed photo" in r.stdout
 
 
-def test_shots_the_simulator_drops_are_reported_by_poi(plan: Path) -> None:
-    r = fly(plan, option("sim-arg", "--fault-drop-shots=2,4"))
+def test_a_dropped_shot_is_retaken_and_a_poi_past_its_retakes_is_named(plan: Path) -> None:
+    # shot 2 (the 2nd PoI) is lost once: retaken as shot 3; shots 4, 5, 6 (the 3rd PoI
+    # and its two retakes) are all lost: it is given up and named
+    r = fly(plan, option("sim-arg", "--fault-drop-shots=2,4,5,6"))
     assert r.returncode == 0, explain(r)
     pois = tour(plan)
-    missing = [pois[1], pois[3]]
-    photographed = [p for _, p, _ in PHOTO.findall(r.stdout)]
-    assert [int(p) for p in photographed] == [p for p in pois if p not in missing]
-    assert "warning: no confirmed photo at PoI " + ", ".join(map(str, missing)) in r.stdout
-    assert f"photos: {len(pois) - 2}/{len(pois)} PoIs captured" in r.stdout
+    retaken, missing = pois[1], pois[2]
+    photos = [(int(k), int(p), float(d)) for k, p, d in PHOTO.findall(r.stdout)]
+    assert [p for _, p, _ in photos] == [p for p in pois if p != missing], explain(r)
+    assert max(d for _, _, d in photos) <= 5.0
+    assert f"no photo confirmed at PoI {retaken} after 1 shot: retaking it" in r.stdout
+    assert r.stdout.count(f"retaking the photo at PoI {retaken}:") == 1
+    assert r.stdout.count(f"retaking the photo at PoI {missing}:") == 2
+    assert (f"warning: no photo confirmed at PoI {missing} after 3 shots; flying on without "
+            "it") in r.stdout
+    # the retakes happen where the PoIs are: before the next PoI is visited
+    out = r.stdout
+    assert out.index(f"retaking the photo at PoI {retaken}") < \
+        out.index(f"PoI 3/{len(pois)} visited")
+    assert f"warning: no confirmed photo at PoI {missing}" in r.stdout
+    assert f"photos: {len(pois) - 1}/{len(pois)} PoIs captured" in r.stdout

@@ -9,9 +9,12 @@ import math
 from typing import Any
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from uavcov.common.errors import InputError
 from uavcov.onboard.autopilot import (
+    AutopilotError,
     Capture,
     FakeAutopilot,
     FakeFaults,
@@ -20,7 +23,13 @@ from uavcov.onboard.autopilot import (
     MissionCurrent,
     MissionItem,
 )
-from uavcov.onboard.flight import Action, FlightCore, FlightMission, mission_from_plan
+from uavcov.onboard.flight import (
+    Action,
+    FlightCore,
+    FlightLimits,
+    FlightMission,
+    mission_from_plan,
+)
 from uavcov.onboard.fly import fly
 from uavcov.onboard.mission_items import CameraSettings, camera_items
 
@@ -227,12 +236,111 @@ def test_the_fake_confirms_one_photo_per_poi_and_the_core_captures_them_all() ->
     assert not any(ln.startswith("warning: no confirmed photo") for ln in lines)
 
 
-def test_shots_the_fake_drops_are_named_on_landing() -> None:
+def test_a_dropped_shot_is_retaken_before_the_uav_flies_on() -> None:
     core, fake, lines = fly_fake(frozenset({2, 4}))
+    # PoI 2's first shot (trigger 2) and PoI 1's first (trigger 4) took nothing
+    assert fake.triggers == 6
+    assert core.captured_poi_ids == (3, 2, 1, 0)
+    retakes = [ln for ln in lines if ln.startswith("retaking")]
+    assert retakes == ["retaking the photo at PoI 2: back to mission item 6",
+                       "retaking the photo at PoI 1: back to mission item 8"]
+    # each retake comes before the next PoI is visited
+    assert lines.index(retakes[0]) < lines.index("PoI 3/4 visited: id 1 (mission item 8)")
+    assert lines[-1] == "photos: 4/4 PoIs captured (4 photos confirmed)"
+
+
+def test_the_last_pois_missed_shot_is_retaken_on_the_way_home() -> None:
+    core, fake, lines = fly_fake(frozenset({4}))
+    assert "retaking the photo at PoI 0: back to mission item 10" in lines
+    assert core.captured_poi_ids == (3, 2, 1, 0)
+    assert fake.triggers == 5
+    assert lines[-2:] == ["landed and disarmed",
+                          "photos: 4/4 PoIs captured (4 photos confirmed)"]
+
+
+def test_a_poi_whose_retakes_all_fail_is_named_and_the_flight_goes_on() -> None:
+    core, fake, lines = fly_fake(frozenset({2, 3, 4}))  # PoI 2: its shot and two retakes
+    assert "warning: no photo confirmed at PoI 2 after 3 shots; flying on without it" in lines
+    assert core.captured_poi_ids == (3, 1, 0)
+    assert fake.triggers == 6
+    assert lines[-2:] == ["photos: 3/4 PoIs captured (3 photos confirmed)",
+                          "warning: no confirmed photo at PoI 2"]
+
+
+def test_without_retakes_a_dropped_shot_is_given_up_at_once() -> None:
+    core = FlightCore(camera_mission(), FlightLimits(max_retakes=0))
+    fake = FakeAutopilot(*HOME, faults=FakeFaults(drop_shots=frozenset({1})))
+    lines: list[str] = []
+    assert fly(core, fake, lambda: fake.time_s, lines.append).ok
     assert fake.triggers == 4
-    assert core.captured_poi_ids == (3, 1)
-    assert lines[-2:] == ["photos: 2/4 PoIs captured (2 photos confirmed)",
-                          "warning: no confirmed photo at PoI 2, 0"]
+    assert "warning: no photo confirmed at PoI 3 after 1 shot; flying on without it" in lines
+    assert core.uncaptured_poi_ids == (3,)
+
+
+class _NoJumps(FakeAutopilot):
+    def set_current(self, seq: int) -> None:
+        raise AutopilotError("set current item", "MISSION_CURRENT never showed item "
+                                                 f"{seq} after 3 tries")
+
+
+def test_a_refused_retake_is_a_warning_and_the_flight_goes_on() -> None:
+    core = FlightCore(camera_mission())
+    fake = _NoJumps(*HOME, faults=FakeFaults(drop_shots=frozenset({1})))
+    lines: list[str] = []
+    assert fly(core, fake, lambda: fake.time_s, lines.append).ok
+    assert ("warning: retake at PoI 3 refused (set current item: MISSION_CURRENT never "
+            "showed item 3 after 3 tries); flying on") in lines
+    assert core.uncaptured_poi_ids == (3,)
+
+
+def test_a_shot_is_missed_only_once_the_vehicles_own_clock_passed_the_wait() -> None:
+    """The wait runs on the telemetry stamps, not on the agent's clock: a photo that
+    comes late in wall time (a busy link) but ahead of the telemetry is no miss."""
+    core = core_flying(camera_mission())
+    core.observe([sample(20.0)], 20.0)
+    assert core.observe([ItemReached(1), ItemReached(3)], 21.0) == [
+        "PoI 1/4 visited: id 3 (mission item 3)"]
+    assert core.observe([sample(21.9)], 40.0) == []  # the agent's clock ran ahead
+    assert core.next_action() is Action.POLL
+    near = (45.001, 7.601)
+    assert core.observe([capture(1, near), sample(23.0)], 41.0) == [
+        "photo 1 at PoI 3 (0.0 m from it)"]
+    assert core.next_action() is Action.POLL
+    core.observe([ItemReached(5), ItemReached(6)], 42.0)   # PoI 2: no photo
+    assert core.observe([sample(24.9)], 43.0) == []
+    assert core.observe([sample(25.1)], 43.1) == [
+        "no photo confirmed at PoI 2 after 1 shot: retaking it"]
+    assert core.next_action() is Action.RETAKE_PHOTO
+    assert core.retake_seq == 6
+    assert not core.amendable  # no re-plan swaps the mission under a retake
+
+
+def test_a_missed_shot_while_the_vehicle_left_auto_is_not_retaken() -> None:
+    core = core_flying(camera_mission())
+    core.observe([sample(20.0), ItemReached(1), ItemReached(3)], 21.0)
+    lines = core.observe([sample(23.0, mode="RTL")], 23.0)
+    assert "warning: no photo confirmed at PoI 3 after 1 shot; flying on without it" in lines
+    assert core.next_action() is not Action.RETAKE_PHOTO
+
+
+@settings(max_examples=60, deadline=None)
+@given(drops=st.sets(st.integers(min_value=1, max_value=12), max_size=8),
+       max_retakes=st.integers(min_value=0, max_value=3))
+def test_every_poi_ends_photographed_or_named(drops: set[int], max_retakes: int) -> None:
+    core = FlightCore(camera_mission(), FlightLimits(max_retakes=max_retakes))
+    fake = FakeAutopilot(*HOME, faults=FakeFaults(drop_shots=frozenset(drops)))
+    lines: list[str] = []
+    assert fly(core, fake, lambda: fake.time_s, lines.append).ok, lines
+    named = [int(p) for ln in lines if ln.startswith("warning: no confirmed photo at PoI")
+             for p in ln.rsplit("PoI ", 1)[1].split(", ")]
+    assert sorted(named) == sorted(core.uncaptured_poi_ids)
+    assert set(core.captured_poi_ids) | set(named) == {0, 1, 2, 3}
+    assert fake.images == len(core.captures)
+    # a PoI is shot at most 1 + max_retakes times, and given up only after all of them
+    assert fake.triggers <= 4 * (1 + max_retakes) + 3  # + PoIs flown again after a retake
+    for poi in named:
+        assert f"after {1 + max_retakes} shot" in next(
+            ln for ln in lines if ln.startswith(f"warning: no photo confirmed at PoI {poi} "))
 
 
 def test_without_a_camera_no_photo_line_and_no_capture() -> None:

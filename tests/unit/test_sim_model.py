@@ -830,7 +830,8 @@ def test_each_shot_is_a_photo_at_its_waypoint_after_the_hold_facing_the_yaw() ->
         assert math.dist(shot_enu(shot), point) < 1.0
         assert shot.alt_rel_m == pytest.approx(20.0, abs=0.5)
         assert shot.alt_msl_m == pytest.approx(HOME[2] + shot.alt_rel_m)
-        assert shot.time_s >= reached[seq] + HOLD_S - 0.1  # after the hold
+        # reached as ArduCopter says it, once the hold is over: the shot runs then
+        assert shot.time_s == pytest.approx(reached[seq], abs=0.15)
         assert shot.yaw_deg == pytest.approx(90.0, abs=1.0)
     assert sorted(reached) == [1, 3, 5, 7, 9]  # the DO items are never reached
 
