@@ -10,8 +10,10 @@ Subcommands:
   same quick flags as ``plan``): plan, then fly the mission with the agents over Zenoh
   (see :mod:`uavcov.ground.station`); ``--local-fleet N`` also starts N agents, each with
   its own simulated quadcopter;
-* ``demo [--out DIR]``: the main job on the embedded default, the paper's scenario 2,
-  flown by a local fleet of 4, with the live dashboard (``--http``, 127.0.0.1:8080);
+* ``demo [--out DIR]``: the main job on the embedded default, the paper's scenario 2 as a
+  photo survey (``scenarios/paper_scenario_2_survey.toml``: a quarter of its size, a
+  camera at every PoI), flown by a local fleet of 4 with the simulators' cameras, with the
+  live dashboard (``--http``, 127.0.0.1:8080);
 * ``rtl``, ``pause``, ``resume``, ``replay STATE_DIR`` (:mod:`uavcov.ground.operator_cli`)
   and ``report STATE_DIR`` (:mod:`uavcov.ground.mission_report`);
 * ``certs``, ``acl``: TLS certificates and Zenoh access-control configs.
@@ -56,7 +58,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("uavcov.ground")
 
-DEMO_SCENARIO = "paper_scenario_2.toml"
+DEMO_SCENARIO = "paper_scenario_2_survey.toml"
 SWITCH_INTERVAL_S = 0.0005  # the ground station's GIL switch interval (see _run_start)
 
 
@@ -87,11 +89,13 @@ def _parser() -> argparse.ArgumentParser:
     _add_plan_flags(start, out=False)
     _add_start_flags(start)
 
-    demo = sub.add_parser("demo", help="fly the paper's scenario 2 (4 UAVs, 80 PoIs) with a "
-                          "local fleet of simulated quadcopters",
-                          description="Plan the paper's scenario 2 and fly it: this ground "
-                          "station, 4 uav-agent processes and their simulated quadcopters, "
-                          "over loopback Zenoh and MAVLink.")
+    demo = sub.add_parser("demo", help="survey the paper's scenario 2 (a quarter of its size) "
+                          "with 4 simulated quadcopters and their cameras",
+                          description="Plan the paper's scenario 2 as a photo survey (a "
+                          "quarter of its size, a DJI Phantom 4 Pro at 100 m, 70/70 %% "
+                          "overlap) and fly it: this ground station, 4 uav-agent processes "
+                          "and their simulated quadcopters, over loopback Zenoh and MAVLink; "
+                          "one confirmed photo at every PoI (photos.geojson, geo.txt).")
     demo.add_argument("--out", type=Path, default=Path("uavcov-demo"),
                       help="output folder (default: ./uavcov-demo)")
     demo.add_argument("--no-figure", action="store_true",
@@ -243,6 +247,10 @@ def _add_plan_flags(plan: argparse.ArgumentParser, *, out: bool = True) -> None:
                             "(until stall)")
     quick.add_argument("--clearance-m", type=float, default=10.0, metavar="M",
                        help="detours keep this far from no-fly corners m, 0..1000 (10)")
+    # with a mission file these are the file's business: given anyway, they are an error
+    plan.set_defaults(quick_flags=tuple(
+        (a.dest, a.option_strings[0], a.default)
+        for a in (*quick._group_actions, *cam._group_actions) if a.dest != "area"))
 
 
 def _add_start_flags(start: argparse.ArgumentParser) -> None:
@@ -298,6 +306,11 @@ def _mission_from_args(args: argparse.Namespace) -> Mission:
     if args.mission is not None and args.area is not None:
         raise InputError("command line", "--area", "give a mission file or --area, not both")
     if args.mission is not None:
+        for dest, flag, default in args.quick_flags:
+            if getattr(args, dest) != default:
+                raise InputError("command line", flag, f"is for the quick form (--area FILE); "
+                                 f"with the mission file {args.mission} set it in the file "
+                                 "(see docs/mission-file.md)")
         mission = load_mission(args.mission)
     elif args.area is not None:
         if args.uavs is None:
@@ -340,7 +353,7 @@ def _lat_lon(text: str) -> tuple[float, float]:
 
 
 def _demo_mission() -> Mission:
-    """The embedded default: the paper's scenario 2 shipped inside the package."""
+    """The embedded default: the paper's scenario 2 as a photo survey, in the package."""
     from uavcov.common.mission_file import load_mission
 
     scenario = resources.files("uavcov.ground.scenarios").joinpath(DEMO_SCENARIO)

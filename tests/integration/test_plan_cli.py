@@ -265,6 +265,14 @@ def camera_flags(*extra: str) -> Build:
     return build
 
 
+def mission_file_with(*flags: str) -> Build:
+    """The shipped camera survey with quick-form flags that only --area reads."""
+    def build(folder: Path) -> tuple[list[str], str]:
+        return [str(SURVEY_CAMERA), *flags], "command line"
+
+    return build
+
+
 @dataclass(frozen=True)
 class BadInput:
     """A broken input and what its error must name: ``<source>: <field>: ...value...``."""
@@ -321,6 +329,10 @@ BAD_INPUTS = {
     "camera-unknown-preset": BadInput(
         broken_toml('"dji-phantom-4-pro"', '"phantom"', CAMERA_MISSION),
         "camera.preset", "'phantom'"),
+    "quick-camera-flag-with-a-mission-file": BadInput(
+        mission_file_with("--gsd-cm=1.5"), "--gsd-cm", "survey-camera.toml"),
+    "quick-uavs-flag-with-a-mission-file": BadInput(
+        mission_file_with("--uavs", "3"), "--uavs", "quick form"),
     "camera-flag-unknown-preset": BadInput(
         camera_flags("--camera", "gopro", "--gsd-cm", "2"), "--camera", "'gopro'"),
     "camera-flag-with-footprint": BadInput(
@@ -571,13 +583,14 @@ def test_demo_writes_the_plan_and_prints_a_summary_of_it(tmp_path: Path) -> None
                    for line in lines), result.stdout
 
 
-def test_demo_flies_scenario_2_with_a_local_fleet_over_zenoh_and_covers_every_poi(
+def test_demo_surveys_scenario_2_with_a_local_fleet_and_a_confirmed_photo_at_every_poi(
         tmp_path: Path) -> None:
     """On a terminal, as a new user runs it: every event shows once (the fleet line, not
-    also a log line with the same text); events.jsonl records them all."""
+    also a log line with the same text); events.jsonl records them all; the simulators'
+    cameras leave one confirmed photo per PoI in photos.geojson and geo.txt."""
     out = tmp_path / "demo"
     status, screen = run_on_terminal(
-        [sys.executable, "-m", "uavcov.ground", "demo", "--out", str(out), "--speedup", "60",
+        [sys.executable, "-m", "uavcov.ground", "demo", "--out", str(out), "--speedup", "30",
          "--timeout", "240"], cwd=tmp_path, timeout_s=300)
     assert status == 0, screen
     doc = load_json(out / "plan.json")
@@ -591,7 +604,15 @@ def test_demo_flies_scenario_2_with_a_local_fleet_over_zenoh_and_covers_every_po
         assert sum(text in line for line in lines) <= times, (text, screen)
     report = load_json(out / "report.json")
     assert report["complete"]
-    assert report["pois_visited"] == total == 80
+    assert report["pois_visited"] == report["pois_captured"] == total > 200
+    assert doc["mission"]["camera"]["gsd_cm"] == pytest.approx(2.74, abs=0.01)
+    photos = load_json(out / "photos.geojson")["features"]
+    assert sorted(f["properties"]["poi_id"] for f in photos) == list(range(total))
+    assert max(f["properties"]["distance_m"] for f in photos) <= 5.0
+    geo = (out / "geo.txt").read_text().splitlines()
+    assert geo[0] == "EPSG:4326"
+    assert len(geo) == 1 + total
+    assert len({line.split(" ")[0] for line in geo[1:]}) == total  # one image name each
     for uav in doc["uavs"]:
         (row,) = [r for r in report["uavs"] if r["uav"] == uav["id"]]
         assert row["pois_visited"] == row["pois_assigned"] == uav["poi_count"]
