@@ -13,6 +13,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from uavcov.common.camera import CameraPlan
 from uavcov.common.errors import InfeasibleMissionError
 from uavcov.common.footprint import union_coverage
 from uavcov.common.mission import Mission
@@ -23,6 +24,7 @@ from uavcov.common.planning.lloyd import mesh
 from uavcov.common.planning.makespan import balance_makespan, solve_cluster_tours
 from uavcov.common.planning.progress import PlanProgress
 from uavcov.common.planning.routing import TourSolver, flyable_route, tour_solver
+from uavcov.common.planning.tour_time import tour_flight_s
 from uavcov.common.planning.tsp_ga import TourResult
 from uavcov.common.planning.voronoi import Domain, PriorityZone, clipped_voronoi
 
@@ -165,13 +167,15 @@ def _allocate_and_route(
             uav=uav,
             poi_ids=tuple(int(i) for i in ids),
             centroid_m=(float(centre[0]), float(centre[1])),
-            tour=_flyable_tour(orders[j], tours[j], uav.speed_mps, space, nodes_m),
+            tour=_flyable_tour(orders[j], tours[j], uav.speed_mps, mission.camera, space,
+                               nodes_m),
         ))
     return np.asarray(labels, dtype=np.intp), tuple(shares)
 
 
 def _flyable_tour(order: NDArray[np.intp], result: TourResult, speed_mps: float,
-                  space: FlyableSpace, nodes_m: FloatArray) -> UavTour:
+                  camera: CameraPlan | None, space: FlyableSpace,
+                  nodes_m: FloatArray) -> UavTour:
     """Expand a tour (PoI indices in flight order) into the flown path with detours."""
     route = flyable_route(order, result, space, nodes_m)
     return UavTour(
@@ -179,11 +183,28 @@ def _flyable_tour(order: NDArray[np.intp], result: TourResult, speed_mps: float,
         path_m=route.path_m,
         path_poi=route.path_poi,
         length_m=route.length_m,
-        flight_time_s=route.length_m / speed_mps,
+        flight_time_s=_tour_time_s(route.path_m, route.path_poi, route.length_m,
+                                   speed_mps, camera),
         solve_s=route.solve_s,
         generations=route.generations,
         history_m=route.history_m,
     )
+
+
+def _tour_time_s(path_m: FloatArray, path_poi: NDArray[np.intp], length_m: float,
+                 speed_mps: float, camera: CameraPlan | None) -> float:
+    """A tour's estimated flight time (s), as :attr:`UavTour.flight_time_s` holds it.
+
+    With a camera: :func:`~uavcov.common.planning.tour_time.tour_flight_s`, the vehicle
+    stopping at every PoI (``path_poi >= 0``) and hovering ``camera.hold_s`` there, from
+    leaving the take-off altitude over the base to arriving back over it. Without one:
+    ``length_m / speed_mps``, the tour at cruise speed (as before; the simulator flies
+    scenario 2's plain tours 7-10 % longer, slowing down for their corners and ends).
+    """
+    if camera is None:
+        return length_m / speed_mps
+    return tour_flight_s(path_m, np.asarray(path_poi) >= 0, speed_mps=speed_mps,
+                         hold_s=camera.hold_s)
 
 
 def _match_clusters(tours: tuple[TourResult, ...], autonomy: FloatArray) -> NDArray[np.intp]:
@@ -199,31 +220,43 @@ def _match_clusters(tours: tuple[TourResult, ...], autonomy: FloatArray) -> NDAr
 def _check_flyable(mission: Mission, shares: tuple[UavShare, ...]) -> None:
     """Refuse a plan whose estimated tours exceed any UAV's usable endurance.
 
-    With a camera, the hover before each shot (``camera.hold_s`` per PoI) counts too.
+    The estimate is :attr:`UavShare.estimated_flight_s`: with a camera, it holds the stop
+    and the hover before each shot (``camera.hold_s``) at every PoI already.
     """
     reserve = mission.allocation.reserve_fraction
     hold_s = mission.camera.hold_s if mission.camera is not None else 0.0
     problems = []
     for share in shares:
         usable_s = share.uav.endurance_s * (1.0 - reserve)
-        hover_s = hold_s * len(share.poi_ids)
-        if share.estimated_flight_s + hover_s > usable_s:
-            hover = (f" + {hover_s:.0f} s hovering ({hold_s:g} s at each PoI)"
-                     if hover_s > 0.0 else "")
+        flight_s = share.estimated_flight_s
+        if flight_s > usable_s:
+            cruise_s = share.estimated_tour_m / share.uav.speed_mps
+            parts = ""
+            if mission.camera is not None:
+                hover_s = hold_s * len(share.poi_ids)
+                parts = (f" + {flight_s - cruise_s - hover_s:.0f} s stopping at each PoI"
+                         f" + {hover_s:.0f} s hovering ({hold_s:g} s at each PoI)"
+                         f" = {flight_s:.0f} s")
             problems.append(
                 f"UAV {share.uav.id}: {len(share.poi_ids)} PoIs,"
                 f" tour {share.estimated_tour_m / 1000:.2f} km"
-                f" = {share.estimated_flight_s:.0f} s at {share.uav.speed_mps:g} m/s{hover}"
+                f" = {cruise_s:.0f} s at {share.uav.speed_mps:g} m/s{parts}"
                 f" > usable endurance {usable_s:.0f} s"
                 f" ({share.uav.endurance_s:g} s minus {reserve:.0%} reserve)"
             )
     if problems:
-        need = sum(s.estimated_tour_m for s in shares)
-        have = sum(s.uav.speed_mps * s.uav.endurance_s * (1.0 - reserve) for s in shares)
+        if mission.camera is None:
+            need = sum(s.estimated_tour_m for s in shares)
+            have = sum(s.uav.speed_mps * s.uav.endurance_s * (1.0 - reserve) for s in shares)
+            total = f"tours {need / 1000:.2f} km vs usable range {have / 1000:.2f} km"
+        else:  # the stops and hovers make it a matter of time, not range
+            need = sum(s.estimated_flight_s for s in shares)
+            have = sum(s.uav.endurance_s * (1.0 - reserve) for s in shares)
+            total = f"flights {need:.0f} s vs usable endurance {have:.0f} s"
         raise InfeasibleMissionError(
             f"{mission.source}: fleet: cannot cover the region within its endurance: "
             + "; ".join(problems)
-            + f". Fleet total: tours {need / 1000:.2f} km vs usable range {have / 1000:.2f} km."
+            + f". Fleet total: {total}."
             " Add UAVs, raise endurance or speed, lower the reserve"
             + ("" if mission.allocation.mode == "balanced" else
                ", or balance the shares (allocation.mode = \"balanced\", --allocation balanced)")

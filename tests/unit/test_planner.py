@@ -22,6 +22,7 @@ from uavcov.common.mission import (
     RoutingSettings,
     UavSpec,
 )
+from uavcov.common.planning.tour_time import tour_flight_s
 from uavcov.ground.planner import plan_mission
 
 AREA = Polygon([(0, 0), (1200, 0), (1200, 500), (600, 500), (600, 900), (0, 900)])
@@ -172,15 +173,23 @@ def test_a_camera_mission_meshes_with_the_overlap_rectangle_and_covers_everythin
         assert max(abs(y0 - poi[1]), abs(y1 - poi[1])) <= 15.0 + 1e-6
 
 
-def test_the_hover_before_each_shot_counts_against_the_endurance() -> None:
+def test_the_stop_and_hover_at_each_poi_count_against_the_endurance_once() -> None:
     cam = camera_plan(PRESETS["dji-phantom-4-pro"], 100.0, front_overlap=0.7,
-                      side_overlap=0.7, hold_s=0.0)
+                      side_overlap=0.7, hold_s=2.0)
     mission = small_mission(area=Polygon([(0, 0), (400, 0), (400, 250), (0, 250)]), no_fly=(),
                             footprint=cam.footprint, camera=cam, mesh=MeshSettings(pois=60),
-                            fleet=(UavSpec(1, 10.0, 600.0, 100.0),))
-    flight_s = plan_mission(mission).shares[0].estimated_flight_s
-    assert flight_s < 0.8 * 600.0  # flyable without hovering
-    # 60 PoIs x a hold that just overflows the 480 s left after the 20 % reserve
-    hold_s = (0.8 * 600.0 - flight_s) / 60 + 0.5
-    with pytest.raises(InfeasibleMissionError, match=r"s hovering \([0-9.]+ s at each PoI\)"):
-        plan_mission(replace(mission, camera=replace(cam, hold_s=hold_s)))
+                            fleet=(UavSpec(1, 10.0, 900.0, 100.0),))
+    share = plan_mission(mission).shares[0]
+    tour = share.tour
+    # the estimate is the tour flown with a stop and a 2 s hover at each of the 60 PoIs
+    assert share.estimated_flight_s == tour.flight_time_s == tour_flight_s(
+        tour.path_m, tour.path_poi >= 0, speed_mps=10.0, hold_s=2.0)
+    assert share.estimated_flight_s > tour.length_m / 10.0 + 60 * 2.0 + 60 * 1.0
+    # each second more of hold is 60 s more: within the 720 s left after the 20 % reserve
+    # a hold that just fits plans (the hover is not counted twice), one just over does not
+    spare_s = 0.8 * 900.0 - share.estimated_flight_s
+    assert spare_s > 60.0
+    plan_mission(replace(mission, camera=replace(cam, hold_s=2.0 + (spare_s - 6.0) / 60)))
+    said = r"s stopping at each PoI \+ [0-9]+ s hovering \([0-9.]+ s at each PoI\)"
+    with pytest.raises(InfeasibleMissionError, match=said):
+        plan_mission(replace(mission, camera=replace(cam, hold_s=2.0 + (spare_s + 6.0) / 60)))
