@@ -7,8 +7,11 @@
   :class:`~uavcov.ground.mission_control.MissionControl` into **frames**: what changed
   since the previous frame. A frame holds the current ``view`` (every UAV's position,
   heading, mode, battery, uncertainty, state, the owners of the PoIs, coverage and ETA)
-  and the new ``events``, ``visits`` (``[poi, uav, t]``), track points per UAV and tours
-  (planned path and GA convergence) since the previous frame.
+  and the new ``events``, ``visits`` (``[poi, uav, t]``), ``photos`` (:data:`PHOTO_FIELDS`),
+  track points per UAV and tours (planned path and GA convergence) since the previous
+  frame. On a camera mission the view also counts the photos and the PoIs still without
+  one, and each UAV's row its photos; the map carries the camera (GSD, altitude,
+  footprint). Without a camera neither appears, and ``photos`` stays empty.
 * :class:`DashboardModel` folds frames into the whole picture and hands any reader the
   frame that brings it up to date from its :class:`Cursor` (from nothing: the full state).
   The live dashboard, the recorded ``dashboard.jsonl`` and the replay all use it.
@@ -26,15 +29,32 @@ from typing import Any
 import numpy as np
 from shapely.geometry.base import BaseGeometry
 
+from uavcov.common.camera import CameraPlan
+from uavcov.common.schema import Capture
+
 from ..mission_control import MissionControl, UavStatus
 from ..plan_model import Plan
 
-__all__ = ["Cursor", "DashboardModel", "FrameBuilder", "static_map", "uav_colours"]
+__all__ = ["PHOTO_FIELDS", "PHOTO_STATUS", "Cursor", "DashboardModel", "FrameBuilder",
+           "static_map", "uav_colours"]
 
 #: Track points closer than this to the previous one of the same UAV are left out (m).
 TRACK_STEP_M = 2.0
 #: The vehicle-clock rate (vehicle s per wall s) is measured over about this long (wall s).
 RATE_WINDOW_S = 5.0
+#: A frame's ``photos``: one list per photo the vehicles confirmed, in arrival order, sent
+#: once (ENU m of the mission frame; ``poi`` the PoI the agent named, None when it named
+#: none of this mission's; ``distance_m`` from that PoI as the ground measures it, else
+#: the agent's distance to its nearest PoI, None if unknown; ``status`` a
+#: :data:`PHOTO_STATUS` key).
+PHOTO_FIELDS = ("uav", "image_index", "poi", "e_m", "n_m", "distance_m", "status")
+#: What a photo did for its PoI (the ground's 5 m rule, :mod:`uavcov.ground.captures`).
+PHOTO_STATUS = {
+    "c": "confirms its PoI (the PoI's photo)",
+    "r": "at its PoI, which an earlier photo had confirmed",
+    "f": "names a PoI but is farther from it than the tolerance: confirms nothing",
+    "n": "at no PoI of the mission",
+}
 
 
 def _r(x: float) -> float:
@@ -67,9 +87,25 @@ def uav_colours(k: int) -> list[str]:
     return [to_hex(cmap(i % size)) for i in range(k)]
 
 
+def _camera(cam: CameraPlan | None) -> dict[str, Any] | None:
+    """The map's ``camera``: what the header shows (None without a camera)."""
+    if cam is None:
+        return None
+    return {
+        "name": cam.camera.name, "preset": cam.preset, "gsd_cm": round(float(cam.gsd_cm), 2),
+        "altitude_m": _r(cam.altitude_m),
+        "footprint_m": [_r(v) for v in cam.footprint_m],
+        "image_footprint_m": [_r(v) for v in cam.image_footprint_m],
+        "front_overlap_pct": _r(100.0 * cam.front_overlap),
+        "side_overlap_pct": _r(100.0 * cam.side_overlap),
+    }
+
+
 def static_map(plan: Plan, mission_id: str, pads: dict[int, tuple[float, float]]) -> dict[str,
                                                                                       Any]:
-    """The mission's fixed map; ``pads``: UAV id -> its pad (ENU m)."""
+    """The mission's fixed map; ``pads``: UAV id -> its pad (ENU m). ``camera``: the
+    survey camera's name, preset, GSD (cm/px), altitude (m), footprint and image
+    footprint ([east, north] m) and overlaps (%), or None without one."""
     m = plan.mission
     minx, miny, maxx, maxy = m.area.bounds
     for z in m.no_fly:
@@ -92,6 +128,7 @@ def static_map(plan: Plan, mission_id: str, pads: dict[int, tuple[float, float]]
         "footprints": [_ring(f.exterior.coords) for f in footprints],
         "uavs": [{"id": u, "colour": colours[k], "pad": [_r(pads[u][0]), _r(pads[u][1])]}
                  for k, u in enumerate(ids)],
+        "camera": _camera(m.camera),
     }
 
 
@@ -103,6 +140,7 @@ class Cursor:
     visits: int = 0
     tracks: dict[int, int] = field(default_factory=dict)
     tours: dict[int, int] = field(default_factory=dict)  # uav -> tour serial seen
+    photos: int = 0
 
 
 class DashboardModel:
@@ -113,6 +151,7 @@ class DashboardModel:
         self.view: dict[str, Any] = {}
         self.events: list[dict[str, Any]] = []
         self.visits: list[list[Any]] = []
+        self.photos: list[list[Any]] = []
         self.tracks: dict[int, list[list[float]]] = {}
         self.tours: dict[int, dict[str, Any]] = {}   # each with its "serial"
         self.t = 0.0
@@ -120,14 +159,16 @@ class DashboardModel:
     def apply(self, frame: dict[str, Any]) -> None:
         """Fold ``frame`` in (a frame from :class:`FrameBuilder` or :meth:`since`). A
         ``reset`` frame (the first of a ground station run: after a restart it repeats
-        the tracks restored) replaces the tracks, visits and tours; events accumulate."""
+        the tracks and photos restored) replaces the tracks, visits, photos and tours;
+        events accumulate."""
         if frame.get("reset"):
-            self.visits, self.tracks, self.tours = [], {}, {}
+            self.visits, self.photos, self.tracks, self.tours = [], [], {}, {}
         self.t = float(frame.get("t", self.t))
         if frame.get("view"):
             self.view = frame["view"]
         self.events += frame.get("events", [])
         self.visits += frame.get("visits", [])
+        self.photos += frame.get("photos", [])  # recordings from before photos: none
         for uav, pts in frame.get("tracks", {}).items():
             self.tracks.setdefault(int(uav), []).extend(pts)
         for uav, tour in frame.get("tours", {}).items():
@@ -142,10 +183,12 @@ class DashboardModel:
                  if t["serial"] != cursor.tours.get(u)}
         frame = {"t": self.t, "reset": cursor == Cursor(), "view": self.view,
                  "events": self.events[cursor.events:],
-                 "visits": self.visits[cursor.visits:], "tracks": tracks, "tours": tours}
+                 "visits": self.visits[cursor.visits:],
+                 "photos": self.photos[cursor.photos:], "tracks": tracks, "tours": tours}
         return frame, Cursor(len(self.events), len(self.visits),
                              {u: len(p) for u, p in self.tracks.items()},
-                             {u: t["serial"] for u, t in self.tours.items()})
+                             {u: t["serial"] for u, t in self.tours.items()},
+                             len(self.photos))
 
 
 @dataclass
@@ -158,6 +201,8 @@ class _Seen:
     tour_serial: int = 0
     rate_ref: tuple[float, float] | None = None  # (wall s, vehicle s) of the rate window
     rate: float | None = None                    # vehicle s per wall s
+    photos: int = 0          # photos of this UAV sent so far
+    photographed: int = 0    # PoIs its photos confirmed
 
 
 class FrameBuilder:
@@ -168,6 +213,7 @@ class FrameBuilder:
         self.core = core
         self._seen: dict[int, _Seen] = {u: _Seen() for u in core.uavs}
         self._visited: set[int] = set()
+        self._photos = 0  # photos of core.photos (append-only) already in frames
         self._first = True
 
     def frame(self, now_s: float, events: Sequence[dict[str, Any]],
@@ -181,6 +227,7 @@ class FrameBuilder:
                 if poi not in self._visited and poi in core.poi_ids:
                     self._visited.add(poi)
                     visits.append([poi, uid, round(now_s, 2)])
+        photos = self._new_photos() if core.camera else []
         tracks: dict[str, list[list[float]]] = {}
         tours: dict[str, dict[str, Any]] = {}
         uavs = []
@@ -217,10 +264,48 @@ class FrameBuilder:
             "eta_s": None if eta_s is None else round(eta_s, 1),
             "owners": owners, "uavs": uavs,
         }
+        if core.camera:
+            confirmed = core.poi_ids.intersection(core.photos.confirmed)
+            view.update(photos=len(core.photos.photos), photographed=len(confirmed),
+                        no_photo=len(core.poi_ids) - len(confirmed),
+                        visited_no_photo=len(core.visited - confirmed))
         first, self._first = self._first, False
         return {"t": round(now_s, 3), "reset": first, "view": view,
                 "events": [e for e in events if e.get("kind") != "poi_visited"],
-                "visits": visits, "tracks": tracks, "tours": tours}
+                "visits": visits, "photos": photos, "tracks": tracks, "tours": tours}
+
+    # ---- photos -----------------------------------------------------------------------
+
+    def _new_photos(self) -> list[list[Any]]:
+        """The photos received since the previous frame, as :data:`PHOTO_FIELDS` lists
+        (what a photo confirms is decided when it arrives, so each is sent once)."""
+        book = self.core.photos
+        new = book.photos[self._photos:]
+        self._photos = len(book.photos)
+        out = []
+        for c in new:
+            row = self._photo(c)
+            out.append(row)
+            seen = self._seen.get(c.uav)
+            if seen is not None:
+                seen.photos += 1
+                if row[6] == "c":
+                    seen.photographed += 1
+        return out
+
+    def _photo(self, c: Capture) -> list[Any]:
+        core = self.core
+        e, n, _ = core.frame.point_to_enu(c.lat_deg, c.lon_deg)
+        poi = c.poi_id if c.poi_id in core.pois_m else None
+        if poi is None:
+            dist, status = c.distance_m, "n"
+        else:
+            pe, pn = core.pois_m[poi]
+            dist = math.hypot(e - pe, n - pn)
+            status = ("c" if core.photos.confirmed.get(poi) is c else
+                      "r" if dist <= core.photos.tolerance_m else "f")
+        return [c.uav, c.image_index, poi, _r(e), _r(n),
+                None if dist is None else _r(dist), status]
 
     # ---- per UAV ----------------------------------------------------------------------
 
@@ -260,6 +345,8 @@ class FrameBuilder:
             "assigned": len(st.assigned_ever), "flown_km": round(st.flown_m / 1000, 3),
             "message": st.message,
         }
+        if self.core.camera:
+            row.update(photos=seen.photos, photographed=seen.photographed)
         if last is None or st.last_enu_m is None:
             row.update(pos=None, mode="", battery_pct=None)
             return row, self._eta(st, seen, None)

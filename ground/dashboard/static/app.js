@@ -9,8 +9,9 @@
   const $ = (id) => document.getElementById(id);
 
   // ---- the model: frames folded (the same fold as DashboardModel in frames.py) -------
-  const model = { map: null, view: null, events: [], visits: [], tracks: {}, tours: {},
-                  t: 0 };
+  // photos: [uav, image_index, poi, e_m, n_m, distance_m, status] (frames.py PHOTO_FIELDS)
+  const model = { map: null, view: null, events: [], visits: [], photos: [], tracks: {},
+                  tours: {}, t: 0 };
   // what the page exposes for tests and benchmarks
   const stats = { applyMs: [], resetMs: [], frames: 0, lastFrameAt: 0, stepMs: {} };
   window.uavcov = { model, stats,
@@ -22,7 +23,10 @@
 
   const state = { mode: "live", commands: false, colour: {}, owners: null, tf: null,
                   view: { zoom: 1, dx: 0, dy: 0 },
-                  drawnVisits: 0, drawnTrack: {}, eventsShown: 0, gaSerial: "" };
+                  drawnCover: 0, drawnTrack: {}, eventsShown: 0, gaSerial: "",
+                  // a camera mission: the PoIs visited, and those a photo confirmed (-> its UAV)
+                  camera: false, visitedPois: new Set(), photographed: new Map() };
+  const WARN = "#e69f00";  // a PoI visited but without a confirmed photo
 
   // ---- geometry -------------------------------------------------------------------
   function fit() {
@@ -79,12 +83,19 @@
         const d = Math.hypot(state.tf.x(u.pos[0]) - mx, state.tf.y(u.pos[1]) - my);
         if (d < bestD) { best = u; bestD = d; }
       }
-      if (!best) { tip.hidden = true; return; }
       const f = (v, unit, k = 1) => v == null ? "–" : `${v.toFixed(k)} ${unit}`;
-      tip.textContent = [`UAV ${best.id}: ${best.state} (${best.mode || "–"})`,
-        `alt ${f(best.alt_m, "m")}, ${f(best.speed_mps, "m/s")}, heading ${f(best.heading_deg, "°", 0)}`,
-        `battery ${f(best.battery_pct, "%", 0)}, position σ ${f(best.pos_std_m, "m", 2)}`,
-        `PoIs ${best.visited}/${best.assigned}, ${best.flown_km.toFixed(2)} km flown`].join("\n");
+      if (best) {
+        const lines = [`UAV ${best.id}: ${best.state} (${best.mode || "–"})`,
+          `alt ${f(best.alt_m, "m")}, ${f(best.speed_mps, "m/s")}, heading ${f(best.heading_deg, "°", 0)}`,
+          `battery ${f(best.battery_pct, "%", 0)}, position σ ${f(best.pos_std_m, "m", 2)}`,
+          `PoIs ${best.visited}/${best.assigned}, ${best.flown_km.toFixed(2)} km flown`];
+        if (best.photos != null) lines.push(`photos ${best.photos}, ${best.photographed} PoIs confirmed`);
+        tip.textContent = lines.join("\n");
+      } else {
+        const p = state.camera && $("show-photos").checked ? nearestPhoto(mx, my, 7) : null;
+        if (!p) { tip.hidden = true; return; }
+        tip.textContent = photoText(p);
+      }
       tip.hidden = false;
       // beside the pointer, flipped to stay inside the map
       const tw = tip.offsetWidth, th = tip.offsetHeight;
@@ -92,6 +103,26 @@
       tip.style.top = `${my + 14 + th > r.height ? Math.max(0, my - 14 - th) : my + 14}px`;
     });
     el.addEventListener("mouseleave", () => { tip.hidden = true; });
+  }
+  function nearestPhoto(mx, my, within) {
+    let best = null, bestD = within;
+    for (const p of model.photos) {
+      const d = Math.hypot(state.tf.x(p[3]) - mx, state.tf.y(p[4]) - my);
+      if (d <= bestD) { best = p; bestD = d; }
+    }
+    return best;
+  }
+  // the tooltip of a photo (the image name as in geo.txt and photos.geojson)
+  function photoText([uav, index, poi, , , dist, status]) {
+    const name = `uav${uav}_${String(index).padStart(4, "0")}.jpg`;
+    const d = dist == null ? "?" : `${dist.toFixed(1)} m`;
+    const what = {
+      c: `PoI ${poi}, ${d} from it: confirms it`,
+      r: `PoI ${poi}, ${d} from it (an earlier photo confirmed it)`,
+      f: `PoI ${poi} named, but ${d} from it: confirms nothing`,
+      n: `at no PoI (nearest ${d})`,
+    }[status] || `PoI ${poi}, ${d}`;
+    return [`photo: UAV ${uav}, image ${index} (${name})`, what].join("\n");
   }
   const ctx = (id) => $(id).getContext("2d");
   function path(c, ring) {
@@ -143,17 +174,55 @@
     c.fillStyle = "#000"; c.fill();
   }
 
-  function drawVisits(from) {
+  // the coverage layer: each PoI's footprint in the colour of its visitor or, on a camera
+  // mission, of the UAV whose photo confirmed it (a visit alone covers nothing there)
+  const coverList = () => state.camera ? model.photos : model.visits;
+  function drawCoverage(from) {
     const c = ctx("layer-coverage"), m = model.map;
     if (from === 0) c.clearRect(0, 0, state.tf.w, state.tf.h);
     if (!$("show-coverage").checked) return;
-    for (let k = from; k < model.visits.length; k++) {
-      const [poi, uav] = model.visits[k];
+    const list = coverList();
+    for (let k = from; k < list.length; k++) {
+      let poi, uav;
+      if (state.camera) {
+        if (list[k][6] !== "c") continue;
+        [uav, , poi] = list[k];
+      } else {
+        [poi, uav] = list[k];
+      }
       const ring = m.footprints[poi];
       if (!ring) continue;
       c.beginPath(); path(c, ring);
       c.fillStyle = tint(colourOf(uav), 0.22); c.fill();
       c.strokeStyle = tint(colourOf(uav), 0.6); c.lineWidth = 0.7; c.stroke();
+    }
+  }
+
+  // the photos layer (camera missions): the visited PoIs still without a photo outlined in
+  // the warning colour, then every photo as a small diamond (filled: at its PoI; hollow:
+  // it confirms nothing). Redrawn whole when a visit or a photo arrives.
+  function drawPhotos() {
+    const c = ctx("layer-photos"), { x, y, w, h } = state.tf, m = model.map;
+    c.clearRect(0, 0, w, h);
+    if (!state.camera || !$("show-photos").checked) return;
+    c.setLineDash([4, 3]); c.lineWidth = 1.6; c.strokeStyle = WARN;
+    c.fillStyle = "rgba(230,159,0,0.14)";
+    for (const poi of state.visitedPois) {
+      if (state.photographed.has(poi)) continue;
+      const ring = m.footprints[poi];
+      if (ring && ring.length) { c.beginPath(); path(c, ring); c.fill(); c.stroke(); }
+      const [e, n] = m.pois[poi] || [];
+      if (e != null) { c.beginPath(); c.arc(x(e), y(n), 4, 0, 2 * Math.PI); c.stroke(); }
+    }
+    c.setLineDash([]); c.lineWidth = 1;
+    for (const [uav, , , e, n, , status] of model.photos) {
+      const px = x(e), py = y(n), col = colourOf(uav);
+      c.beginPath();
+      c.moveTo(px, py - 4); c.lineTo(px + 4, py); c.lineTo(px, py + 4); c.lineTo(px - 4, py);
+      c.closePath();
+      const counted = status === "c" || status === "r";
+      c.fillStyle = counted ? col : "#fff"; c.fill();
+      c.strokeStyle = counted ? "#fff" : col; c.stroke();
     }
   }
 
@@ -235,6 +304,13 @@
     $("eta").textContent = v.paused ? "paused" : v.state === "complete" ? "done" : fmtS(v.eta_s);
     $("elapsed").textContent = fmtS(v.elapsed_s);
     $("mission-state").textContent = v.paused ? `${v.state} (paused)` : v.state;
+    if (state.camera && v.photographed != null) {
+      $("photographed-count").textContent = `${v.photographed}/${v.pois}`;
+      const none = $("no-photo-count");
+      none.textContent = `${v.no_photo}`;
+      none.className = v.no_photo && v.visited_no_photo ? "some" : "";
+      $("no-photo-visited").textContent = v.visited_no_photo ? `(${v.visited_no_photo} visited)` : "";
+    }
   }
 
   // one row per UAV, its cells kept; a cell is written only when its text changes
@@ -246,13 +322,13 @@
       tr.dataset.uav = u.id;
       tr.innerHTML = `<td class="swatch"><i style="background:${colourOf(u.id)}"></i></td>` +
         `<td>${u.id}</td><td class="state"></td><td class="mode"></td><td class="batt"></td>` +
-        `<td class="pois"></td><td class="km"></td><td class="eta"></td>` +
+        `<td class="pois"></td><td class="photos camera-only"></td><td class="km"></td><td class="eta"></td>` +
         `<td><button type="button" class="rtl danger" data-uav="${u.id}">RTL</button></td>`;
       const button = tr.querySelector("button.rtl");
       button.addEventListener("click", () => send({ command: "rtl", uavs: [u.id] }, `RTL UAV ${u.id}`));
       $("fleet").tBodies[0].appendChild(tr);
       row = rows[u.id] = { tr, button, offline: null, disabled: null, cells: {} };
-      for (const k of ["state", "mode", "batt", "pois", "km", "eta"]) {
+      for (const k of ["state", "mode", "batt", "pois", "photos", "km", "eta"]) {
         row.cells[k] = { el: tr.querySelector(`.${k}`), text: null };
       }
     }
@@ -276,6 +352,10 @@
       setCell(row, "mode", u.mode || "");
       setCell(row, "batt", u.battery_pct == null ? "–" : `${Math.round(u.battery_pct)}%`);
       setCell(row, "pois", `${u.visited}/${u.assigned}`);
+      if (u.photos != null) {
+        setCell(row, "photos", `${u.photos}`,
+                u.photographed < u.visited ? "photos camera-only missing" : "photos camera-only");
+      }
       setCell(row, "km", u.flown_km.toFixed(2));
       setCell(row, "eta", fmtS(u.eta_s));
       const disabled = !state.commands || !u.alive || u.recalled ||
@@ -355,14 +435,20 @@
     const t0 = performance.now();
     const reset = !!frame.reset;
     if (reset) {
-      model.visits = []; model.tracks = {}; model.tours = {};
+      model.visits = []; model.photos = []; model.tracks = {}; model.tours = {};
       if (state.mode === "replay") model.events = [];
-      state.drawnVisits = 0;
+      state.drawnCover = 0; state.visitedPois = new Set(); state.photographed = new Map();
     }
     model.t = frame.t;
     if (frame.view) model.view = frame.view;
     if (frame.events) model.events.push(...frame.events);
-    if (frame.visits) model.visits.push(...frame.visits);
+    const visits = frame.visits || [], photos = frame.photos || [];
+    model.visits.push(...visits);
+    model.photos.push(...photos);
+    for (const [poi] of visits) state.visitedPois.add(poi);
+    for (const [uav, , poi, , , , status] of photos) {
+      if (status === "c") state.photographed.set(poi, uav);
+    }
     let toursChanged = false;
     for (const [uav, pts] of Object.entries(frame.tracks || {})) {
       (model.tracks[uav] = model.tracks[uav] || []).push(...pts);
@@ -380,9 +466,10 @@
     };
     if (reset || ownersChanged) step("base", drawBase);
     if (reset || ownersChanged || toursChanged) step("tours", drawTours);
-    step("coverage", () => drawVisits(reset ? 0 : state.drawnVisits));
-    state.drawnVisits = model.visits.length;
+    step("coverage", () => drawCoverage(reset ? 0 : state.drawnCover));
+    state.drawnCover = coverList().length;
     step("tracks", () => drawTracks(reset));
+    if (state.camera && (reset || visits.length || photos.length)) step("photos", drawPhotos);
     step("uavs", drawUavs);
     step("summary", drawSummary);
     step("fleet", drawFleet);
@@ -405,7 +492,7 @@
     requestAnimationFrame(() => {
       redrawPending = false;
       fit();
-      drawBase(); drawTours(); drawVisits(0); drawTracks(true); drawUavs();
+      drawBase(); drawTours(); drawCoverage(0); drawTracks(true); drawPhotos(); drawUavs();
       state.gaSerial = ""; drawGa();
     });
   }
@@ -478,6 +565,19 @@
     info.map.uavs.forEach((u) => { state.colour[u.id] = u.colour; });
     $("mission-name").textContent = info.map.mission;
     $("mission-mode").textContent = `${info.map.mission_id} · ${info.mode}`;
+    const cam = info.map.camera;  // absent from recordings made before the camera existed
+    if (cam) {
+      state.camera = true;
+      document.body.classList.add("camera");
+      const [fe, fn] = cam.footprint_m;
+      $("camera-info").textContent = `${cam.name} · GSD ${cam.gsd_cm.toFixed(2)} cm/px · ` +
+        `${cam.altitude_m.toFixed(0)} m · footprint ${fe.toFixed(1)} × ${fn.toFixed(1)} m`;
+      $("camera-info").title = `${cam.name}${cam.preset ? ` (preset ${cam.preset})` : ""}: ` +
+        `GSD ${cam.gsd_cm.toFixed(2)} cm/px at ${cam.altitude_m.toFixed(1)} m above the base; ` +
+        `each photo sees ${cam.image_footprint_m[0].toFixed(1)} × ${cam.image_footprint_m[1].toFixed(1)} m ` +
+        `(east × north), ${cam.front_overlap_pct.toFixed(0)} % front and ${cam.side_overlap_pct.toFixed(0)} % ` +
+        `side overlap leave ${fe.toFixed(1)} × ${fn.toFixed(1)} m`;
+    }
     if (!info.commands) { $("fleet-buttons").hidden = true; document.body.classList.add("no-commands"); }
     fit();
     drawBase(); drawTours();
@@ -498,7 +598,7 @@
     } else {
       connect("api/stream");
     }
-    for (const id of ["show-cells", "show-coverage", "show-tours", "show-tracks"]) {
+    for (const id of ["show-cells", "show-coverage", "show-tours", "show-tracks", "show-photos"]) {
       $(id).addEventListener("change", redrawAll);
     }
     window.addEventListener("resize", redrawAll);
