@@ -12,7 +12,12 @@
   UAV's telemetry track (``telemetry.jsonl``), the agents' progress messages
   (``progress.jsonl``) and the ground's events (``events.jsonl``);
 * ``mission.db`` (SQLite: the mission id, start time and state; the assignments, tours,
-  tracks and events when their JSONL file is missing) and ``report.json`` if present.
+  tracks and events when their JSONL file is missing) and ``report.json`` if present;
+* on a camera mission, the camera (:class:`CameraRecord`, from plan.json's
+  ``mission.camera``, else the assignments') and the photos the vehicles confirmed
+  (:class:`PhotoRecord`, ``captures.jsonl``, else mission.db's last snapshot), each
+  judged by the ground's own rule (:class:`~uavcov.ground.captures.CaptureBook`: the PoI
+  a photo confirms, once each, within 5 m).
 
 Unknown fields and unknown files are ignored (newer recordings add some); every file but
 one of the recorded ones is optional. Bad input raises
@@ -48,13 +53,18 @@ from uavcov.common.errors import InputError
 from uavcov.common.footprint import parse_footprint
 from uavcov.common.geometry import EnuFrame
 from uavcov.common.mission import NoFlyZone
+from uavcov.common.schema import Capture
+
+from .captures import CaptureBook
 
 __all__ = [
     "RECORD_FILES",
     "AssignmentRecord",
+    "CameraRecord",
     "EventRecord",
     "MissionRecord",
     "MissionStatic",
+    "PhotoRecord",
     "ProgressRecord",
     "ReplanRecord",
     "StateSpan",
@@ -85,6 +95,52 @@ _CLOCK_RESET_S = 5.0
 
 
 @dataclass(frozen=True)
+class CameraRecord:
+    """The survey camera of a camera mission, as far as the record knows it (None:
+    unknown): the camera's ``name`` and ``preset``, the ground sample distance ``gsd_cm``
+    (cm/px) at ``altitude_m`` above the base, ``footprint_m`` (east, north: what the
+    overlaps leave of a photo, the mesh's footprint), ``image_footprint_m`` (east, north:
+    the ground one photo sees), the ``front_overlap`` and ``side_overlap`` fractions and
+    the hover ``hold_s`` before each shot. From plan.json every field is known; from the
+    assignments only the altitude, the GSD and the hold."""
+
+    name: str | None = None
+    preset: str | None = None
+    gsd_cm: float | None = None
+    altitude_m: float | None = None
+    footprint_m: tuple[float, float] | None = None
+    image_footprint_m: tuple[float, float] | None = None
+    front_overlap: float | None = None
+    side_overlap: float | None = None
+    hold_s: float | None = None
+
+
+@dataclass(frozen=True)
+class PhotoRecord:
+    """A photo a vehicle confirmed (a ``capture`` message; resends left out): image
+    ``image_index`` of UAV ``uav`` at ``lat_deg``, ``lon_deg`` (WGS84), ``alt_m`` above
+    home, vehicle time ``t_s``; ``poi_id`` the PoI the agent named (None: none),
+    ``distance_m`` the agent's distance to its nearest PoI; ``enu_m`` (east, north) in
+    the mission frame (None without a frame), ``distance_to_poi_m`` the ground's distance
+    to ``poi_id``; ``confirms`` the PoI this photo confirmed by the ground's rule (None:
+    none: at no PoI, too far from the one named, or that PoI had its photo already);
+    ``rx_unix_s`` when the ground received it."""
+
+    uav: int
+    image_index: int
+    t_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    poi_id: int | None = None
+    distance_m: float | None = None
+    enu_m: tuple[float, float] | None = None
+    distance_to_poi_m: float | None = None
+    confirms: int | None = None
+    rx_unix_s: float | None = None
+
+
+@dataclass(frozen=True)
 class MissionStatic:
     """The mission's fixed part, ENU metres of the frame at ``origin_*`` (WGS84 deg, m).
 
@@ -93,7 +149,7 @@ class MissionStatic:
     without plan.geojson, an entry None for an empty cell); ``footprint``: the sensor
     footprint spec (``circle:R``, ``square:S``, ``rect:LxW``; None if unknown);
     ``planned_m``: the ground's planned tour per UAV, (m, 2) base -> ... -> base (from
-    plan.json; empty without it).
+    plan.json; empty without it); ``camera``: the survey camera (None: none, or unknown).
     """
 
     origin_lat_deg: float
@@ -107,6 +163,7 @@ class MissionStatic:
     cells_m: tuple[BaseGeometry | None, ...] | None
     footprint: str | None
     planned_m: Mapping[int, FloatArray] = field(default_factory=dict)
+    camera: CameraRecord | None = None
 
     def footprints_m(self) -> NDArray[np.object_] | None:
         """(n,) each PoI's sensor footprint polygon (ENU m), None if the spec is unknown."""
@@ -118,7 +175,8 @@ class MissionStatic:
 @dataclass(frozen=True)
 class AssignmentRecord:
     """One assignment revision of one UAV (``assignments.jsonl``): its PoIs
-    ``poi_ids`` at ``pois_m`` (k, 2) ENU m; the rest None when not recorded."""
+    ``poi_ids`` at ``pois_m`` (k, 2) ENU m; the rest None when not recorded (``camera``:
+    None without a camera)."""
 
     uav: int
     revision: int
@@ -132,6 +190,7 @@ class AssignmentRecord:
     takeoff_delay_s: float | None = None
     origin: tuple[float, float, float] | None = None  # lat_deg, lon_deg, alt_m
     no_fly_m: tuple[FloatArray, ...] = ()
+    camera: CameraRecord | None = None
 
 
 @dataclass(frozen=True)
@@ -259,7 +318,9 @@ class MissionRecord:
     ``state``: ``complete``, ``failed``, ``interrupted`` or ``running`` (no end recorded:
     still flying, or the ground station was killed); ``assignments`` and ``tours``: per
     UAV, by revision (tours in arrival order); ``report``: report.json's document;
-    ``warnings``: what the reader skipped; ``sources``: the names of the files it read.
+    ``warnings``: what the reader skipped; ``sources``: the names of the files it read;
+    ``photos``: every photo the vehicles confirmed, in arrival order (none without a
+    camera).
     """
 
     state_dir: Path
@@ -278,6 +339,7 @@ class MissionRecord:
     report: Mapping[str, Any] | None
     warnings: tuple[str, ...] = ()
     sources: tuple[str, ...] = ()
+    photos: tuple[PhotoRecord, ...] = ()
 
     # ---- times ------------------------------------------------------------------------
 
@@ -350,6 +412,29 @@ class MissionRecord:
             if v.poi in ids:
                 out.setdefault(v.poi, v.uav)
         return out
+
+    @property
+    def camera(self) -> CameraRecord | None:
+        """The mission's camera: plan.json's, else the assignments'; a camera with every
+        field unknown when only report.json says there was one; None: no camera."""
+        if self.static is not None and self.static.camera is not None:
+            return self.static.camera
+        cam = next((a.camera for revs in self.assignments.values() for a in revs
+                    if a.camera is not None), None)
+        if cam is None and (self.report or {}).get("camera") is True:
+            return CameraRecord()
+        return cam
+
+    def photographed_by(self) -> dict[int, int]:
+        """PoI id -> the UAV whose photo confirmed it (PoIs of this mission only)."""
+        ids = set(self.poi_ids)
+        return {p.confirms: p.uav for p in self.photos
+                if p.confirms is not None and p.confirms in ids}
+
+    def unphotographed(self) -> tuple[int, ...]:
+        """The mission's PoIs without a confirmed photo, ascending."""
+        done = self.photographed_by()
+        return tuple(i for i in self.poi_ids if i not in done)
 
     def replans(self) -> tuple[ReplanRecord, ...]:
         """Every re-plan: from the ``replan`` events, else from report.json."""
@@ -495,6 +580,29 @@ def _point(v: Any) -> tuple[float, float]:
     return float(pts[0, 0]), float(pts[0, 1])
 
 
+def _camera(v: Any) -> CameraRecord:
+    """A camera object (plan.json's ``mission.camera``, an assignment's ``camera``);
+    every member optional, a wrong one named."""
+    if not isinstance(v, dict):
+        raise _BadError(f"{_show(v)} is not an object")
+
+    def member(name: str, check: Check) -> Any:
+        if v.get(name) is None:
+            return None
+        try:
+            return check(v[name])
+        except _BadError as exc:
+            raise _BadError(f"{name}: {exc}") from None
+
+    return CameraRecord(
+        name=member("name", _text), preset=member("preset", _text),
+        gsd_cm=member("gsd_cm", _num), altitude_m=member("altitude_m", _num),
+        footprint_m=member("footprint_m", _point),
+        image_footprint_m=member("image_footprint_m", _point),
+        front_overlap=member("front_overlap", _num), side_overlap=member("side_overlap", _num),
+        hold_s=member("hold_s", _num))
+
+
 def _optional(check: Check) -> Check:
     def inner(v: Any) -> Any:
         return None if v is None else check(v)
@@ -595,7 +703,7 @@ def _assignment(ln: _Line) -> AssignmentRecord:
         pois_m=pois, mission=ln.may("mission", _text), mission_id=ln.may("mission_id", _text),
         base_m=ln.may("base_enu_m", _point), pad_m=ln.may("pad_enu_m", _point),
         altitude_m=ln.may("altitude_m", _num), takeoff_delay_s=ln.may("takeoff_delay_s", _num),
-        origin=origin, no_fly_m=no_fly)
+        origin=origin, no_fly_m=no_fly, camera=ln.may("camera", _camera))
 
 
 def _tour(ln: _Line) -> TourRecord:
@@ -617,6 +725,49 @@ def _progress(lines: Iterable[_Line]) -> list[ProgressRecord]:
             state=ln.need("state", _text), t_s=ln.need("t_s", _num),
             poi_id=ln.may("poi_id", _int), message=ln.may("message", _text, ""),
             sent_unix_s=ln.may("sent_unix_s", _num), rx_unix_s=ln.may("rx_unix_s", _num)))
+    return out
+
+
+def _photos(lines: Iterable[_Line], mission_id: str, frame: EnuFrame | None,
+            static: MissionStatic | None) -> list[PhotoRecord]:
+    """The photos of ``captures`` lines of this mission (another mission's, and resends,
+    left out), judged as the ground judges them (a :class:`CaptureBook` fed in the same
+    order); without a frame none is placed or confirms anything."""
+    book = CaptureBook()
+    pois: dict[int, tuple[float, float]] = {}
+    if static is not None:
+        pois = {int(i): (float(p[0]), float(p[1]))
+                for i, p in zip(static.poi_ids, static.pois_m, strict=True)}
+    out: list[PhotoRecord] = []
+    seen: set[tuple[int, int, float]] = set()
+    for ln in lines:
+        mid = ln.may("mission_id", _text)
+        if mid is not None and mission_id not in (mid, "?"):  # "?": the id is unknown
+            continue
+        c = Capture(
+            uav=ln.need("uav", _int), mission_id=mid or mission_id,
+            poi_id=ln.may("poi_id", _int), image_index=ln.need("image_index", _int),
+            t_s=ln.need("t_s", _num), lat_deg=ln.need("lat_deg", _num),
+            lon_deg=ln.need("lon_deg", _num), alt_m=ln.need("alt_m", _num),
+            roll_deg=ln.may("roll_deg", _num, 0.0), pitch_deg=ln.may("pitch_deg", _num, 0.0),
+            yaw_deg=ln.may("yaw_deg", _num, 0.0), distance_m=ln.may("distance_m", _num))
+        key = (c.uav, c.image_index, c.t_s)
+        if key in seen:
+            continue  # the agent's resend of the same photo
+        seen.add(key)
+        enu = to_poi = confirms = None
+        if frame is not None:
+            _, confirms = book.add(c, pois, frame)
+            e, n, _ = frame.point_to_enu(c.lat_deg, c.lon_deg)
+            enu = (float(e), float(n))
+            if c.poi_id in pois:
+                pe, pn = pois[c.poi_id]
+                to_poi = math.hypot(e - pe, n - pn)
+        out.append(PhotoRecord(
+            uav=c.uav, image_index=c.image_index, t_s=c.t_s, lat_deg=c.lat_deg,
+            lon_deg=c.lon_deg, alt_m=c.alt_m, poi_id=c.poi_id, distance_m=c.distance_m,
+            enu_m=enu, distance_to_poi_m=to_poi, confirms=confirms,
+            rx_unix_s=ln.may("rx_unix_s", _num)))
     return out
 
 
@@ -722,6 +873,8 @@ def _plan_static(plan_path: Path, geojson_path: Path) -> MissionStatic | None:
             inner = _ll_to_m(frame, ll) if ll.shape[0] else np.zeros((0, 2))
             planned[_int(u["id"])] = np.vstack([base_m, inner, base_m])
         footprint = doc["mission"].get("footprint")
+        camera = doc["mission"].get("camera")  # absent from plans written before it
+        camera = None if camera is None else _camera(camera)
     except (_BadError, KeyError, TypeError, AttributeError) as exc:
         raise InputError(str(plan_path), "plan", f"not a uavcov plan.json: {exc}") from None
     region, cells = _geojson_static(geojson_path, frame, ids)
@@ -729,7 +882,8 @@ def _plan_static(plan_path: Path, geojson_path: Path) -> MissionStatic | None:
         origin_lat_deg=frame.origin_lat_deg, origin_lon_deg=frame.origin_lon_deg,
         origin_alt_m=frame.origin_alt_m, base_m=base_m, region_m=region, no_fly=tuple(zones),
         poi_ids=ids, pois_m=pois_m, cells_m=cells,
-        footprint=footprint if isinstance(footprint, str) else None, planned_m=planned)
+        footprint=footprint if isinstance(footprint, str) else None, planned_m=planned,
+        camera=camera)
 
 
 def _ll_to_m(frame: EnuFrame, lonlat: FloatArray) -> FloatArray:
@@ -791,7 +945,8 @@ def _static_from_assignments(assignments: dict[int, list[AssignmentRecord]],
         base_m=a.base_m or (0.0, 0.0), region_m=None,
         no_fly=tuple(NoFlyZone("", Polygon(z)) for z in a.no_fly_m if z.shape[0] >= 3),
         poi_ids=ids, pois_m=np.asarray([pois[i] for i in ids], dtype=float).reshape(-1, 2),
-        cells_m=None, footprint=None)
+        cells_m=None, footprint=None,
+        camera=next((r.camera for r in first if r.camera is not None), None))
 
 
 # ---------------------------------------------------------------------- mission.db
@@ -806,6 +961,7 @@ class _Db:
     tours: list[dict[str, Any]] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
     tracks: dict[int, list[tuple[float, ...]]] = field(default_factory=dict)
+    captures: list[dict[str, Any]] = field(default_factory=list)  # the last snapshot's
 
 
 def _read_db(path: Path) -> _Db:
@@ -831,6 +987,11 @@ def _read_db(path: Path) -> _Db:
             for uav, *rest in db.execute("SELECT uav, t_s, lat_deg, lon_deg, alt_m FROM track "
                                          "ORDER BY uav, t_s"):
                 out.tracks.setdefault(int(uav), []).append(tuple(rest))
+        if "snapshot" in tables:
+            row = db.execute("SELECT doc FROM snapshot WHERE id = 1").fetchone()
+            snap = json.loads(row[0]) if row is not None else None
+            if isinstance(snap, dict) and isinstance(snap.get("captures"), list):
+                out.captures = [d for d in snap["captures"] if isinstance(d, dict)]
     except (sqlite3.Error, json.JSONDecodeError) as exc:
         raise InputError(str(path), "database",
                          f"not a readable uavcov mission database: {exc}") from None
@@ -925,6 +1086,7 @@ def load_record(state_dir: Path) -> MissionRecord:
                         "tracks have no ENU positions")
 
     mission, mission_id = _identity(report, db.meta, assignments, events, state_dir)
+    photos = _photos(lines("captures", db.captures), mission_id, frame, static)
     started = _started(db.meta, events, tracks, progress)
     ended, state = _end(events, report, db.meta)
     uav_ids = _uav_ids(report, assignments, static, tours, tracks)
@@ -934,7 +1096,8 @@ def load_record(state_dir: Path) -> MissionRecord:
         assignments={u: tuple(v) for u, v in sorted(assignments.items())},
         tours={u: tuple(v) for u, v in sorted(tours.items())}, tracks=tracks,
         progress=tuple(progress), events=tuple(sorted(events, key=lambda e: e.t_unix_s)),
-        report=report, warnings=tuple(warnings), sources=tuple(sorted(sources)))
+        report=report, warnings=tuple(warnings), sources=tuple(sorted(sources)),
+        photos=tuple(photos))
 
 
 def _identity(report: dict[str, Any] | None, meta: dict[str, str],

@@ -10,9 +10,15 @@ The figure (matplotlib's object API on an Agg canvas, as :mod:`uavcov.ground.fig
 (a) each UAV's planned tours (dashed: the last revision; dotted: earlier ones) and flown
 track (solid) over the region, the no-fly zones and the base; (b) the coverage map: each
 PoI's sensor footprint filled in the colour of the UAV that visited it, unvisited ones
-outlined red and cross-hatched; (c) a timeline per UAV: its states over mission time as
-bars, ticks for PoI visits, re-plans as vertical lines, losses and warnings as markers.
-UAV colours are those of plan.png and flight.png (tab10 in fleet order).
+outlined red and cross-hatched (on a camera mission: filled in the colour of the UAV
+whose photo confirmed it, the PoIs visited without a photo hatched orange, and every
+photo a small diamond); (c) a timeline per UAV: its states over mission time as bars,
+ticks for PoI visits, re-plans as vertical lines, losses and warnings as markers. UAV
+colours are those of plan.png and flight.png (tab10 in fleet order).
+
+On a camera mission the Markdown also names the camera (GSD, altitude, footprint,
+overlaps), counts each UAV's photos and lists the PoIs without a confirmed photo; a
+mission without a camera is reported as before.
 """
 
 from __future__ import annotations
@@ -39,9 +45,10 @@ from shapely.geometry.base import BaseGeometry
 
 from uavcov.common.footprint import format_coverage
 
+from .captures import CAPTURE_TOLERANCE_M
 from .figures import _draw_base, _draw_context, _outline, _paths, _uav_colours
 from .flight_outputs import _limits, _style_map
-from .mission_record import MissionRecord, load_record
+from .mission_record import CameraRecord, MissionRecord, load_record
 
 __all__ = [
     "FIGURE_DPI",
@@ -50,11 +57,13 @@ __all__ = [
     "STATE_COLOURS",
     "Coverage",
     "UavRow",
+    "camera_text",
     "coverage",
     "figure_size_in",
     "mission_figure",
     "report_markdown",
     "uav_rows",
+    "unphotographed",
     "write_mission_report",
 ]
 
@@ -77,6 +86,7 @@ _OTHER_STATE = "#969696"
 _HATCHED: dict[str, tuple[str | None, str]] = {"offline": ("///", "#bdbdbd"),
                                                "lost": ("xx", "#67000d")}
 _UNVISITED_RED = "#d62728"
+_NO_PHOTO_AMBER = "#e69f00"   # visited, but no photo of it was confirmed
 _FIG_WIDTH_IN = 16.0
 _MAPS_IN = 6.9          # height of the map row
 _TOP_IN, _GAP_IN, _BOTTOM_IN = 0.95, 1.0, 1.25
@@ -94,7 +104,9 @@ _LEGEND_UAVS = 10       # larger fleets get no per-UAV legend lines on the maps
 class UavRow:
     """One UAV's line of the report: ``state``, PoIs assigned (every revision) and
     visited, ``planned_tour_m`` (its last tour), ``flown_m``, ``ga_solve_s`` (last
-    tour), ``battery_end_pct``, ``revision`` (last assignment); None when unknown."""
+    tour), ``battery_end_pct``, ``revision`` (last assignment); None when unknown. On a
+    camera mission ``photos`` (its photos the ground received) and ``pois_photographed``
+    (the PoIs they confirmed); None without a camera."""
 
     uav: int
     state: str
@@ -105,21 +117,30 @@ class UavRow:
     ga_solve_s: float | None
     battery_end_pct: float | None
     revision: int
+    photos: int | None = None
+    pois_photographed: int | None = None
 
 
 @dataclass(frozen=True)
 class Coverage:
-    """PoIs ``visited`` of ``total``; ``area_fraction``: the share of the region less its
-    no-fly zones that the visited PoIs' footprints cover (None without region or
-    footprint)."""
+    """PoIs ``visited`` of ``total``; on a camera mission ``photographed`` (the PoIs with
+    a confirmed photo: what covers a PoI there; None without a camera). ``area_fraction``:
+    the share of the region less its no-fly zones that the covered PoIs' footprints
+    cover (None without region or footprint)."""
 
     visited: int
     total: int
     area_fraction: float | None
+    photographed: int | None = None
+
+    @property
+    def covered(self) -> int:
+        """The PoIs covered: photographed on a camera mission, else visited."""
+        return self.visited if self.photographed is None else self.photographed
 
     @property
     def fraction(self) -> float:
-        return self.visited / self.total if self.total else 1.0
+        return self.covered / self.total if self.total else 1.0
 
 
 def _final(record: MissionRecord) -> bool:
@@ -137,9 +158,20 @@ def uav_rows(record: MissionRecord) -> list[UavRow]:
                     if isinstance(u, dict) and isinstance(u.get("uav"), int)}
     spans = record.state_spans()
     visits = record.visits()
+    camera = record.camera is not None
+    by_photo = record.photographed_by() if camera else {}
     rows = []
     for uav in record.uav_ids:
         r = reported.get(uav)
+        photos: int | None = None
+        confirmed: int | None = None
+        if camera:
+            photos = sum(1 for p in record.photos if p.uav == uav)
+            confirmed = sum(1 for u in by_photo.values() if u == uav)
+            if r is not None and isinstance(r.get("captures"), int):
+                photos = int(r["captures"])
+                if isinstance(r.get("pois_captured"), int):
+                    confirmed = int(r["pois_captured"])
         if r is not None:
             rows.append(UavRow(
                 uav=uav, state=str(r.get("state", "?")),
@@ -149,7 +181,8 @@ def uav_rows(record: MissionRecord) -> list[UavRow]:
                 flown_m=float(r.get("flown_distance_m") or 0.0),
                 ga_solve_s=_opt_float(r.get("ga_solve_s")),
                 battery_end_pct=_opt_float(r.get("battery_end_pct")),
-                revision=int(r.get("revision", 0))))
+                revision=int(r.get("revision", 0)), photos=photos,
+                pois_photographed=confirmed))
             continue
         assigned = record.assigned_ever(uav)
         tours = record.tours.get(uav, ())
@@ -163,29 +196,63 @@ def uav_rows(record: MissionRecord) -> list[UavRow]:
             flown_m=track.flown_m if track is not None else 0.0,
             ga_solve_s=tours[-1].solve_s if tours else None,
             battery_end_pct=track.battery_end_pct if track is not None else None,
-            revision=revs[-1].revision if revs else 0))
+            revision=revs[-1].revision if revs else 0, photos=photos,
+            pois_photographed=confirmed))
     return rows
 
 
 def coverage(record: MissionRecord) -> Coverage:
-    """The mission's coverage: report.json's PoI counts when final, else the record's."""
+    """The mission's coverage: report.json's PoI counts when final, else the record's
+    (on a camera mission the photographed PoIs too; the area is theirs then)."""
+    camera = record.camera is not None
+    photographed = len(record.photographed_by()) if camera else None
     if _final(record) and record.report is not None and isinstance(
             record.report.get("pois"), int):
         visited, total = int(record.report.get("pois_visited", 0)), int(record.report["pois"])
+        if camera and isinstance(record.report.get("pois_captured"), int):
+            photographed = int(record.report["pois_captured"])
     else:
         visited, total = len(record.visited_by()), len(record.poi_ids)
     area = None
     st = record.static
     foot = st.footprints_m() if st is not None else None
     if st is not None and st.region_m is not None and foot is not None and st.region_m.area:
-        seen = set(record.visited_by())
+        seen = set(record.photographed_by() if camera else record.visited_by())
         rows = [k for k, i in enumerate(st.poi_ids) if i in seen]
         union = shapely.union_all(foot[rows]) if rows else shapely.Polygon()
         # what must be covered: the region less its no-fly zones (as the planner's figure)
         must = shapely.difference(st.region_m,
                                   shapely.union_all([z.polygon for z in st.no_fly]))
         area = float(shapely.intersection(must, union).area / must.area) if must.area else 1.0
-    return Coverage(visited, total, area)
+    return Coverage(visited, total, area, photographed)
+
+
+def camera_text(cam: CameraRecord) -> str:
+    """One line on the camera: its name (and preset), then the GSD at the altitude, the
+    footprint the overlaps leave (and a photo's), the overlaps and the hold, each left
+    out when unknown."""
+    if cam == CameraRecord():
+        return "unknown (report.json says the mission had one)"
+    name = cam.name or "camera"
+    head = f"{name} (preset `{cam.preset}`)" if cam.preset else name
+    parts = []
+    if cam.gsd_cm is not None:
+        at = "" if cam.altitude_m is None else f" at {cam.altitude_m:.1f} m above the base"
+        parts.append(f"GSD {cam.gsd_cm:.2f} cm/px{at}")
+    elif cam.altitude_m is not None:
+        parts.append(f"{cam.altitude_m:.1f} m above the base")
+    if cam.footprint_m is not None:
+        foot = f"footprint {cam.footprint_m[0]:.1f} x {cam.footprint_m[1]:.1f} m (east x north)"
+        if cam.image_footprint_m is not None:
+            foot += (f" of a {cam.image_footprint_m[0]:.1f} x {cam.image_footprint_m[1]:.1f}"
+                     " m photo")
+        parts.append(foot)
+    if cam.front_overlap is not None and cam.side_overlap is not None:
+        parts.append(f"overlaps {100 * cam.front_overlap:.0f} % front, "
+                     f"{100 * cam.side_overlap:.0f} % side")
+    if cam.hold_s is not None:
+        parts.append(f"hold {cam.hold_s:g} s before each shot")
+    return head + (": " + ", ".join(parts) if parts else "")
 
 
 def _opt_float(v: object) -> float | None:
@@ -221,6 +288,12 @@ def report_markdown(record: MissionRecord, figure_name: str | None = FIGURE_NAME
                  "station stopped without writing its report)")
     area = "" if cov.area_fraction is None else (
         f"; footprints cover {format_coverage(cov.area_fraction)} of the region")
+    cam = record.camera
+    if cov.photographed is None:
+        covered = f"{cov.visited} of {cov.total} PoIs ({format_coverage(cov.fraction)}){area}"
+    else:
+        covered = (f"{cov.photographed} of {cov.total} PoIs photographed "
+                   f"({format_coverage(cov.fraction)}), {cov.visited} visited{area}")
     out = [
         f"# Mission report: {record.mission}", "",
         "| | |", "|---|---|",
@@ -229,22 +302,32 @@ def report_markdown(record: MissionRecord, figure_name: str | None = FIGURE_NAME
         f"| Started | {started} |",
         f"| Duration | {record.duration_s:.1f} s ({_clock(record.duration_s)}) |",
         f"| Final state | {state} |",
-        f"| Coverage | {cov.visited} of {cov.total} PoIs "
-        f"({format_coverage(cov.fraction)}){area} |",
+        f"| Coverage | {covered} |",
+    ]
+    if cam is not None:
+        out += [f"| Camera | {_cell(camera_text(cam))} |",
+                f"| Photos | {_photo_count(record)} confirmed by the vehicles |"]
+    out += [
         f"| UAVs | {len(record.uav_ids)} |", "",
     ]
     if figure_name is not None:
         out += [f"![tours, coverage and timeline]({figure_name})", ""]
+    photo_cols = ("", "") if cam is None else (" photos | PoIs photographed |", "---:|---:|")
     out += ["## UAVs", "",
-            "| UAV | state | revision | PoIs assigned | PoIs visited | planned tour (km) "
-            "| flown (km) | GA solve (s) | battery at end (%) |",
-            "|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+            "| UAV | state | revision | PoIs assigned | PoIs visited |" + photo_cols[0]
+            + " planned tour (km) | flown (km) | GA solve (s) | battery at end (%) |",
+            "|---:|---|---:|---:|---:|" + photo_cols[1] + "---:|---:|---:|---:|"]
     for r in uav_rows(record):
         solve = "-" if r.ga_solve_s is None else f"{r.ga_solve_s:.3f}"
         batt = "-" if r.battery_end_pct is None else f"{r.battery_end_pct:.0f}"
+        photos = "" if cam is None else (
+            f" {_opt(r.photos)} | {_opt(r.pois_photographed)} |")
         out.append(f"| {r.uav} | {r.state} | {r.revision} | {r.pois_assigned} | "
-                   f"{r.pois_visited} | {_km(r.planned_tour_m)} | {_km(r.flown_m)} | "
+                   f"{r.pois_visited} |{photos} {_km(r.planned_tour_m)} | {_km(r.flown_m)} | "
                    f"{solve} | {batt} |")
+    if cam is not None:
+        out += ["", "## Photos", ""]
+        out += _photo_lines(record)
     out += ["", "## Re-plans", ""]
     replans = record.replans()
     if not replans:
@@ -269,6 +352,77 @@ def report_markdown(record: MissionRecord, figure_name: str | None = FIGURE_NAME
     for w in record.warnings:
         out.append(f"* warning: {_cell(w)}")
     return "\n".join(out) + "\n"
+
+
+def _opt(n: int | None) -> str:
+    return "-" if n is None else str(n)
+
+
+def _final_report(record: MissionRecord, key: str) -> object:
+    """report.json's ``key`` once the mission has ended or was interrupted, else None."""
+    return record.report.get(key) if _final(record) and record.report is not None else None
+
+
+def _photo_count(record: MissionRecord) -> int:
+    """The photos the ground received: report.json's count when final, else the record's."""
+    n = _final_report(record, "captures")
+    return n if isinstance(n, int) and not isinstance(n, bool) else len(record.photos)
+
+
+def unphotographed(record: MissionRecord) -> list[int]:
+    """The PoIs without a confirmed photo: report.json's ``uncaptured`` when final, else
+    the record's."""
+    listed = _final_report(record, "uncaptured")
+    if isinstance(listed, list) and all(isinstance(i, int) for i in listed):
+        return sorted(listed)
+    return list(record.unphotographed())
+
+
+def _photo_lines(record: MissionRecord) -> list[str]:
+    """The Photos section: the PoIs without a confirmed photo (who visited each, the
+    nearest photo), the photos that confirmed nothing, the files for photogrammetry."""
+    missing = unphotographed(record)
+    lines: list[str] = []
+    if not missing:
+        lines.append("Every PoI photographed.")
+    else:
+        lines += [f"PoIs without a confirmed photo ({len(missing)}): "
+                  + ", ".join(map(str, missing)) + ".", "",
+                  "| PoI | visited by | nearest photo |", "|---:|---|---|"]
+        visited = record.visited_by()
+        where = {}
+        if record.static is not None:
+            where = {i: (float(p[0]), float(p[1]))
+                     for i, p in zip(record.static.poi_ids, record.static.pois_m, strict=True)}
+        for poi in missing[:_MAX_LISTED]:
+            who = f"UAV {visited[poi]}" if poi in visited else "nobody"
+            lines.append(f"| {poi} | {who} | {_nearest_photo(record, where.get(poi))} |")
+        if len(missing) > _MAX_LISTED:
+            lines += ["", f"Not listed: {len(missing) - _MAX_LISTED} more."]
+    idle = [p for p in record.photos if p.confirms is None]
+    if idle:
+        lines += ["", f"{len(idle)} of {len(record.photos)} photos confirmed no PoI (at none, "
+                  f"farther than {CAPTURE_TOLERANCE_M:g} m from the one they name, or of a "
+                  "PoI photographed already)."]
+    files = [name for name in ("photos.geojson", "geo.txt")
+             if (record.state_dir / name).is_file()]
+    if files:
+        lines += ["", "Every photo, for GIS and photogrammetry: "
+                  + ", ".join(f"`{name}`" for name in files) + " (see docs/report.md)."]
+    return lines
+
+
+def _nearest_photo(record: MissionRecord, poi_m: tuple[float, float] | None) -> str:
+    """The photo taken nearest to ``poi_m`` (ENU m), as UAV, image and distance."""
+    if poi_m is None:
+        return "-"
+    best = min(((math.hypot(p.enu_m[0] - poi_m[0], p.enu_m[1] - poi_m[1]), p)
+                for p in record.photos if p.enu_m is not None),
+               key=lambda dp: dp[0], default=None)
+    if best is None:
+        return "none"
+    d, p = best
+    return f"UAV {p.uav} image {p.image_index}, {d:.1f} m away"
 
 
 def _command_lines(record: MissionRecord) -> list[str]:
@@ -347,8 +501,9 @@ def mission_figure(record: MissionRecord, path: Path) -> None:
     for ax in (ax_tours, ax_cover):
         _style_map(ax, xlim, ylim)
     _draw_timeline(ax_time, record, colour_of)
+    what = "PoIs" if cov.photographed is None else "PoIs photographed"
     fig.suptitle(f"{record.mission} ({record.mission_id}): {record.state}, "
-                 f"{record.duration_s:.1f} s, {cov.visited}/{cov.total} PoIs",
+                 f"{record.duration_s:.1f} s, {cov.covered}/{cov.total} {what}",
                  parse_math=False, y=1.0 - 0.25 / height)
     tmp = path.with_name(f".{path.name}.tmp")
     fig.savefig(tmp, format="png", dpi=FIGURE_DPI)
@@ -412,12 +567,21 @@ def _draw_tours(ax: Axes, record: MissionRecord, colour_of: dict[int, Rgba],
 def _draw_coverage(ax: Axes, record: MissionRecord, colour_of: dict[int, Rgba],
                    outline: list[NDArray[np.float64]], zones: list[MplPath],
                    cov: Coverage) -> None:
-    """(b): footprints by visiting UAV, unvisited ones hatched red."""
+    """(b): footprints by visiting UAV, unvisited ones hatched red. On a camera mission by
+    the UAV whose photo confirmed them, those visited without a photo hatched orange, and
+    the photos as diamonds (hollow: one that confirmed no PoI)."""
     st = record.static
-    by = record.visited_by()
+    camera = cov.photographed is not None
+    visited = record.visited_by()
+    by = record.photographed_by() if camera else visited
+    no_photo = np.zeros(0, dtype=bool)
     if st is not None and st.pois_m.shape[0]:
         shapes = _footprint_shapes(record)
         seen = np.asarray([i in by for i in st.poi_ids], dtype=bool)
+        # visited, but without a confirmed photo (camera missions only)
+        no_photo = np.asarray([camera and i in visited and i not in by for i in st.poi_ids],
+                              dtype=bool)
+        missed = ~seen & ~no_photo
         grey = (0.55, 0.55, 0.55, 1.0)
         colours = np.asarray([colour_of.get(by[i], grey) if i in by else grey
                               for i in st.poi_ids], dtype=float).reshape(-1, 4)
@@ -432,7 +596,13 @@ def _draw_coverage(ax: Axes, record: MissionRecord, colour_of: dict[int, Rgba],
                 ax.add_collection(PathCollection([paths[k] for k in idx],
                                                  facecolors=fill[idx], edgecolors=edge[idx],
                                                  linewidths=0.6, zorder=2))
-            idx = np.flatnonzero(~seen)
+            idx = np.flatnonzero(no_photo)
+            if idx.size:
+                ax.add_collection(PathCollection([paths[k] for k in idx],
+                                                 facecolors=(1.0, 0.93, 0.85, 0.6),
+                                                 edgecolors=_NO_PHOTO_AMBER, hatch="///",
+                                                 linewidths=1.4, zorder=3.4))
+            idx = np.flatnonzero(missed)
             if idx.size:
                 ax.add_collection(PathCollection([paths[k] for k in idx],
                                                  facecolors=(1.0, 0.9, 0.9, 0.5),
@@ -442,24 +612,57 @@ def _draw_coverage(ax: Axes, record: MissionRecord, colour_of: dict[int, Rgba],
         if seen.any():
             ax.scatter(pts[seen, 0], pts[seen, 1], s=10.0, c=colours[seen], linewidths=0,
                        zorder=5)
-        if (~seen).any():
-            ax.plot(pts[~seen, 0], pts[~seen, 1], "x", color=_UNVISITED_RED, markersize=6,
+        if no_photo.any():
+            ax.plot(pts[no_photo, 0], pts[no_photo, 1], "o", color=_NO_PHOTO_AMBER,
+                    markerfacecolor="none", markersize=7, markeredgewidth=1.6, zorder=5.5)
+        if missed.any():
+            ax.plot(pts[missed, 0], pts[missed, 1], "x", color=_UNVISITED_RED, markersize=6,
                     markeredgewidth=1.6, zorder=5.5)
+    if camera:
+        _draw_photos(ax, record, colour_of)
     _draw_context(ax, outline, zones)
+    done = "photographed" if camera else "PoIs"
     counts = {u: sum(1 for v in by.values() if v == u) for u in colour_of}
     handles: list[Patch | Line2D] = [
-        Patch(facecolor=(*c[:3], 0.32), edgecolor=c, label=f"UAV {u}: {counts[u]} PoIs")
+        Patch(facecolor=(*c[:3], 0.32), edgecolor=c, label=f"UAV {u}: {counts[u]} {done}")
         for u, c in colour_of.items()] if len(colour_of) <= _LEGEND_UAVS else []
-    missing = cov.total - len(by)
+    if no_photo.any():
+        handles.append(Patch(facecolor=(1.0, 0.93, 0.85, 0.6), edgecolor=_NO_PHOTO_AMBER,
+                             hatch="///", label=f"visited, no photo ({int(no_photo.sum())})"))
+    missing = cov.total - len(by) - int(no_photo.sum())
     if missing > 0:
         handles.append(Patch(facecolor=(1.0, 0.9, 0.9, 0.5), edgecolor=_UNVISITED_RED,
                              hatch="xxx", label=f"unvisited ({missing})"))
+    if camera and record.photos:
+        handles.append(Line2D([], [], color="black", marker="D", markersize=4,
+                              markerfacecolor="black", linestyle="none",
+                              label=f"photo ({len(record.photos)})"))
     if handles:
         ax.legend(handles=handles, loc="upper left", fontsize="small", framealpha=0.85)
     area = "" if cov.area_fraction is None else (
         f", area {format_coverage(cov.area_fraction)}")
-    ax.set_title(f"(b) Coverage: {cov.visited}/{cov.total} PoIs "
+    what = "PoIs" if not camera else "PoIs photographed"
+    ax.set_title(f"(b) Coverage: {cov.covered}/{cov.total} {what} "
                  f"({format_coverage(cov.fraction)}){area}", y=_TITLE_Y, parse_math=False)
+
+
+def _draw_photos(ax: Axes, record: MissionRecord, colour_of: dict[int, Rgba]) -> None:
+    """Every photo placed in the frame: a diamond in its UAV's colour, hollow when it
+    confirmed no PoI."""
+    grey: Rgba = (0.55, 0.55, 0.55, 1.0)
+    for confirmed in (True, False):
+        ps = [p for p in record.photos
+              if p.enu_m is not None and (p.confirms is not None) == confirmed]
+        if not ps:
+            continue
+        xy = np.asarray([p.enu_m for p in ps], dtype=float).reshape(-1, 2)
+        col = [colour_of.get(p.uav, grey) for p in ps]
+        if confirmed:
+            ax.scatter(xy[:, 0], xy[:, 1], s=14.0, marker="D", c=col, edgecolors="black",
+                       linewidths=0.5, zorder=6)
+        else:
+            ax.scatter(xy[:, 0], xy[:, 1], s=16.0, marker="D", facecolors="white",
+                       edgecolors=col, linewidths=1.2, zorder=6)
 
 
 def _footprint_shapes(record: MissionRecord) -> Sequence[BaseGeometry] | None:

@@ -13,6 +13,7 @@ from typing import Any
 from fleet_support import SPEEDUP, Proc, ground, mission_toml, report
 
 from uavcov.common.argv import option
+from uavcov.ground import cli
 from uavcov.ground.local_fleet import free_loopback_port
 
 #: fleet_support's two-UAV mission file with a [camera] table instead of [sensor]: a
@@ -112,3 +113,8 @@ def test_dropped_shots_are_retaken_and_a_poi_past_its_retakes_is_reported(
     assert shown == set(range(n)) - {missing}
     assert len(lines) == n  # EPSG line + n - 1 photos
     assert "1 without a photo: PoI" in "\n".join(gs.lines)
+    # the mission report lists it too
+    assert cli.main(["report", str(tmp_path / "state")]) == 0
+    md = (tmp_path / "state" / "mission-report.md").read_text()
+    assert f"PoIs without a confirmed photo (1): {missing}." in md
+    assert "| Camera | DJI Phantom 4 Pro (preset `dji-phantom-4-pro`): GSD " in md

@@ -421,6 +421,33 @@ def test_the_markdown_lists_the_replan_and_the_failure(recorded: Path,
     assert any(p[2] == "uav_lost" for p in problems)
 
 
+def test_a_mission_without_a_camera_has_no_camera_row_photo_column_or_section(
+        recorded: Path, tmp_path: Path) -> None:
+    md = report_markdown(load_record(recorded))
+    # a recording from before the camera existed: no camera member in plan.json, no
+    # camera fields in report.json
+    state = _copy(recorded, tmp_path)
+    plan = json.loads((state / "plan.json").read_text())
+    assert plan["mission"].pop("camera") is None
+    (state / "plan.json").write_text(json.dumps(plan))
+    doc = json.loads((state / "report.json").read_text())
+    for key in ("camera", "captures", "pois_captured", "uncaptured"):
+        doc.pop(key)
+    (state / "report.json").write_text(json.dumps(doc))
+    old = load_record(state)
+
+    assert old.camera is None
+    assert old.photos == ()
+    assert report_markdown(old).replace(str(state), "X") == md.replace(str(recorded), "X")
+    assert "| Camera |" not in md
+    assert "| Photos |" not in md
+    assert "## Photos" not in md
+    assert "photographed" not in md
+    header = md.split("## UAVs\n\n", 1)[1].splitlines()[0]
+    assert header == ("| UAV | state | revision | PoIs assigned | PoIs visited | planned tour "
+                      "(km) | flown (km) | GA solve (s) | battery at end (%) |")
+
+
 # ---- the command line ---------------------------------------------------------------------
 
 
