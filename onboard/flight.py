@@ -28,7 +28,10 @@ low battery, mode rejected or changed, a vehicle that never lands) sends the veh
 or LAND by itself (a battery or fence failsafe) is left to fly home, and the failure
 quotes what it said (``fence: ...`` after a fence breach). A lost link ends it at once. Time is
 the caller's ``now_s`` (vehicle seconds: wall seconds x the simulator's speedup); the core
-reads no clock and does no I/O.
+reads no clock and does no I/O. A timed wait (climb, leg, stall, way home) runs out only
+once both ``now_s`` and the vehicle's own telemetry stamps (``TelemetrySample.time_s``)
+say so: a vehicle (or simulator) that gets no CPU for a while sends stale samples, and
+those are no sign that it is stuck.
 
 An agent restarted mid-flight starts its core in the air instead, with
 :meth:`FlightCore.resume_in_flight` (the vehicle's own mission, already at item k).
@@ -169,12 +172,15 @@ class FlightCore:
         self._visited: list[int] = []
         self._last_current = 0
         self._since_s: float | None = None   # start of the current timed wait
+        self._since_v: float | None = None   # ... on the vehicle's clock (telemetry stamp)
+        self._vnow: float | None = None      # the newest telemetry stamp (vehicle s)
         self._failure: str | None = None
         self._last: TelemetrySample | None = None
         self._last_text: str | None = None
         self._seen_armed = False  # samples queued before a step completed are stale
         self._seen_auto = False
-        self._stall: tuple[int, float, float] | None = None  # (seq, closest m, at s)
+        # (seq, closest m, at now_s, at the vehicle's stamp)
+        self._stall: tuple[int, float, float, float] | None = None
         self._cleared = False  # landing clearance received (hold_for_clearance)
         self._resumed = False  # started in the air by resume_in_flight
         self._paused = False   # the operator's pause (on the ground, climbing, or in BRAKE)
@@ -554,7 +560,7 @@ class FlightCore:
 
     def _enter(self, phase: _Phase, now_s: float) -> None:
         self._phase = phase
-        self._since_s = now_s
+        self._since_s, self._since_v = now_s, self._vnow
 
     def _said(self, message: str) -> str:
         return f"{message}; vehicle said: '{self._last_text}'" if self._last_text else message
@@ -584,7 +590,7 @@ class FlightCore:
         # the DO items after it run as it completes: reached with it
         self._reached.update(range(seq + 1, m.next_nav_seq(seq)))
         if self._phase is _Phase.FLY:
-            self._since_s = now_s  # progress: the next leg's clock starts
+            self._since_s, self._since_v = now_s, self._vnow  # progress: the next leg starts
         poi = m.poi_at(seq)
         if poi is None:
             if m.hold_for_clearance and seq == len(m.items) and self._phase is _Phase.FLY \
@@ -668,8 +674,18 @@ class FlightCore:
     def _landed(self, t: TelemetrySample) -> bool:
         return not t.armed and (t.landed if t.landed is not None else t.rel_alt_m < 1.0)
 
+    def _waited(self, now_s: float, since_s: float, since_v: float | None) -> float:
+        """Seconds since (``since_s`` on ``now_s``'s clock, ``since_v`` on the vehicle's):
+        the shorter of the two; the caller's alone before any telemetry or if the
+        vehicle's clock went back (a reboot)."""
+        waited = now_s - since_s
+        if since_v is None or self._vnow is None or self._vnow < since_v:
+            return waited
+        return min(waited, self._vnow - since_v)
+
     def _telemetry(self, t: TelemetrySample, now_s: float) -> list[str]:
         self._last = t
+        self._vnow = t.time_s
         lim = self.limits
         phase = self._phase
         if phase in (_Phase.CLIMB, _Phase.START, _Phase.FLY):
@@ -779,21 +795,22 @@ class FlightCore:
         d = _distance_m((t.lat_deg, t.lon_deg), (item.lat_deg, item.lon_deg))
         if self._stall is None or self._stall[0] != seq or \
                 d < self._stall[1] - self.limits.stall_progress_m:
-            self._stall = (seq, d, now_s)
+            self._stall = (seq, d, now_s, t.time_s)
             return []
-        if now_s - self._stall[2] > self.limits.stall_s + self.mission.hold_s:
+        stalled = self._waited(now_s, self._stall[2], self._stall[3])
+        if stalled > self.limits.stall_s + self.mission.hold_s:
             poi = self.mission.poi_at(seq)
             what = f"PoI {poi}" if poi is not None else "a detour point"
             return self._fault(self._said(
                 f"waypoint: mission item {seq} ({what}) not reached: no progress for "
-                f"{now_s - self._stall[2]:.0f} s, {d:.0f} m short"), now_s)
+                f"{stalled:.0f} s, {d:.0f} m short"), now_s)
         return []
 
     def _check_timeouts(self, now_s: float) -> list[str]:
         if self._since_s is None:
             return []
         m, lim = self.mission, self.limits
-        waited = now_s - self._since_s
+        waited = self._waited(now_s, self._since_s, self._since_v)
         if self._phase is _Phase.CLIMB:
             limit = lim.climb_margin_s + m.takeoff_alt_m / lim.climb_rate_mps
             if waited > limit:

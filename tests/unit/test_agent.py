@@ -935,11 +935,12 @@ def test_the_agent_publishes_one_capture_per_photo_with_the_poi_it_shows() -> No
     tour = ground.of(Tour)[0]
     captures = ground.of(Capture)
     assert vehicle.fake is not None
-    assert len(captures) == vehicle.fake.triggers - 1 == len(a.poi_ids) - 1  # one dropped
+    # the 2nd shot was lost and retaken: one photo per PoI, in tour order
+    assert len(captures) == vehicle.fake.triggers - 1 == len(a.poi_ids)
     assert [c.image_index for c in captures] == sorted({c.image_index for c in captures})
     assert all(c.uav == 1 and c.mission_id == "m-1" for c in captures)
     shown = [c.poi_id for c in captures]
-    assert shown == [p for k, p in enumerate(tour.poi_order) if k != 1]  # the 2nd shot lost
+    assert shown == list(tour.poi_order)
     frame = EnuFrame(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_m)
     pois = dict(zip(a.poi_ids, a.pois_enu_m, strict=True))
     for c in captures:

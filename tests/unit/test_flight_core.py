@@ -262,7 +262,7 @@ def test_a_waypoint_never_reached_times_out_in_vehicle_time_and_goes_home() -> N
     core.observe([ItemReached(1)], 11.0)
     core.observe([sample(60.0)], 60.0)
     assert core.next_action() is Action.POLL
-    core.observe([StatusText(4, "stuck")], 10_000.0)
+    core.observe([StatusText(4, "stuck"), sample(10_000.0)], 10_000.0)
     assert core.next_action() is Action.RETURN_TO_LAUNCH
     core.succeeded(Action.RETURN_TO_LAUNCH, 10_000.0)
     core.observe([sample(10_100.0, alt_m=0.0, mode="RTL", armed=False, landed=True)], 10_100)
@@ -316,7 +316,7 @@ def test_a_vehicle_that_never_lands_after_the_mission_is_a_failure() -> None:
     core = core_flying()
     for seq in range(1, 8):
         core.observe([ItemReached(seq)], 11.0)
-    core.observe([sample(20.0)], 1e6)
+    core.observe([sample(1e6)], 1e6)
     assert core.next_action() is Action.RETURN_TO_LAUNCH
     core.succeeded(Action.RETURN_TO_LAUNCH, 1e6)
     core.observe([sample(2e6)], 2e6)
@@ -617,8 +617,8 @@ def test_the_leg_clock_restarts_at_the_resume() -> None:
     core.command("resume", 300.0)
     core.succeeded(Action.RESUME_MISSION, 300.0)
     leg_limit = 60.0 + 3.0 * core.mission.leg_m(2) / 10.0
-    assert core.observe([], 300.0 + leg_limit - 1.0) == []
-    lines = core.observe([], 300.0 + leg_limit + 1.0)
+    assert core.observe([sample(300.0 + leg_limit - 1.0)], 300.0 + leg_limit - 1.0) == []
+    lines = core.observe([sample(300.0 + leg_limit + 1.0)], 300.0 + leg_limit + 1.0)
     assert any(ln.startswith("fault: waypoint: mission item 2 (PoI 3) not reached after")
                for ln in lines), lines
 
@@ -868,3 +868,27 @@ def test_a_vehicle_found_in_brake_by_a_restarted_agent_is_paused() -> None:
     assert core.observe([sample(500.0, mode="BRAKE")], 500.0) == []
     core.command("resume", 510.0)
     assert core.next_action() is Action.RESUME_MISSION
+
+
+def test_stale_telemetry_from_a_starved_vehicle_is_no_timeout_and_fresh_is() -> None:
+    """The agent's clock (wall x speedup) ran far ahead while the simulator got no CPU:
+    its samples still carry old stamps. Neither the leg limit nor the stall limit runs
+    out on them; once the vehicle's own clock passes the limits, both do."""
+    core = core_flying()
+    core.observe([ItemReached(1), sample(12.0)], 12.0)
+    leg_limit = 60.0 + 3.0 * core.mission.leg_m(2) / 10.0
+    lines = core.observe([sample(13.0), sample(14.0)], 12.0 + 10 * leg_limit)
+    assert lines == []
+    assert core.next_action() is Action.POLL
+    lines = core.observe([sample(12.0 + leg_limit + 1.0)], 12.0 + 11 * leg_limit)
+    assert any(ln.startswith("fault: waypoint: mission item 2 (PoI 3) not reached")
+               for ln in lines), lines
+    assert core.next_action() is Action.RETURN_TO_LAUNCH
+
+
+def test_a_vehicle_clock_that_goes_back_leaves_the_agents_clock_in_charge() -> None:
+    core = core_flying()
+    core.observe([ItemReached(1), sample(500.0)], 12.0)
+    leg_limit = 60.0 + 3.0 * core.mission.leg_m(2) / 10.0
+    lines = core.observe([sample(3.0)], 12.0 + leg_limit + 1.0)  # rebooted: stamps from 0
+    assert any("not reached" in ln for ln in lines), lines
