@@ -295,9 +295,11 @@ class Tour(_Message):
     """The tour an agent solved onboard for its assignment ``revision``.
 
     ``poi_order``: PoI ids in flight order; ``path_enu_m``: the flown polyline base -> ...
-    -> base with detour points; ``length_m`` its length; ``flight_time_s`` at cruise
-    speed; ``solve_s``: GA wall time; ``history_m``: best length after each generation
-    (the convergence curve, at most a few hundred points).
+    -> base with detour points; ``length_m`` its length; ``flight_time_s`` its
+    estimated duration (s; with a camera the stops and holds included, see
+    :func:`~uavcov.common.planning.tour_time.estimated_flight_s`); ``solve_s``: GA wall
+    time; ``history_m``: best length after each generation (the convergence curve, at
+    most a few hundred points).
     """
 
     KIND: ClassVar[str] = "tour"

@@ -24,8 +24,10 @@ class UavTour:
     poi_order: PoI ids in flight order; path_m: (m, 2) ENU polyline base -> ... -> base
     including the detour points around no-fly zones; path_poi: (m,) the PoI id at each
     path vertex, -1 for a detour point and -2 for the base (first and last); length_m:
-    flyable length of the path; flight_time_s: at cruise speed; solve_s: GA wall time;
-    generations: GA generations run; history_m: (generations,) best tour length after each.
+    flyable length of the path; flight_time_s: estimated (s; with a camera the stop and
+    hold at every PoI included, :func:`~uavcov.common.planning.tour_time.estimated_flight_s`);
+    solve_s: GA wall time; generations: GA generations run; history_m: (generations,) best
+    tour length after each.
     """
 
     poi_order: tuple[int, ...]
@@ -58,7 +60,7 @@ class UavShare:
 
     @property
     def estimated_flight_s(self) -> float:
-        """Tour time at cruise speed (s)."""
+        """Estimated tour time (s): :attr:`UavTour.flight_time_s`."""
         return self.tour.flight_time_s
 
 

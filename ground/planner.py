@@ -24,7 +24,7 @@ from uavcov.common.planning.lloyd import mesh
 from uavcov.common.planning.makespan import balance_makespan, solve_cluster_tours
 from uavcov.common.planning.progress import PlanProgress
 from uavcov.common.planning.routing import TourSolver, flyable_route, tour_solver
-from uavcov.common.planning.tour_time import tour_flight_s
+from uavcov.common.planning.tour_time import estimated_flight_s
 from uavcov.common.planning.tsp_ga import TourResult
 from uavcov.common.planning.voronoi import Domain, PriorityZone, clipped_voronoi
 
@@ -183,28 +183,12 @@ def _flyable_tour(order: NDArray[np.intp], result: TourResult, speed_mps: float,
         path_m=route.path_m,
         path_poi=route.path_poi,
         length_m=route.length_m,
-        flight_time_s=_tour_time_s(route.path_m, route.path_poi, route.length_m,
-                                   speed_mps, camera),
+        flight_time_s=estimated_flight_s(route.path_m, route.path_poi >= 0, route.length_m,
+                                         speed_mps, None if camera is None else camera.hold_s),
         solve_s=route.solve_s,
         generations=route.generations,
         history_m=route.history_m,
     )
-
-
-def _tour_time_s(path_m: FloatArray, path_poi: NDArray[np.intp], length_m: float,
-                 speed_mps: float, camera: CameraPlan | None) -> float:
-    """A tour's estimated flight time (s), as :attr:`UavTour.flight_time_s` holds it.
-
-    With a camera: :func:`~uavcov.common.planning.tour_time.tour_flight_s`, the vehicle
-    stopping at every PoI (``path_poi >= 0``) and hovering ``camera.hold_s`` there, from
-    leaving the take-off altitude over the base to arriving back over it. Without one:
-    ``length_m / speed_mps``, the tour at cruise speed (as before; the simulator flies
-    scenario 2's plain tours 7-10 % longer, slowing down for their corners and ends).
-    """
-    if camera is None:
-        return length_m / speed_mps
-    return tour_flight_s(path_m, np.asarray(path_poi) >= 0, speed_mps=speed_mps,
-                         hold_s=camera.hold_s)
 
 
 def _match_clusters(tours: tuple[TourResult, ...], autonomy: FloatArray) -> NDArray[np.intp]:

@@ -45,6 +45,7 @@ from uavcov.common.geometry import EnuFrame
 from uavcov.common.mission import RoutingSettings
 from uavcov.common.planning.progress import ProgressFn
 from uavcov.common.planning.routing import BASE_VERTEX, DETOUR_VERTEX, RouteResult, solve_route
+from uavcov.common.planning.tour_time import estimated_flight_s
 from uavcov.common.schema import Assignment, Progress, SchemaError, Telemetry, Tour, decode_as
 
 from .autopilot.base import (
@@ -150,7 +151,9 @@ def tour_message(a: Assignment, route: RouteResult) -> Tour:
         uav=a.uav, mission_id=a.mission_id, revision=a.revision,
         poi_order=route.poi_order,
         path_enu_m=tuple((float(x), float(y)) for x, y in route.path_m),
-        length_m=route.length_m, flight_time_s=route.length_m / a.speed_mps,
+        length_m=route.length_m,
+        flight_time_s=estimated_flight_s(route.path_m, np.asarray(route.path_poi) >= 0,
+                                         route.length_m, a.speed_mps, _hold_s(a)),
         solve_s=max(0.0, route.solve_s), generations=route.generations,
         history_m=downsample(route.history_m))
 
@@ -278,10 +281,17 @@ def resumed_tour_message(a: Assignment, mission: FlightMission) -> Tour:
         if wps else []
     path = (pad, *inner, pad)
     length = sum(math.hypot(q[0] - p[0], q[1] - p[1]) for p, q in itertools.pairwise(path))
+    stops = np.array([False, *(w.poi_id is not None for w in wps), False])
     return Tour(uav=a.uav, mission_id=a.mission_id, revision=a.revision,
                 poi_order=mission.poi_ids, path_enu_m=path, length_m=length,
-                flight_time_s=length / a.speed_mps, solve_s=0.0, generations=0,
-                history_m=())
+                flight_time_s=estimated_flight_s(np.asarray(path), stops, length,
+                                                 a.speed_mps, _hold_s(a)),
+                solve_s=0.0, generations=0, history_m=())
+
+
+def _hold_s(a: Assignment) -> float | None:
+    """The hover at each PoI of a camera assignment (s); None without a camera."""
+    return None if a.camera is None else a.camera.hold_s
 
 
 def telemetry_message(record: TelemetryRecord, mission_id: str, sent_unix_s: float) -> Telemetry:

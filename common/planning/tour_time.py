@@ -41,7 +41,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["WPNAV_ACCEL_MPS2", "WPNAV_RADIUS_M", "corner_speeds_mps", "tour_flight_s"]
+__all__ = ["WPNAV_ACCEL_MPS2", "WPNAV_RADIUS_M", "corner_speeds_mps", "estimated_flight_s",
+           "tour_flight_s"]
 
 FloatArray = NDArray[np.float64]
 
@@ -161,3 +162,17 @@ def tour_flight_s(path_m: FloatArray, stops: NDArray[np.bool_], *, speed_mps: fl
             # (the simulator flies it no faster than that on legs of 100 m and more)
             total += max(hold_s - tail_s, 0.0)
     return total
+
+
+def estimated_flight_s(path_m: FloatArray, stops: NDArray[np.bool_], length_m: float,
+                       speed_mps: float, hold_s: float | None) -> float:
+    """A tour's estimated flight time (s), the one plan.json and the agents' tours carry.
+
+    With a camera (``hold_s`` not None): :func:`tour_flight_s`, the vehicle stopping at
+    every vertex flagged in ``stops`` (m,) (the PoIs) and hovering ``hold_s`` there.
+    Without one: ``length_m / speed_mps``, the tour at cruise speed (the simulator flies
+    scenario 2's plain tours 7-10 % longer, slowing down for their corners and ends).
+    """
+    if hold_s is None:
+        return length_m / speed_mps
+    return tour_flight_s(path_m, stops, speed_mps=speed_mps, hold_s=hold_s)

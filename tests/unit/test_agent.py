@@ -957,3 +957,21 @@ def test_an_agent_without_a_camera_publishes_no_capture() -> None:
     assert run(net, Vehicle())[0] == 0
     assert ground.of(Tour)
     assert ground.of(Capture) == []
+
+
+def test_a_camera_tour_reports_its_stops_and_holds_in_its_flight_time() -> None:
+    """The agent's Tour carries the same estimate as plan.json: with a camera the vehicle
+    stops and hovers at every PoI, so the tour takes longer than its length at cruise
+    speed plus the holds; read back from the vehicle, the same mission says the same."""
+    a = assignment(camera=CAMERA)
+    route = solve_assignment(a, route_rng(a), "k")
+    tour = tour_message(a, route)
+    cruise = tour.length_m / a.speed_mps
+    holds = CAMERA.hold_s * len(a.poi_ids)
+    # each of the 5 stops costs the braking and the speeding up again: v / a at least
+    assert tour.flight_time_s > cruise + holds + 0.9 * len(a.poi_ids) * a.speed_mps / 2.5
+    plain = tour_message(assignment(), route)
+    assert plain.flight_time_s == pytest.approx(plain.length_m / a.speed_mps)
+    mission = mission_from_assignment(a, route.path_m, route.path_poi)
+    back = resumed_tour_message(a, mission)
+    assert back.flight_time_s == pytest.approx(tour.flight_time_s, rel=1e-6)
