@@ -1,8 +1,15 @@
-"""Suite-wide: no test reads a path beside the checkout (tests/checkout_guard.py); the
-fixtures of the fleet integration tests (processes from tests/integration/fleet_support.py,
-always stopped at the end)."""
+"""Suite-wide: no test reads a path beside the checkout (tests/checkout_guard.py); pymavlink
+speaks MAVLink 2 in this process, as in the package, whichever test imports it first (it
+reads MAVLINK20 once, at its first import: a test module that loads ``mavwp`` at collection
+and a later import of the package's adapter would otherwise disagree); the fixtures of the
+fleet integration tests (processes from tests/integration/fleet_support.py, always stopped
+at the end)."""
 
 from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")
 
 from collections.abc import Iterator
 from pathlib import Path
