@@ -29,6 +29,7 @@ import contextlib
 import gc
 import json
 import logging
+import math
 import os
 import signal
 import socket
@@ -287,11 +288,17 @@ def _add_start_flags(start: argparse.ArgumentParser) -> None:
                      help="vehicle seconds between successive take-offs (10)")
     run.add_argument("--pad-spacing", type=float, default=5.0, metavar="M",
                      help="each UAV's own pad at the base, on a grid M metres apart (5)")
-    run.add_argument("--lost-after", type=float, default=0.0, metavar="S",
-                     help="give a UAV up (and re-plan its PoIs) when its agent has been gone "
-                     "S seconds (0: at once)")
+    run.add_argument("--lost-after", default="auto", metavar="S|auto",
+                     help="presume a UAV out of contact lost (and re-plan its PoIs) after S "
+                     "seconds (0: at once); auto: its remaining flight plus --lost-margin, at "
+                     "most --lost-cap (auto)")
+    run.add_argument("--lost-margin", type=float, default=60.0, metavar="S",
+                     help="--lost-after auto: seconds added to the remaining flight (60)")
+    run.add_argument("--lost-cap", type=float, default=900.0, metavar="S",
+                     help="--lost-after auto: at most this many seconds (900)")
     run.add_argument("--telemetry-timeout", type=float, default=5.0, metavar="S",
-                     help="give an airborne UAV up when its telemetry stops for S seconds (5)")
+                     help="an airborne UAV whose telemetry stops for S seconds is out of "
+                     "contact (5)")
     fleet = start.add_argument_group("local fleet")
     fleet.add_argument("--local-fleet", type=int, metavar="N",
                        help="also start N agents with built-in simulators (N = the fleet "
@@ -350,6 +357,20 @@ def _lat_lon(text: str) -> tuple[float, float]:
         return float(lat_s), float(lon_s)
     except ValueError:
         raise InputError("command line", "--base", f"{text!r} is not LAT,LON") from None
+
+
+def _lost_after(text: str) -> float | None:
+    """``--lost-after``: ``auto`` (None) or a number of seconds."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError("command line", "--lost-after",
+                         f"{text!r} is neither a number of seconds nor auto") from None
+    if not math.isfinite(value):
+        raise InputError("command line", "--lost-after", f"{text!r} is not finite")
+    return value
 
 
 def _demo_mission() -> Mission:
@@ -476,7 +497,9 @@ class _StartArgs:
     altitude_separation_m: float = 5.0
     takeoff_stagger_s: float = 10.0
     pad_spacing_m: float = 5.0
-    lost_after_s: float = 0.0
+    lost_after_s: float | None = None  # None: auto
+    lost_margin_s: float = 60.0
+    lost_cap_s: float = 900.0
     telemetry_timeout_s: float = 5.0
     figure: bool = True
     http: str | None = None
@@ -495,7 +518,8 @@ class _StartArgs:
             timeout_s=args.timeout, status_interval_s=args.status_interval,
             altitude_separation_m=args.altitude_separation,
             takeoff_stagger_s=args.takeoff_stagger, pad_spacing_m=args.pad_spacing,
-            lost_after_s=args.lost_after, telemetry_timeout_s=args.telemetry_timeout,
+            lost_after_s=_lost_after(args.lost_after), lost_margin_s=args.lost_margin,
+            lost_cap_s=args.lost_cap, telemetry_timeout_s=args.telemetry_timeout,
             figure=not args.no_figure, http=args.http, http_token=args.http_token,
             one_terminal_stream=_one_terminal_stream(args))
 
@@ -507,10 +531,12 @@ class _StartArgs:
             if value is not None and not value > 0:
                 raise InputError("command line", flag, f"{value} must be positive")
         for flag, value in (("--lost-after", self.lost_after_s),
+                            ("--lost-margin", self.lost_margin_s),
+                            ("--lost-cap", self.lost_cap_s),
                             ("--altitude-separation", self.altitude_separation_m),
                             ("--takeoff-stagger", self.takeoff_stagger_s),
                             ("--pad-spacing", self.pad_spacing_m)):
-            if not value >= 0:
+            if value is not None and not value >= 0:
                 raise InputError("command line", flag, f"{value} must not be negative")
         if self.http is not None:
             from .dashboard.server import parse_http_address
@@ -574,6 +600,7 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
         fleet=FleetSettings(altitude_separation_m=sa.altitude_separation_m,
                             takeoff_stagger_s=sa.takeoff_stagger_s,
                             pad_spacing_m=sa.pad_spacing_m, lost_after_s=sa.lost_after_s,
+                            lost_margin_s=sa.lost_margin_s, lost_cap_s=sa.lost_cap_s,
                             telemetry_timeout_s=sa.telemetry_timeout_s),
         timeout_s=sa.timeout_s, status_interval_s=sa.status_interval_s, figure=sa.figure,
         http=_http_options(sa), log_printed_events=not sa.one_terminal_stream)

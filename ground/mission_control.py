@@ -11,6 +11,13 @@ I/O (the shell is :mod:`uavcov.ground.station`).
 Coverage: a PoI is covered once visited; on a camera mission (the assignments carry a
 camera) only once a photo of it is confirmed within 5 m (:mod:`uavcov.ground.captures`),
 a visit without one does not count.
+
+Contact: a UAV whose liveliness goes, or whose telemetry stops while airborne, is *out of
+contact*: it keeps its PoIs until it is presumed lost after the grace period of
+:mod:`uavcov.ground.contact` (then its unvisited PoIs are re-planned onto the others).
+Back after that, it is the same UAV: once it reports what it did while away, its
+unvisited PoIs are re-split with the UAVs that took them, and any PoI one UAV visited is
+cancelled from every other's assignment (a new revision), so no PoI is flown again.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from uavcov.common.geometry import EnuFrame
 from uavcov.common.schema import Assignment, AssignmentCamera, Capture, Progress, Telemetry, Tour
 
 from .captures import CaptureBook
+from .contact import ContactPolicy, grace_s, remaining_flight_s
 from .plan_model import Plan
 from .replan import Recipient, reallocate
 
@@ -47,6 +55,11 @@ _AIRBORNE = frozenset({"flying", "paused", "returning", "holding", "landing"})
 #: Telemetry this many vehicle seconds older than the last accepted is a new vehicle clock
 #: (a new simulator or a rebooted autopilot), not a late message.
 VEHICLE_CLOCK_RESET_S = 5.0
+#: A UAV back after it was presumed lost has this long (ground wall s) to say what it did
+#: while away before its PoIs are re-split anyway.
+RECONCILE_WAIT_S = 5.0
+#: A UAV's vehicle-clock rate is measured over this many ground wall seconds.
+CLOCK_RATE_WINDOW_S = 2.0
 #: The flown track keeps a position every this many vehicle seconds per UAV (5 m at
 #: 10 m/s: enough for the figures and GeoJSON; telemetry.jsonl keeps every message, and
 #: 50 UAVs x 10 Hz kept whole were the ground's memory growth and a fifth of its CPU).
@@ -64,10 +77,12 @@ class FleetSettings:
     this far apart starting at the base (m). ``sequential_landing``: a UAV back from its
     tour holds over its pad at its cruise altitude until the ground clears it to land,
     one UAV at a time, in arrival order; it lands without clearance after
-    ``hold_timeout_s`` vehicle seconds or on a low battery. ``lost_after_s``: wall seconds
-    an agent may be gone (no liveliness) before its UAV is given up as ``lost`` (0: at
-    once); ``telemetry_timeout_s``: wall seconds without telemetry from an airborne UAV
-    before it is given up (a frozen agent keeps its liveliness until the lease ends).
+    ``hold_timeout_s`` vehicle seconds or on a low battery. A UAV whose agent's liveliness
+    goes, or whose telemetry stops for ``telemetry_timeout_s`` wall seconds while airborne
+    (a frozen agent keeps its liveliness until the lease ends), is out of contact; it is
+    presumed ``lost`` after ``lost_after_s`` wall seconds (0: at once), or with None its
+    remaining flight plus ``lost_margin_s``, at most ``lost_cap_s``
+    (:class:`~uavcov.ground.contact.ContactPolicy`).
     With ``replan`` the unvisited PoIs of a lost or aborting UAV go to the UAVs still
     flying (:mod:`uavcov.ground.replan`). ``resend_s``: wall seconds before an unanswered
     landing clearance is sent again; ``reserve_fraction`` of each UAV's endurance is
@@ -80,12 +95,18 @@ class FleetSettings:
     pad_spacing_m: float = 5.0
     sequential_landing: bool = True
     hold_timeout_s: float = 900.0
-    lost_after_s: float = 0.0
+    lost_after_s: float | None = None
+    lost_margin_s: float = 60.0
+    lost_cap_s: float = 900.0
     telemetry_timeout_s: float = 5.0
     replan: bool = True
     resend_s: float = 2.0
     reserve_fraction: float = 0.2
     rejoin_grace_s: float = 20.0
+
+    @property
+    def contact(self) -> ContactPolicy:
+        return ContactPolicy(self.lost_after_s, self.lost_margin_s, self.lost_cap_s)
 
 
 def pad_offsets(n: int, spacing_m: float) -> list[tuple[float, float]]:
@@ -185,6 +206,14 @@ class UavStatus:
     rejoin_by_s: float | None = None  # after a ground restart: give up if not back by then
     assigned_ever: set[int] = field(default_factory=set)
     recalled: bool = False  # the operator's RTL was accepted: its PoIs went to the others
+    contact_lost_s: float | None = None  # ground wall time it was last heard, out of contact
+    grace_s: float = 0.0        # how long out of contact before it is presumed lost
+    lost_state: str | None = None  # its state when it was presumed lost
+    reconcile: bool = False     # back after presumed lost: re-split once it reports
+    reconcile_by_s: float = 0.0
+    failing: bool = False       # its last report was a fault
+    clock_ref: tuple[float, float] | None = None  # (wall s, vehicle s): the clock rate
+    clock_rate: float | None = None  # vehicle s per wall s, measured from its telemetry
 
     @property
     def uav(self) -> int:
@@ -193,6 +222,10 @@ class UavStatus:
     @property
     def terminal(self) -> bool:
         return self.state in TERMINAL_STATES
+
+    @property
+    def out_of_contact(self) -> bool:
+        return self.contact_lost_s is not None and not self.terminal
 
 
 class MissionControl:
@@ -243,9 +276,10 @@ class MissionControl:
             if st.state == "lost":
                 events += self._rejoin(st, now_s)
             elif gone_since is not None and not st.terminal:
-                # back within lost_after_s (a restarted agent): same UAV, same assignment;
-                # its telemetry clock starts again
+                # back before it was presumed lost (a restarted agent, a radio link back):
+                # same UAV, same assignment; its telemetry clock starts again
                 st.last_rx_s = now_s
+                st.contact_lost_s = None
                 events.append(Event(now_s, "rejoined", uav,
                                     f"UAV {uav} agent is back after {now_s - gone_since:.1f} s "
                                     f"({st.state}): it resumes its assignment",
@@ -255,9 +289,41 @@ class MissionControl:
         if st.terminal:
             return [Event(now_s, "agent_left", uav, f"UAV {uav} agent left ({st.state})")]
         events = [Event(now_s, "agent_lost", uav, f"UAV {uav} agent lost while {st.state}")]
-        if self.fleet.lost_after_s <= 0:
-            events += self._lose(st, "agent lost (liveliness gone)", now_s)
+        return events + self._lose_contact(st, "liveliness gone", now_s, now_s)
+
+    def _lose_contact(self, st: UavStatus, why: str, since_s: float,
+                      now_s: float) -> list[Event]:
+        """``st`` is out of contact since ``since_s`` (``why``): it keeps its PoIs for its
+        grace period (:func:`~uavcov.ground.contact.grace_s`), then is presumed lost in
+        :meth:`tick`; at once if the grace is 0."""
+        if st.contact_lost_s is None:
+            st.contact_lost_s = since_s
+        a = st.assignment
+        left = self.unvisited(st.uav)
+        here = st.last_enu_m if st.last_enu_m is not None else a.pad_enu_m
+        hold = a.camera.hold_s if a.camera is not None else 0.0
+        remaining = remaining_flight_s(here, [self.pois_m[i] for i in left], a.pad_enu_m,
+                                       a.speed_mps, hold)
+        st.grace_s = grace_s(self.fleet.contact, remaining, st.clock_rate or 1.0, st.failing)
+        heard = now_s - st.contact_lost_s
+        events = [Event(now_s, "out_of_contact", st.uav,
+                        f"UAV {st.uav} out of contact while {st.state} ({why}): last heard "
+                        f"{heard:.1f} s ago at ({here[0]:.0f}, {here[1]:.0f}) m, {len(left)} "
+                        f"PoIs to go; presumed lost after {st.grace_s:.0f} s",
+                        {"reason": why, "last_heard_s": round(heard, 3),
+                         "position_m": [round(here[0], 1), round(here[1], 1)],
+                         "unvisited": left, "grace_s": round(st.grace_s, 1)})]
+        if st.grace_s <= 0:
+            events += self._lose(st, f"out of contact ({why})", now_s)
         return events
+
+    def _regain_contact(self, st: UavStatus, now_s: float) -> list[Event]:
+        """Telemetry again from a UAV out of contact whose agent stayed alive."""
+        away = now_s - (st.contact_lost_s or now_s)
+        st.contact_lost_s = None
+        return [Event(now_s, "back_in_contact", st.uav,
+                      f"UAV {st.uav} back in contact after {away:.1f} s ({st.state})",
+                      {"away_s": round(away, 3)})]
 
     def on_tour(self, tour: Tour, now_s: float) -> list[Event]:
         st = self._mine(tour.uav, tour.mission_id)
@@ -295,13 +361,25 @@ class MissionControl:
             st.last_enu_m = None
         st.last = t
         st.last_rx_s = now_s
+        self._clock_rate(st, t.t_s, now_s)
+        events = self._regain_contact(st, now_s) if st.out_of_contact and st.alive else []
         e, n, _ = self.frame.point_to_enu(t.lat_deg, t.lon_deg)
         if st.last_enu_m is not None:
             st.flown_m += math.hypot(e - st.last_enu_m[0], n - st.last_enu_m[1])
         st.last_enu_m = (e, n)
         if not st.track or t.t_s - st.track[-1][0] >= TRACK_PERIOD_S or t.t_s < st.track[-1][0]:
             st.track.append((t.t_s, e, n, t.alt_m, t.lat_deg, t.lon_deg, t.alt_m))
-        return self._merge_visited(st, t.visited, now_s)
+        return events + self._merge_visited(st, t.visited, now_s)
+
+    @staticmethod
+    def _clock_rate(st: UavStatus, vehicle_s: float, now_s: float) -> None:
+        """Measure ``st``'s vehicle clock rate (vehicle s per wall s) over ~2 wall s."""
+        ref = st.clock_ref
+        if ref is None or vehicle_s < ref[1]:
+            st.clock_ref = (now_s, vehicle_s)
+        elif now_s - ref[0] >= CLOCK_RATE_WINDOW_S:
+            st.clock_rate = (vehicle_s - ref[1]) / (now_s - ref[0])
+            st.clock_ref = (now_s, vehicle_s)
 
     def on_progress(self, p: Progress, now_s: float) -> list[Event]:
         st = self._mine(p.uav, p.mission_id)
@@ -313,6 +391,11 @@ class MissionControl:
         if p.event in ("warning", "failed"):
             st.message = p.message
             events.append(Event(now_s, p.event, p.uav, f"UAV {p.uav}: {p.message}"))
+        # a UAV that reported a fault and goes silent is presumed lost at once
+        if p.event == "failed" or (p.event == "warning" and p.message.startswith("fault:")):
+            st.failing = True
+        if st.contact_lost_s is not None and st.alive:
+            events += self._regain_contact(st, now_s)
         if p.event == "failed" and not st.terminal:
             events += self._lose(st, f"abort: {p.message}", now_s, state="failed")
             return events
@@ -322,6 +405,8 @@ class MissionControl:
                                 {"from": old, "to": p.state}))
             if p.state == "holding" and p.uav not in self.landing_queue:
                 self.landing_queue.append(p.uav)
+        if st.reconcile:
+            events += self._reconcile(st, now_s)
         return events
 
     def on_capture(self, c: Capture, now_s: float) -> list[Event]:
@@ -368,16 +453,19 @@ class MissionControl:
         for st in self.uavs.values():
             if st.terminal:
                 continue
-            if (st.lost_since_s is not None and not st.alive
-                    and now_s - st.lost_since_s >= self.fleet.lost_after_s):
-                events += self._lose(st, f"agent gone {now_s - st.lost_since_s:.0f} s", now_s)
+            if st.out_of_contact and now_s - (st.contact_lost_s or now_s) >= st.grace_s:
+                away = now_s - (st.contact_lost_s or now_s)
+                events += self._lose(st, f"out of contact {away:.0f} s", now_s)
             elif not st.alive and st.rejoin_by_s is not None and now_s >= st.rejoin_by_s:
                 events += self._lose(st, "not back after the ground station restarted", now_s)
-            elif (st.alive and st.state in _AIRBORNE and st.last_rx_s is not None
+            elif (st.alive and not st.out_of_contact and st.state in _AIRBORNE
+                  and st.last_rx_s is not None
                   and now_s - st.last_rx_s > self.fleet.telemetry_timeout_s):
-                events += self._lose(st, f"no telemetry for {now_s - st.last_rx_s:.1f} s",
-                                     now_s)
-        return events
+                events += self._lose_contact(
+                    st, f"no telemetry for {now_s - st.last_rx_s:.1f} s", st.last_rx_s, now_s)
+            if st.reconcile and now_s >= st.reconcile_by_s:
+                events += self._reconcile(st, now_s)
+        return events + self._cancel_duplicates(now_s)
 
     def recall(self, uav: int, now_s: float) -> list[Event]:
         """The operator's RTL of ``uav`` was accepted: it flies home, and its unvisited
@@ -415,6 +503,7 @@ class MissionControl:
 
     def _lose(self, st: UavStatus, why: str, now_s: float, state: str = "lost") -> list[Event]:
         """Give ``st`` up (state ``lost`` or ``failed``) and re-plan its unvisited PoIs."""
+        st.lost_state = st.state
         st.state = state
         orphans = self.unvisited(st.uav)
         events = [Event(now_s, "uav_lost", st.uav,
@@ -465,14 +554,78 @@ class MissionControl:
         self.outbox.append(st.assignment)
 
     def _rejoin(self, st: UavStatus, now_s: float) -> list[Event]:
-        """A lost UAV's agent is back: a fresh UAV, given the PoIs nobody could take
-        (its last telemetry is forgotten: a new vehicle clock, position and battery)."""
-        st.state = "waiting"
-        st.last, st.last_enu_m, st.last_rx_s = None, None, now_s
-        take, self.unassigned = self.unassigned, []
-        self._reassign(st, tuple(take))
+        """A UAV presumed lost is back: the same UAV, in the state it was in (its own
+        reports correct it); its PoIs are reconciled once it has said what it did while
+        away (its next progress), or after a few seconds (:meth:`_reconcile`)."""
+        away = now_s - (st.contact_lost_s if st.contact_lost_s is not None else now_s)
+        st.state = st.lost_state or "waiting"
+        st.contact_lost_s, st.last_rx_s = None, now_s
+        st.reconcile, st.reconcile_by_s = True, now_s + RECONCILE_WAIT_S
         return [Event(now_s, "rejoined", st.uav,
-                      f"UAV {st.uav} is back: a fresh UAV with {len(take)} PoIs")]
+                      f"UAV {st.uav} is back after {away:.0f} s, presumed lost: the same UAV "
+                      f"({st.state}); its PoIs are re-split once it reports",
+                      {"away_s": round(away, 3)})]
+
+    def _reconcile(self, st: UavStatus, now_s: float) -> list[Event]:
+        """A UAV back after it was presumed lost: its unvisited PoIs (the others took
+        them), and those nobody could take, are pooled and re-split among it and the UAVs
+        in contact that hold any of them (:func:`~uavcov.ground.replan.reallocate`), one
+        new revision each; what it visited while away is cancelled from the others by
+        :meth:`_cancel_duplicates`."""
+        st.reconcile = False
+        if st.state not in _CAN_TAKE_WORK or st.recalled:
+            return [Event(now_s, "reconciled", st.uav,
+                          f"UAV {st.uav} back ({st.state}): it takes no PoIs; the others "
+                          "keep theirs")]
+        pool = set(self.unvisited(st.uav)) | (set(self.unassigned) - self.visited)
+        holders = [o for o in self.uavs.values() if o is not st and o.alive
+                   and not o.out_of_contact and o.state in _CAN_TAKE_WORK and not o.recalled
+                   and pool & set(o.assignment.poi_ids)]
+        self.unassigned = [i for i in self.unassigned if i not in pool]
+        recipients = []
+        for x in (st, *holders):
+            r = self._recipient(x)
+            recipients.append(replace(r, remaining_poi_ids=tuple(
+                i for i in r.remaining_poi_ids if i not in pool)))
+        result = reallocate(sorted(pool), self.pois_m, recipients)
+        for r in recipients:
+            self._reassign(self.uavs[r.uav],
+                           r.remaining_poi_ids + result.gained.get(r.uav, ()))
+        self.unassigned += list(result.unassigned)
+        moved = ", ".join(f"{len(g)} to UAV {u}" for u, g in result.gained.items()) or "none"
+        record = {"at_s": round(now_s - self.started_s, 3),
+                  "reason": f"UAV {st.uav} back after presumed lost", "from_uav": st.uav,
+                  "moved": {str(u): list(g) for u, g in result.gained.items()},
+                  "unassigned": list(result.unassigned)}
+        self.replans.append(record)
+        return [Event(now_s, "reconciled", st.uav,
+                      f"re-split (UAV {st.uav} back): {len(pool)} PoIs: {moved}", record)]
+
+    def _cancel_duplicates(self, now_s: float) -> list[Event]:
+        """A PoI one UAV visited is dropped from every other UAV's assignment (a new
+        revision, only for those in contact that can still take work)."""
+        events = []
+        for st in self.uavs.values():
+            if not st.alive or st.out_of_contact or st.state not in _CAN_TAKE_WORK:
+                continue
+            own = set(st.visited)
+            done = [i for i in st.assignment.poi_ids if i not in own and i in self.visited]
+            if not done:
+                continue
+            self._reassign(st, tuple(self.unvisited(st.uav)))
+            events.append(Event(now_s, "duplicates_cancelled", st.uav,
+                                f"UAV {st.uav}: {len(done)} PoIs cancelled, already visited "
+                                f"by another UAV: {done}", {"cancelled": done}))
+        return events
+
+    @property
+    def flown_twice(self) -> list[int]:
+        """The PoIs more than one UAV visited (e.g. one out of contact and its stand-in)."""
+        count: dict[int, int] = {}
+        for st in self.uavs.values():
+            for i in set(st.visited) & self.poi_ids:
+                count[i] = count.get(i, 0) + 1
+        return sorted(i for i, c in count.items() if c > 1)
 
     # ---- persistence ------------------------------------------------------------------
 
@@ -588,14 +741,23 @@ class MissionControl:
         seen = set(st.visited) | self.visited
         return [i for i in st.assignment.poi_ids if i not in seen]
 
-    def status_rows(self) -> list[dict[str, Any]]:
-        """One row per UAV: state, PoIs visited / assigned, flown km, battery, altitude."""
+    def _shown_state(self, st: UavStatus, now_s: float | None) -> str:
+        """The state as the operator reads it: ``flying, out of contact 12 s``."""
+        if st.out_of_contact:
+            away = "" if now_s is None else f" {now_s - (st.contact_lost_s or now_s):.0f} s"
+            return f"{st.state}, out of contact{away}"
+        if st.alive or st.terminal:
+            return st.state
+        return f"{st.state} (offline)" if st.ever_alive else "not joined"
+
+    def status_rows(self, now_s: float | None = None) -> list[dict[str, Any]]:
+        """One row per UAV: state (with how long it has been out of contact, given
+        ``now_s``), PoIs visited / assigned, flown km, battery, altitude."""
         rows = []
         for st in self.uavs.values():
             last = st.last
             rows.append({
-                "uav": st.uav, "state": st.state if st.alive or st.terminal else
-                (f"{st.state} (offline)" if st.ever_alive else "not joined"),
+                "uav": st.uav, "state": self._shown_state(st, now_s),
                 "visited": len(set(st.visited) & st.assigned_ever),
                 "assigned": len(st.assigned_ever), "flown_km": st.flown_m / 1000,
                 "battery_pct": None if last is None else last.battery_pct,
@@ -608,7 +770,7 @@ class MissionControl:
     def status_text(self, now_s: float) -> str:
         """The terminal status block: one line per UAV, then the fleet line."""
         lines = []
-        for r in self.status_rows():
+        for r in self.status_rows(now_s):
             batt = "  -  " if r["battery_pct"] is None else f"{r['battery_pct']:4.0f}%"
             alt = "   -  " if r["alt_m"] is None else f"{r['alt_m']:5.1f}m"
             photos = f"  photos {r['captures']:>4}" if self.camera else ""
@@ -649,6 +811,7 @@ class MissionControl:
             "complete": self.coverage_fraction >= 1.0,
             "duration_s": round(now_s - self.started_s, 3), "uavs": uavs,
             "replans": self.replans, "unassigned": sorted(set(self.unassigned) - self.visited),
+            "pois_flown_twice": len(self.flown_twice), "flown_twice": self.flown_twice,
             "camera": self.camera, "captures": len(self.photos.photos),
             "pois_captured": len(frozenset(self.photos.confirmed) & self.poi_ids),
             "uncaptured": self.photos.missing(self.poi_ids) if self.camera else [],

@@ -76,7 +76,9 @@ FLIGHT_FIGURE_NAME = "flight.png"
 _PRINTED = frozenset({"agent_joined", "agent_lost", "agent_left", "tour_received", "state",
                       "landing_cleared", "replan", "rejoined", "recalled",
                       "command", "command_ack", "command_result",
-                      "warning", "failed", "uav_lost", "unknown_agent", "bad_tour"})
+                      "warning", "failed", "uav_lost", "unknown_agent", "bad_tour",
+                      "out_of_contact", "back_in_contact", "reconciled",
+                      "duplicates_cancelled"})
 #: Event kinds whose text stdout shows already: the printed ones and the mission's start
 #: (the ``mission ...: N PoIs, K UAVs; recording in DIR`` line).
 _SHOWN = _PRINTED | {"mission_started", "mission_resumed"}

@@ -341,6 +341,9 @@ class FrameBuilder:
         last = st.last
         row: dict[str, Any] = {
             "id": st.uav, "state": st.state, "alive": st.alive, "recalled": st.recalled,
+            # seconds since it was last heard while out of contact, else None
+            "contact_s": None if not st.out_of_contact else
+            round(now_s - (st.contact_lost_s or now_s), 1),
             "visited": len(set(st.visited) & st.assigned_ever),
             "assigned": len(st.assigned_ever), "flown_km": round(st.flown_m / 1000, 3),
             "message": st.message,

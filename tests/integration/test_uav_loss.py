@@ -25,7 +25,8 @@ def test_a_killed_agent_s_pois_are_flown_by_the_others(procs: list[Proc],
     port = free_loopback_port()
     gs = Proc(["-m", "uavcov.ground", "start", str(mission), "--listen",
                f"tcp/127.0.0.1:{port}", "--state-dir", str(tmp_path / "state"),
-               "--timeout", "240", "--no-figure", "--status-interval", "0.5"],
+               "--timeout", "240", "--no-figure", "--status-interval", "0.5",
+               "--lost-after=3"],
               tmp_path, tmp_path / "ground.err")
     procs.append(gs)
     gs.wait_for(lambda line: line.startswith("ground station on"), 60)
@@ -34,7 +35,10 @@ def test_a_killed_agent_s_pois_are_flown_by_the_others(procs: list[Proc],
                 and 20.0 <= float(m.group(1)) < 70.0, 180)
     agents[2].kill_group()
 
-    replan = gs.wait_for(lambda line: "re-plan (UAV 2" in line, 10)
+    # out of contact first (the ground cannot tell a dead agent from a dropped link),
+    # presumed lost after the 3 s grace
+    gs.wait_for(lambda line: "UAV 2 out of contact while" in line, 10)
+    replan = gs.wait_for(lambda line: "re-plan (UAV 2" in line, 15)
     assert "moved" in replan
     assert gs.finish(240) == 0, "\n".join(gs.lines)
 

@@ -165,21 +165,21 @@ def test_telemetry_on_a_new_vehicle_clock_is_a_new_life_not_stale(
     assert mc.uavs[2].last_rx_s == 2.0
 
 
-def test_a_lost_uav_back_as_a_fresh_one_forgets_its_old_telemetry(
+def test_a_uav_presumed_lost_comes_back_as_the_same_uav_and_a_new_vehicle_clock_counts(
         assignments: dict[int, Assignment]) -> None:
-    mc = MissionControl(assignments, started_s=0.0)
+    mc = MissionControl(assignments, started_s=0.0, fleet=FleetSettings(lost_after_s=0.0))
     for uid in assignments:
         mc.on_alive(uid, True, 1.0)
     a = assignments[3]
     mc.on_telemetry(telemetry(a, 400.0, 50.0), 2.0)
-    mc.on_alive(3, False, 3.0)  # lost_after 0: given up at once, its PoIs re-planned
+    mc.on_alive(3, False, 3.0)  # lost_after 0: presumed lost at once, its PoIs re-planned
     assert mc.uavs[3].state == "lost"
-    mc.on_alive(3, True, 4.0)
+    (joined, back) = mc.on_alive(3, True, 4.0)
+    assert (joined.kind, back.kind) == ("agent_joined", "rejoined")
     st = mc.uavs[3]
-    assert st.state == "waiting"
-    assert st.last is None
-    assert st.last_enu_m is None
-    mc.on_telemetry(telemetry(st.assignment, 1.0, 0.0), 5.0)  # the new vehicle's clock
+    assert st.state == "waiting"  # as it was when it went
+    assert st.reconcile
+    mc.on_telemetry(telemetry(st.assignment, 1.0, 0.0), 5.0)  # a restarted vehicle's clock
     assert st.last is not None
     assert st.last.t_s == 1.0
 
@@ -191,8 +191,9 @@ def test_an_agent_gone_longer_than_lost_after_is_given_up_and_ends_the_wait(
         mc.on_alive(uid, True, 1.0)
         if uid != 3:
             mc.on_progress(progress(a, 1, "done", visited=a.poi_ids), 2.0)
-    (ev,) = mc.on_alive(3, False, 3.0)
-    assert ev.kind == "agent_lost"
+    ev, away = mc.on_alive(3, False, 3.0)
+    assert (ev.kind, away.kind) == ("agent_lost", "out_of_contact")
+    assert away.data["grace_s"] == 5.0
     assert mc.tick(7.9) == []
     assert not mc.finished
     mc.on_alive(3, True, 4.0)  # it came back: the clock restarts

@@ -346,7 +346,8 @@
     const ended = ["done", "failed", "lost", "recalled"];
     for (const u of model.view.uavs) {
       const row = fleetRow(u);
-      const label = u.alive || ended.includes(u.state) ? u.state : `${u.state} (offline)`;
+      const label = u.contact_s != null ? `${u.state}, out of contact ${Math.round(u.contact_s)} s`
+        : u.alive || ended.includes(u.state) ? u.state : `${u.state} (offline)`;
       setCell(row, "state", label, `state ${u.state}`);
       if (row.offline !== !u.alive) { row.offline = !u.alive; row.tr.classList.toggle("offline", row.offline); }
       setCell(row, "mode", u.mode || "");
