@@ -4,7 +4,10 @@ An operator request (from the dashboard or ``ground-station rtl/pause/resume``) 
 command and its UAVs (or all of them). :class:`CommandTracker` turns it into one
 :class:`~uavcov.common.schema.Command` per UAV (each with its own ``seq``), re-sends those
 not acknowledged every ``resend_s``, and completes the request when every UAV has answered
-with a :class:`~uavcov.common.schema.CommandAck` or ``timeout_s`` has passed. It reads no
+with a :class:`~uavcov.common.schema.CommandAck` or ``timeout_s`` has passed. A UAV out of
+contact (its radio link dropped) is not skipped: its command is *queued*, answered at
+once as such, and sent again every ``resend_s`` until the agent acknowledges it or
+``queue_s`` has passed (:meth:`CommandTracker.tick` returns what expired). It reads no
 clock (``now_s`` is the ground's wall time) and does no I/O; the station sends what it
 returns and hands each finished request's :class:`CommandResult` to its ``done``.
 """
@@ -18,7 +21,7 @@ from typing import Any
 from uavcov.common.errors import InputError
 from uavcov.common.schema import Command, CommandAck
 
-__all__ = ["OPERATOR_COMMANDS", "CommandRequest", "CommandResult", "CommandTracker",
+__all__ = ["OPERATOR_COMMANDS", "CommandRequest", "CommandResult", "CommandTracker", "Queued",
            "UavAnswer", "parse_request"]
 
 #: What an operator may ask (``land`` is the ground's own landing clearance).
@@ -34,10 +37,11 @@ class UavAnswer:
     accepted: bool
     answered: bool
     message: str
+    queued: bool = False  # out of contact: sent again until it answers or expires
 
     def to_dict(self) -> dict[str, Any]:
         return {"uav": self.uav, "accepted": self.accepted, "answered": self.answered,
-                "message": self.message}
+                "message": self.message, "queued": self.queued}
 
 
 @dataclass(frozen=True)
@@ -51,6 +55,11 @@ class CommandResult:
     def ok(self) -> bool:
         """Every UAV answered and accepted (and there was at least one)."""
         return bool(self.answers) and all(a.accepted for a in self.answers)
+
+    @property
+    def queued(self) -> tuple[int, ...]:
+        """The UAVs whose command waits for them to be back in contact."""
+        return tuple(a.uav for a in self.answers if a.queued)
 
     def to_dict(self) -> dict[str, Any]:
         return {"command": self.command, "ok": self.ok,
@@ -107,6 +116,17 @@ Finished = tuple[CommandRequest, CommandResult]
 
 
 @dataclass
+class Queued:
+    """A command to a UAV out of contact, sent again until ``deadline_s``."""
+
+    uav: int
+    seq: int
+    command: str
+    queued_s: float
+    deadline_s: float
+
+
+@dataclass
 class _Pending:
     request: CommandRequest
     targets: tuple[int, ...]
@@ -123,13 +143,16 @@ class CommandTracker:
     growing across its restarts and an agent never takes a new command for a resend)."""
 
     def __init__(self, mission_id: str, *, resend_s: float = 1.0, timeout_s: float = 5.0,
-                 first_seq: int = 1) -> None:
+                 queue_s: float = 120.0, first_seq: int = 1) -> None:
         self.mission_id = mission_id
         self.resend_s = resend_s
         self.timeout_s = timeout_s
+        self.queue_s = queue_s
         self._seq = first_seq - 1
         self._pending: list[_Pending] = []
         self._by_seq: dict[int, tuple[_Pending, int]] = {}
+        self.queued: dict[int, Queued] = {}  # seq -> a command waiting for its UAV
+        self._queue_sent_s = 0.0
 
     def next_seq(self) -> int:
         """A fresh Command sequence number (shared with the ground's landing clearances)."""
@@ -137,15 +160,27 @@ class CommandTracker:
         return self._seq
 
     def start(self, request: CommandRequest, reachable: dict[int, str | None],
-              now_s: float) -> tuple[list[Command], list[Finished]]:
+              now_s: float, out_of_contact: frozenset[int] = frozenset()) -> tuple[
+                  list[Command], list[Finished]]:
         """Begin ``request``. ``reachable``: every UAV of the mission -> None if a command
-        can reach it now, else why not ("lost", "done", ...). Returns the Commands to send
-        and, if nothing was sent at all, the request's result at once."""
+        can reach it now, else why not ("lost", "done", ...); a UAV of ``out_of_contact``
+        gets its command queued. Returns the Commands to send and, if nothing waits for
+        an answer, the request's result at once."""
         targets = tuple(reachable) if request.uavs is None else request.uavs
         pending = _Pending(request, targets, now_s, {}, {}, now_s)
         commands = []
         for uav in targets:
             why_not = reachable.get(uav, "not in this mission")
+            if why_not is None and uav in out_of_contact:
+                seq = self.next_seq()
+                self.queued[seq] = Queued(uav, seq, request.command, now_s,
+                                          now_s + self.queue_s)
+                pending.answers[uav] = UavAnswer(
+                    uav, False, False, f"queued: UAV {uav} is out of contact; sent again "
+                    f"every {self.resend_s:g} s until it answers, for {self.queue_s:g} s",
+                    queued=True)
+                commands.append(self._command(uav, seq, request.command, now_s))
+                continue
             if why_not is not None:
                 pending.answers[uav] = UavAnswer(uav, False, False, f"not sent: UAV {uav} "
                                                                     f"is {why_not}")
@@ -162,8 +197,14 @@ class CommandTracker:
     def on_ack(self, ack: CommandAck) -> tuple[UavAnswer | None, list[Finished]]:
         """An agent's ack: its answer (None if it matches no request in flight: a late or
         repeated ack, or the ack of a landing clearance) and the requests it completed."""
+        if ack.mission_id != self.mission_id:
+            return None, []
+        q = self.queued.get(ack.seq)
+        if q is not None and q.uav == ack.uav and q.command == ack.command:
+            del self.queued[ack.seq]
+            return UavAnswer(q.uav, ack.accepted, True, ack.message), []
         found = self._by_seq.get(ack.seq)
-        if found is None or ack.mission_id != self.mission_id:
+        if found is None:
             return None, []
         pending, uav = found
         if uav != ack.uav or ack.command != pending.request.command or uav in pending.answers:
@@ -171,6 +212,18 @@ class CommandTracker:
         answer = UavAnswer(uav, ack.accepted, True, ack.message)
         pending.answers[uav] = answer
         return answer, self._completed()
+
+    def tick_queued(self, now_s: float) -> tuple[list[Command], list[Queued]]:
+        """Time passing for the queued commands: those to send again, and those whose
+        deadline passed without an answer (no longer sent)."""
+        expired = [q for q in self.queued.values() if now_s >= q.deadline_s]
+        for q in expired:
+            del self.queued[q.seq]
+        if not self.queued or now_s - self._queue_sent_s < self.resend_s:
+            return [], expired
+        self._queue_sent_s = now_s
+        return [self._command(q.uav, q.seq, q.command, now_s)
+                for q in self.queued.values()], expired
 
     def tick(self, now_s: float) -> tuple[list[Command], list[Finished]]:
         """Time passing: the Commands to send again, and the requests timed out now."""

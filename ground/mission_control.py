@@ -495,9 +495,13 @@ class MissionControl:
         """Every UAV -> None if a command can reach its agent now, else why not."""
         out: dict[int, str | None] = {}
         for uid, st in self.uavs.items():
-            out[uid] = (st.state if st.terminal else "offline" if not st.alive else
-                        "recalled" if st.recalled else None)
+            out[uid] = (st.state if st.terminal else "recalled" if st.recalled else
+                        None if st.out_of_contact else "offline" if not st.alive else None)
         return out
+
+    def out_of_contact_ids(self) -> frozenset[int]:
+        """The UAVs out of contact now (a command to them is queued, not refused)."""
+        return frozenset(uid for uid, st in self.uavs.items() if st.out_of_contact)
 
     # ---- loss and re-planning ---------------------------------------------------------
 

@@ -46,7 +46,7 @@ from uavcov.common.schema import (
 
 from .dashboard.feed import DASHBOARD_RECORD, FrameRecorder, LiveFeed
 from .dashboard.frames import FrameBuilder, static_map
-from .fleet_commands import CommandRequest, CommandResult, CommandTracker, Finished
+from .fleet_commands import CommandRequest, CommandResult, CommandTracker, Finished, UavAnswer
 from .mission_control import Event, FleetSettings, MissionControl, make_assignments
 from .plan_model import Plan
 from .store import DB_NAME, MissionStore, StoredMission
@@ -78,7 +78,7 @@ _PRINTED = frozenset({"agent_joined", "agent_lost", "agent_left", "tour_received
                       "command", "command_ack", "command_result",
                       "warning", "failed", "uav_lost", "unknown_agent", "bad_tour",
                       "out_of_contact", "back_in_contact", "reconciled",
-                      "duplicates_cancelled"})
+                      "duplicates_cancelled", "command_expired"})
 #: Event kinds whose text stdout shows already: the printed ones and the mission's start
 #: (the ``mission ...: N PoIs, K UAVs; recording in DIR`` line).
 _SHOWN = _PRINTED | {"mission_started", "mission_resumed"}
@@ -262,7 +262,8 @@ class _Station:
                         {"command": request.command, "uavs": request.uavs})]
         if request.uavs is None and request.command in ("pause", "resume"):
             self.core.paused = request.command == "pause"
-        sends, finished = self.commands.start(request, self.core.reachable(), now)
+        sends, finished = self.commands.start(request, self.core.reachable(), now,
+                                              self.core.out_of_contact_ids())
         for cmd in sends:
             self.bus.put(self.keys.command(cmd.uav), encode(cmd))
         return events + self._finish_requests(finished, now)
@@ -345,9 +346,14 @@ class _Station:
             now = self.clock()
             events += self.core.tick(now)
             resend, finished = self.commands.tick(now)
-            for cmd in resend:
+            queued, expired = self.commands.tick_queued(now)
+            for cmd in resend + queued:
                 self.bus.put(self.keys.command(cmd.uav), encode(cmd))
             events += self._finish_requests(finished, now)
+            events += [Event(now, "command_expired", q.uav,
+                             f"UAV {q.uav}: queued {q.command} not delivered: no answer "
+                             f"within {q.deadline_s - q.queued_s:.0f} s",
+                             {"command": q.command, "seq": q.seq}) for q in expired]
             landing = self.core.landing_clearances(now)
             for ev in landing:
                 self._command(ev.uav, "land")
@@ -501,9 +507,13 @@ class _Station:
 
 
 def _result_text(result: CommandResult) -> str:
-    answers = "; ".join(f"UAV {a.uav} {'ok' if a.accepted else 'NOT done'} ({a.message})"
+    answers = "; ".join(f"UAV {a.uav} {_verdict(a)} ({a.message})"
                         for a in result.answers) or "no UAV"
     return f"{result.command}: {answers}"
+
+
+def _verdict(a: UavAnswer) -> str:
+    return "ok" if a.accepted else "queued" if a.queued else "NOT done"
 
 
 @contextlib.contextmanager

@@ -244,6 +244,32 @@ def test_a_command_nobody_answers_times_out_and_one_with_no_reachable_uav_ends_a
     assert not finished[0][1].ok
 
 
+def test_a_command_to_a_uav_out_of_contact_is_queued_resent_and_expires() -> None:
+    tracker = CommandTracker("m-1", resend_s=1.0, timeout_s=3.0, queue_s=10.0)
+    req = CommandRequest("rtl", None)
+    sent, finished = tracker.start(req, {1: None, 2: None}, 0.0, frozenset({2}))
+    assert sorted(c.uav for c in sent) == [1, 2]  # tried at once: the link may be back
+    queued = next(c for c in sent if c.uav == 2)
+    _, finished = tracker.on_ack(_ack(next(c for c in sent if c.uav == 1)))
+    ((_, result),) = finished  # the request ends: UAV 2's answer is "queued"
+    assert result.queued == (2,)
+    assert "queued: UAV 2 is out of contact" in result.answers[1].message
+    assert tracker.tick_queued(0.5) == ([], [])
+    again, expired = tracker.tick_queued(1.0)
+    assert [(c.uav, c.seq) for c in again] == [(2, queued.seq)]
+    assert expired == []
+    # back in contact: its ack is the answer to the queued command
+    answer, finished = tracker.on_ack(_ack(queued))
+    assert answer is not None
+    assert answer.accepted
+    assert finished == []
+    assert tracker.tick_queued(5.0) == ([], [])
+    sent, _ = tracker.start(CommandRequest("pause", (2,)), {2: None}, 6.0, frozenset({2}))
+    again, expired = tracker.tick_queued(16.0)
+    assert again == []
+    assert [(q.uav, q.command) for q in expired] == [(2, "pause")]
+
+
 def test_recall_moves_the_unvisited_pois_to_the_others_and_ends_the_uav_recalled() -> None:
     core = _core()
     core.on_telemetry(_telemetry(core, 1, 100.0, 0.0, 5.0, visited=(0,)), 1001.0)
