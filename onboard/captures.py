@@ -26,8 +26,8 @@ from uavcov.common.schema import Capture as CaptureMessage
 from .autopilot.base import Capture
 from .mission_items import distance_m
 
-__all__ = ["CaptureMatch", "CapturePublisher", "Miss", "ShotWatch", "capture_message",
-           "match_capture"]
+__all__ = ["CaptureMatch", "CapturePublisher", "Miss", "PhotoBook", "ShotWatch",
+           "capture_message", "match_capture"]
 
 
 @dataclass(frozen=True)
@@ -152,3 +152,75 @@ class ShotWatch:
     def clear(self) -> None:
         """Forget what is awaited (a new mission: its seqs differ); given-up PoIs stay."""
         self._due.clear()
+
+
+class PhotoBook:
+    """One flight's photos: what each confirmed photo shows (:func:`match_capture` against
+    the PoIs of every mission flown), the PoIs captured, the shots awaited
+    (:class:`ShotWatch`) and the retakes due (``retakes``: (PoI, mission seq), in order).
+    Each method returns the progress lines to show."""
+
+    def __init__(self, pois: Mapping[int, tuple[float, float]], tolerance_m: float,
+                 wait_s: float, max_retakes: int) -> None:
+        self.tolerance_m = tolerance_m
+        self.positions = dict(pois)
+        self.matches: list[CaptureMatch] = []
+        self.captured: set[int] = set()
+        self.watch = ShotWatch(wait_s, max_retakes)
+        self.retakes: list[tuple[int, int]] = []
+
+    def new_mission(self, pois: Mapping[int, tuple[float, float]]) -> None:
+        """A re-plan: its PoIs are matched too; the awaited shots (old seqs) are forgotten."""
+        self.positions.update(pois)
+        self.watch.clear()
+
+    def photo(self, c: Capture) -> list[str]:
+        """A photo the vehicle confirmed: which PoI it shows, if one lies within the
+        tolerance."""
+        m = match_capture(c, self.positions, self.tolerance_m)
+        self.matches.append(m)
+        if m.distance_m is None:
+            return [f"photo {c.image_index} taken (no PoI on this mission)"]
+        if m.poi_id is None:
+            return [f"photo {c.image_index} at no PoI (the nearest, PoI {m.nearest_poi_id}, "
+                    f"is {m.distance_m:.1f} m away)"]
+        self.captured.add(m.poi_id)
+        self.watch.confirmed(m.poi_id)
+        return [f"photo {c.image_index} at PoI {m.poi_id} ({m.distance_m:.1f} m from it)"]
+
+    def shot_taken(self, poi: int, seq: int, stamp_s: float) -> None:
+        """PoI ``poi``'s waypoint (seq ``seq``) completed after telemetry stamped
+        ``stamp_s``: its shot runs now; watch for its photo unless it has one."""
+        if poi not in self.captured:
+            self.watch.shot(poi, seq, stamp_s)
+
+    def check(self, stamp_s: float, can_retake: bool) -> list[str]:
+        """The shots not confirmed by telemetry stamped ``stamp_s``: each queued for a
+        retake (if ``can_retake``: flying the mission in AUTO) or given up."""
+        lines = []
+        for miss in self.watch.overdue(stamp_s):
+            shots = f"{miss.attempts} shot{'s' if miss.attempts > 1 else ''}"
+            if miss.retake and can_retake:
+                self.retakes.append((miss.poi_id, miss.seq))
+                lines.append(f"no photo confirmed at PoI {miss.poi_id} after {shots}: "
+                             "retaking it")
+            else:
+                self.watch.give_up(miss.poi_id)
+                lines.append(f"warning: no photo confirmed at PoI {miss.poi_id} after "
+                             f"{shots}; flying on without it")
+        return lines
+
+    def refused(self) -> int:
+        """The first retake due could not be made: the PoI is given up; its id."""
+        poi, _ = self.retakes.pop(0)
+        self.watch.give_up(poi)
+        return poi
+
+    def summary(self, poi_ids: Sequence[int]) -> list[str]:
+        """How many of ``poi_ids`` (in tour order) have a confirmed photo, and which not."""
+        missing = [p for p in poi_ids if p not in self.captured]
+        line = f"photos: {len(poi_ids) - len(missing)}/{len(poi_ids)} PoIs captured " \
+               f"({len(self.matches)} photos confirmed)"
+        if not missing:
+            return [line]
+        return [line, "warning: no confirmed photo at PoI " + ", ".join(map(str, missing))]

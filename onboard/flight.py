@@ -61,7 +61,7 @@ from .autopilot.base import (
     TelemetrySample,
     VehicleEvent,
 )
-from .captures import CaptureMatch, ShotWatch, match_capture
+from .captures import CaptureMatch, PhotoBook
 from .mission_items import CameraSettings, FlightMission, mission_from_plan
 from .mission_items import distance_m as _distance_m
 
@@ -187,11 +187,9 @@ class FlightCore:
         self._pending: Action | None = None  # PAUSE / RESUME_MISSION to send (in FLY)
         self._brake_seen = False  # a sample in BRAKE since the pause was sent
         self._recalled = False  # the operator's rtl: the flight ends recalled
-        self._captures: list[CaptureMatch] = []
-        self._captured: set[int] = set()  # PoIs with a confirmed photo within tolerance
-        self._poi_positions = mission.poi_positions()  # of every mission flown (re-plans)
-        self._watch = ShotWatch(self.limits.shot_wait_s, self.limits.max_retakes)
-        self._retakes: list[tuple[int, int]] = []  # (PoI, seq) to fly back to, in order
+        lim = self.limits
+        self.photos = PhotoBook(mission.poi_positions(), lim.capture_tolerance_m,
+                                lim.shot_wait_s, lim.max_retakes)
         self.outcome: Outcome | None = None
 
     # ----------------------------------------------------------------- queries
@@ -203,32 +201,32 @@ class FlightCore:
     @property
     def captures(self) -> tuple[Capture, ...]:
         """Every photo the vehicle confirmed, in order."""
-        return tuple(m.capture for m in self._captures)
+        return tuple(m.capture for m in self.photos.matches)
 
     @property
     def capture_matches(self) -> tuple[CaptureMatch, ...]:
         """Every photo the vehicle confirmed, in order, with the PoI it shows."""
-        return tuple(self._captures)
+        return tuple(self.photos.matches)
 
     @property
     def captured_poi_ids(self) -> tuple[int, ...]:
         """The PoIs (in tour order) with a confirmed photo within
         :attr:`FlightLimits.capture_tolerance_m` of them."""
-        return tuple(p for p in self.mission.poi_ids if p in self._captured)
+        return tuple(p for p in self.mission.poi_ids if p in self.photos.captured)
 
     @property
     def uncaptured_poi_ids(self) -> tuple[int, ...]:
         """With a camera, the PoIs (in tour order) without a confirmed photo yet; () without."""
         if self.mission.camera is None:
             return ()
-        return tuple(p for p in self.mission.poi_ids if p not in self._captured)
+        return tuple(p for p in self.mission.poi_ids if p not in self.photos.captured)
 
     @property
     def retake_seq(self) -> int:
         """The PoI waypoint to fly again for :data:`Action.RETAKE_PHOTO` (mission seq)."""
-        if not self._retakes:
+        if not self.photos.retakes:
             raise ValueError("no retake is due")
-        return self._retakes[0][1]
+        return self.photos.retakes[0][1]
 
     @property
     def holding(self) -> bool:
@@ -240,7 +238,7 @@ class FlightCore:
         """In the air on its mission (flying it or holding, not paused): a new mission may
         replace it. A re-plan received while paused waits for the resume."""
         return self._phase in (_Phase.FLY, _Phase.HOLD) and self._failure is None \
-            and not self._paused and self._pending is None and not self._retakes
+            and not self._paused and self._pending is None and not self.photos.retakes
 
     @property
     def paused(self) -> bool:
@@ -254,8 +252,7 @@ class FlightCore:
         if not self.amendable:
             raise ValueError(f"cannot amend the mission in phase {self._phase.name}")
         self.mission = mission
-        self._poi_positions.update(mission.poi_positions())
-        self._watch.clear()
+        self.photos.new_mission(mission.poi_positions())
         self._reached = set()
         self._last_current = 0
         self._stall = None
@@ -403,7 +400,8 @@ class FlightCore:
             already = "home" if home in ("holding over its pad", "done", "recalled") else home
             return CommandAnswer(True, f"already {already}: no change")
         self._recalled = True
-        self._paused, self._pending, self._retakes = False, None, []
+        self._paused, self._pending = False, None
+        self.photos.retakes.clear()
         if self._on_ground():
             self._phase = _Phase.DONE
             message = f"recalled before take-off: {self._visited_count()}; not flying"
@@ -427,7 +425,7 @@ class FlightCore:
     def next_action(self) -> Action:
         if self._pending is not None and self._phase is _Phase.FLY:
             return self._pending
-        if self._retakes and not self._paused and self._failure is None and \
+        if self.photos.retakes and not self._paused and self._failure is None and \
                 self._phase in (_Phase.FLY, _Phase.HOMING, _Phase.HOLD):
             return Action.RETAKE_PHOTO
         if self._paused and self._phase in (_Phase.ARM, _Phase.START):
@@ -471,7 +469,7 @@ class FlightCore:
             self._pending, self._brake_seen = None, False
             return ["paused: BRAKE, holding position until resumed"]
         if action is Action.RETAKE_PHOTO:
-            poi, seq = self._retakes.pop(0)
+            poi, seq = self.photos.retakes.pop(0)
             # the vehicle flies on from there again: the items after it are to come
             self._reached -= set(range(seq, len(m.items) + 1))
             self._stall = None
@@ -502,8 +500,7 @@ class FlightCore:
             self._pending, self._paused = None, False
             return [f"warning: pause refused ({error}); flying on"]
         if action is Action.RETAKE_PHOTO:  # the mission goes on without that photo
-            poi, _ = self._retakes.pop(0)
-            self._watch.give_up(poi)
+            poi = self.photos.refused()
             return [f"warning: retake at PoI {poi} refused ({error}); flying on"]
         if action is Action.UPLOAD_FENCE:  # the vehicle may not do fences: fly without
             self._phase = _Phase.READY
@@ -548,7 +545,7 @@ class FlightCore:
                     lines += self._reach(self._last_current, now_s)
                 self._last_current = ev.seq
             elif isinstance(ev, Capture):
-                lines += self._capture(ev)
+                lines += self.photos.photo(ev)
             else:
                 lines += self._telemetry(ev, now_s)
                 lines += self._check_shots(ev)
@@ -574,7 +571,8 @@ class FlightCore:
     def _fault(self, message: str, now_s: float, command_rtl: bool = True) -> list[str]:
         """A problem in the air: go home, then fail."""
         self._failure = message
-        self._paused, self._pending, self._retakes = False, None, []
+        self._paused, self._pending = False, None
+        self.photos.retakes.clear()
         if command_rtl:
             self._phase = _Phase.SEND_RTL
         else:
@@ -599,7 +597,8 @@ class FlightCore:
                 line = f"holding over the base at {m.takeoff_alt_m:g} m for landing clearance"
                 return [line, *self.grant_landing(now_s)] if self._cleared else [line]
             return []
-        self._watch_shot(poi, seq)
+        if m.camera is not None:  # its shot runs now: watched from the newest stamp on
+            self.photos.shot_taken(poi, seq, self._last.time_s if self._last else 0.0)
         if poi in self._visited:  # flown again for a retake: home after the last one
             return self._after_last_poi(now_s)
         self._visited.append(poi)
@@ -607,55 +606,18 @@ class FlightCore:
         lines = [f"PoI {len(self._visited)}/{len(total)} visited: id {poi} (mission item {seq})"]
         return lines + self._after_last_poi(now_s)
 
-    def _capture(self, c: Capture) -> list[str]:
-        """A photo the vehicle confirmed: which PoI it shows (the nearest PoI waypoint,
-        horizontally), if one lies within the tolerance (:func:`match_capture`)."""
-        m = match_capture(c, self._poi_positions, self.limits.capture_tolerance_m)
-        self._captures.append(m)
-        if m.distance_m is None:
-            return [f"photo {c.image_index} taken (no PoI on this mission)"]
-        if m.poi_id is None:
-            return [f"photo {c.image_index} at no PoI (the nearest, PoI {m.nearest_poi_id}, "
-                    f"is {m.distance_m:.1f} m away)"]
-        self._captured.add(m.poi_id)
-        self._watch.confirmed(m.poi_id)
-        return [f"photo {c.image_index} at PoI {m.poi_id} ({m.distance_m:.1f} m from it)"]
-
-    def _watch_shot(self, poi: int, seq: int) -> None:
-        """PoI ``poi``'s waypoint (seq ``seq``) completed: with a camera its shot runs
-        now; watch for its confirmation (from the newest telemetry stamp on)."""
-        if self.mission.camera is not None and poi not in self._captured:
-            self._watch.shot(poi, seq, self._last.time_s if self._last else 0.0)
-
     def _check_shots(self, t: TelemetrySample) -> list[str]:
-        """The shots not confirmed by telemetry stamp ``t.time_s``: each retaken (flown
-        back to, in AUTO on the mission) or, past the retakes, given up."""
+        """The shots not confirmed by telemetry stamp ``t.time_s``: each retaken while the
+        vehicle flies the mission in AUTO, else given up (:meth:`PhotoBook.check`)."""
         flying = self._phase in (_Phase.FLY, _Phase.HOMING, _Phase.HOLD) and \
             self._failure is None and t.mode == "AUTO"
-        lines = []
-        for miss in self._watch.overdue(t.time_s):
-            shots = f"{miss.attempts} shot{'s' if miss.attempts > 1 else ''}"
-            if miss.retake and flying:
-                self._retakes.append((miss.poi_id, miss.seq))
-                lines.append(f"no photo confirmed at PoI {miss.poi_id} after {shots}: "
-                             "retaking it")
-            else:
-                self._watch.give_up(miss.poi_id)
-                lines.append(f"warning: no photo confirmed at PoI {miss.poi_id} after "
-                             f"{shots}; flying on without it")
-        return lines
+        return self.photos.check(t.time_s, flying)
 
     def _photo_summary(self) -> list[str]:
         """With a camera: how many PoIs have a confirmed photo, and which have none."""
         if self.mission.camera is None:
             return []
-        total = len(self.mission.poi_ids)
-        line = f"photos: {len(self.captured_poi_ids)}/{total} PoIs captured " \
-               f"({len(self._captures)} photos confirmed)"
-        missing = self.uncaptured_poi_ids
-        if not missing:
-            return [line]
-        return [line, "warning: no confirmed photo at PoI " + ", ".join(map(str, missing))]
+        return self.photos.summary(self.mission.poi_ids)
 
     def _after_last_poi(self, now_s: float) -> list[str]:
         """Every PoI visited while flying the mission (not paused: a PoI passed while
