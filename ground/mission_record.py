@@ -84,7 +84,8 @@ RECORD_FILES = ("events.jsonl", "telemetry.jsonl", "tours.jsonl", "progress.json
 
 #: Event kinds worth a line in a report: problems, losses and failures.
 PROBLEM_KINDS = frozenset({"warning", "failed", "uav_lost", "agent_lost", "dropped",
-                           "bad_tour", "unknown_agent", "timeout"})
+                           "bad_tour", "unknown_agent", "timeout", "out_of_contact",
+                           "duplicates_cancelled", "command_expired"})
 
 #: Telemetry this many vehicle seconds older than the last kept is a new vehicle clock
 #: (as in :mod:`uavcov.ground.mission_control`); less is a duplicate or late message.

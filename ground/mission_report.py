@@ -342,6 +342,10 @@ def report_markdown(record: MissionRecord, figure_name: str | None = FIGURE_NAME
     unassigned = (record.report or {}).get("unassigned") if _final(record) else None
     if unassigned:
         out += ["", f"PoIs never flown by anyone: {', '.join(map(str, unassigned))}."]
+    twice = (record.report or {}).get("flown_twice") if _final(record) else None
+    if twice:
+        out += ["", f"PoIs flown by two UAVs (one out of contact and its stand-in): "
+                    f"{len(twice)} ({', '.join(map(str, twice))})."]
     out += ["", "## Warnings, failures and losses", ""]
     out += _problem_lines(record)
     out += ["", "## Operator commands", ""]

@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 
 from uavcov.common.errors import InputError
-from uavcov.common.schema import Assignment, CommandAck, Telemetry, Tour
+from uavcov.common.schema import Assignment, CommandAck, Progress, Telemetry, Tour
 from uavcov.ground.dashboard.feed import FrameRecorder, LiveFeed, RecordedMission
 from uavcov.ground.dashboard.frames import Cursor, DashboardModel, FrameBuilder
 from uavcov.ground.dashboard.server import (
@@ -107,6 +107,23 @@ def test_frames_carry_only_what_changed_and_the_model_folds_them_into_the_whole(
     assert again["events"] == []
     assert again["tracks"] == {}
     assert again["tours"] == {}
+
+
+def test_a_uav_out_of_contact_shows_how_long_and_none_once_it_is_back() -> None:
+    core = _core()
+    builder = FrameBuilder(core)
+    core.on_telemetry(_telemetry(core, 1, 0.0, 0.0, 10.0), 1001.0)
+    core.on_progress(Progress(uav=1, mission_id="m-1", revision=0, seq=1, event="state",
+                              state="flying", poi_id=None, visited=(), message="", t_s=10.0,
+                              sent_unix_s=0.0), 1001.0)
+    assert builder.frame(1001.0, [], "flying")["view"]["uavs"][0]["contact_s"] is None
+    core.on_alive(1, False, 1002.0)
+    uav1 = builder.frame(1014.5, [], "flying")["view"]["uavs"][0]
+    assert uav1["contact_s"] == 12.5
+    assert uav1["state"] == "flying"
+    assert core.status_rows(1014.5)[0]["state"] == "flying, out of contact 12 s"
+    core.on_alive(1, True, 1015.0)
+    assert builder.frame(1015.0, [], "flying")["view"]["uavs"][0]["contact_s"] is None
 
 
 def test_the_eta_follows_the_tour_left_at_the_measured_vehicle_clock_rate() -> None:
