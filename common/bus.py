@@ -10,6 +10,12 @@ against both.
 Callbacks run on the bus's own threads (Zenoh's), one at a time per subscription: keep
 them short (decode, then hand over to a queue). Keys are slash-separated chunks; key
 expressions may use ``*`` (one chunk) and ``**`` (any number of chunks).
+
+How a put travels is decided by its key, the same way in both implementations:
+:func:`uavcov.common.keys.delivery` says best effort (telemetry: may be dropped when the
+link is congested, never makes the caller wait) or reliable (everything else: never dropped
+while a link carries it, may make the caller wait on a congested link). The fake models a
+congested link with :meth:`MemoryNetwork.set_congested`.
 """
 
 from __future__ import annotations
@@ -18,6 +24,8 @@ import logging
 import threading
 from collections.abc import Callable
 from typing import Protocol
+
+from .keys import delivery
 
 __all__ = ["AliveCallback", "Bus", "Entity", "MemoryBus", "MemoryNetwork", "QueryHandler",
            "SampleCallback", "key_matches"]
@@ -44,7 +52,8 @@ class Bus(Protocol):
     """Publish/subscribe, queries and liveliness over one session."""
 
     def put(self, key: str, payload: bytes) -> None:
-        """Publish ``payload`` on ``key`` (no wildcards). Never raises for no listener."""
+        """Publish ``payload`` on ``key`` (no wildcards). Never raises for no listener. Best
+        effort or reliable as :func:`~uavcov.common.keys.delivery` says for ``key``."""
         ...
 
     def subscribe(self, key_expr: str, callback: SampleCallback) -> Entity:
@@ -120,6 +129,14 @@ class MemoryNetwork:
         self._lock = threading.Lock()
         self._entries: dict[str, list[_Entry]] = {"sub": [], "queryable": [], "token": [],
                                                   "watch": []}
+        self.congested = False
+
+    def set_congested(self, congested: bool) -> None:
+        """Model a congested link (for tests): while ``congested``, every best-effort put
+        (:func:`~uavcov.common.keys.delivery`) is dropped and reliable ones are delivered.
+        A real link drops best-effort samples only once its queue is full, and delays the
+        reliable ones; this is its worst case, without the wait."""
+        self.congested = congested
 
     def session(self) -> MemoryBus:
         """A new session on this network."""
@@ -185,6 +202,8 @@ class MemoryBus:
     def put(self, key: str, payload: bytes) -> None:
         if self.closed:
             return  # like Zenoh after a lost link: dropped without an error
+        if self.network.congested and delivery(key) == "best_effort":
+            return  # like Zenoh's congestion control DROP on a full queue
         for entry in self.network._snapshot("sub"):
             if key_matches(entry.key_expr, key):
                 callback: SampleCallback = entry.target  # type: ignore[assignment]

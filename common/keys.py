@@ -21,7 +21,8 @@ import re
 from dataclasses import dataclass
 from typing import Literal
 
-__all__ = ["DEFAULT_NAMESPACE", "UAV_TOPICS", "KeySpace", "UavTopic"]
+__all__ = ["BEST_EFFORT_TOPICS", "DEFAULT_NAMESPACE", "UAV_TOPICS", "Delivery", "KeySpace",
+           "UavTopic", "delivery"]
 
 DEFAULT_NAMESPACE = "uavcov"
 
@@ -125,3 +126,27 @@ class KeySpace:
         if not (uav.isascii() and uav.isdigit()) or uav.startswith("0"):
             return None
         return int(uav), topic
+
+# ---- quality of service ---------------------------------------------------------------------
+
+Delivery = Literal["best_effort", "reliable"]
+"""How a put travels (docs/protocol.md, "Quality of service"): ``"best_effort"`` may be
+dropped when the link is congested and never makes its caller wait; ``"reliable"`` is never
+dropped while a link carries it, and may make its caller wait for room on a congested one."""
+
+#: The UAV topics that may be dropped under congestion: telemetry only (10 Hz, each sample
+#: supersedes the one before and carries every PoI visited so far). Every other topic,
+#: those of today and any added later, is reliable.
+BEST_EFFORT_TOPICS: frozenset[str] = frozenset({"telemetry"})
+
+
+def delivery(key: str) -> Delivery:
+    """The :data:`Delivery` of a put on ``key``, from its topic name alone:
+    ``"best_effort"`` for a ``<ns>/uav/<id>/<topic>`` key whose topic is in
+    :data:`BEST_EFFORT_TOPICS`, ``"reliable"`` for every other key. Every
+    :class:`~uavcov.common.bus.Bus` decides each put with it (the namespace does not matter,
+    so a bus needs no :class:`KeySpace`)."""
+    chunks = key.split("/")
+    if len(chunks) >= 4 and chunks[-3] == "uav" and chunks[-1] in BEST_EFFORT_TOPICS:
+        return "best_effort"
+    return "reliable"

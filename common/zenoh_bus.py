@@ -6,6 +6,11 @@ operator's JSON5 config file for TLS, ACL and so on); :func:`zenoh_config` turns
 always off: sessions find each other only through explicit ``connect`` endpoints (gossip
 over those links is allowed). docs/protocol.md describes the deployments.
 
+Each put travels as :func:`uavcov.common.keys.delivery` says for its key, with the Zenoh
+settings of :data:`QOS`: telemetry best effort (congestion control DROP), everything else
+reliable (BLOCK, a higher priority, express); docs/protocol.md "Quality of service" gives
+the reasons and what a congested or broken link does to each.
+
 A process that opened a :class:`ZenohBus` must :meth:`~ZenohBus.close` it (``with`` or
 ``try/finally`` in the main thread): Zenoh's callback threads are non-daemon, and an
 interpreter whose session is still open hangs at exit; ``atexit`` is too late.
@@ -28,8 +33,10 @@ import zenoh
 
 from .bus import AliveCallback, Entity, QueryHandler, SampleCallback
 from .errors import InputError, UavcovError
+from .keys import Delivery, delivery
 
-__all__ = ["ConnectRetry", "Mode", "ZenohBus", "ZenohSettings", "open_bus", "zenoh_config"]
+__all__ = ["QOS", "ConnectRetry", "Mode", "ZenohBus", "ZenohSettings", "open_bus",
+           "zenoh_config"]
 
 log = logging.getLogger("uavcov.bus")
 
@@ -50,6 +57,28 @@ ENCODING = "application/msgpack"
 #: Pause between attempts of a client that finds no router (s).
 CLIENT_RETRY_S = 0.1
 
+#: The Zenoh settings of each :data:`~uavcov.common.keys.Delivery` class, given to every
+#: ``Session.put`` (docs/protocol.md, "Quality of service"):
+#:
+#: * best effort (telemetry): congestion control DROP (a full transmission queue drops the
+#:   sample after ``wait_before_drop``, 1 ms), priority DATA (Zenoh's default), batched;
+#: * reliable (everything else): congestion control BLOCK (a full queue makes the put wait,
+#:   at most ``wait_before_close``, 5 s, then Zenoh closes that link), priority DATA_HIGH
+#:   (a queue of its own: never behind a backlog of telemetry, and a BLOCK put waiting
+#:   there never holds up the DROP ones, zenoh#2584), express (sent at once, not held for a
+#:   batch: these are the rare messages someone is waiting for).
+#:
+#: Every sample goes on the link's reliable channel (Zenoh's default): ``Session.put`` has
+#: no reliability setting, and declared publishers, which have one, lost puts behind the
+#: ground's access control (tests/integration/test_secure_fleet.py failed with them). DROP
+#: is what makes telemetry droppable.
+QOS: dict[Delivery, dict[str, Any]] = {
+    "best_effort": {"congestion_control": zenoh.CongestionControl.DROP,
+                    "priority": zenoh.Priority.DATA, "express": False},
+    "reliable": {"congestion_control": zenoh.CongestionControl.BLOCK,
+                 "priority": zenoh.Priority.DATA_HIGH, "express": True},
+}
+
 _ENDPOINT = re.compile(r"^(?P<proto>[a-z][a-z0-9-]*)/(?P<addr>[^?#]+)(?:[?#].*)?$")
 _PORTED = ("tcp", "udp", "tls", "quic", "ws")
 
@@ -58,7 +87,12 @@ _PORTED = ("tcp", "udp", "tls", "quic", "ws")
 class ConnectRetry:
     """How fast a lost or refused ``connect`` link is retried (Zenoh ``connect/retry``):
     first after ``period_init_ms``, then times ``period_increase_factor`` up to ``period_max_ms``.
-    Zenoh's defaults (1 s, 4 s) resume a flow ~4 s after a router restart; these ~0.5 s."""
+    Zenoh's defaults (1 s, 4 s) resume a flow ~4 s after a router restart; these ~0.5 s.
+
+    A client whose link is lost retries for as long as its session is open (Zenoh's
+    reconnection loop has no limit; each round tries every ``connect`` endpoint once), so an
+    agent is back within ``period_max_ms`` (plus the handshake) of the link's return,
+    however long the outage (tests/integration/test_link_relay_zenoh.py measures it)."""
 
     period_init_ms: int = 250
     period_max_ms: int = 1000
@@ -200,9 +234,11 @@ class _Declared:
 class ZenohBus:
     """:class:`~uavcov.common.bus.Bus` over one Zenoh session (see the module docstring).
 
-    ``put`` is reliable (Zenoh's default) with congestion control DROP: it never blocks the
-    caller, and a sample is dropped only when the link's transmission queue is full (or
-    while no router is reachable). Each callback runs on the subscription's own Zenoh
+    ``put`` gives each sample the :data:`QOS` of :func:`~uavcov.common.keys.delivery`:
+    telemetry may be dropped when the link's transmission queue is full and never blocks;
+    anything else may wait for room (at most 5 s, after which Zenoh closes the congested
+    link). While no router is reachable every
+    put is dropped without an error. Each callback runs on the subscription's own Zenoh
     thread; an exception in one is logged on ``uavcov.bus`` and the next sample is still
     delivered.
     """
@@ -241,8 +277,7 @@ class ZenohBus:
         if self.closed:
             return  # as after a lost link: dropped without an error
         try:
-            self._session.put(key, payload, encoding=ENCODING,
-                              congestion_control=zenoh.CongestionControl.DROP)
+            self._session.put(key, payload, encoding=ENCODING, **QOS[delivery(key)])
         except zenoh.ZError as exc:
             if self._session.is_closed():
                 return

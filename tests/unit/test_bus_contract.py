@@ -4,8 +4,13 @@ The ``pair`` fixture gives two connected sessions ``a`` and ``b``: two sessions 
 MemoryNetwork; a real Zenoh router (listening on a loopback port free at run time) and a
 client connected to it; and two Zenoh clients of an in-process router. Zenoh delivers on
 its own threads and declarations travel asynchronously, so every wait has a deadline and
-"not delivered" is checked against a later sentinel on the same session (reliable links
-keep order), never against a fixed sleep. Then :func:`zenoh_config` and :func:`open_bus`.
+"not delivered" is checked against a later sentinel on the same session, never against a
+fixed sleep. Order is kept within each delivery class of :func:`~uavcov.common.keys.delivery`
+(best effort: telemetry; reliable: everything else), not across them, so a sentinel
+vouches only for the puts of its own class. The ``narrow`` fixture congests a link (the
+fake's :meth:`~uavcov.common.bus.MemoryNetwork.set_congested`; for Zenoh, a client
+connected through tests/integration/link_relay.py at a low rate): telemetry is dropped,
+the reliable puts all arrive, in order. Then :func:`zenoh_config` and :func:`open_bus`.
 """
 
 from __future__ import annotations
@@ -21,9 +26,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+import zenoh
+from link_relay import LinkRelay
 
 from uavcov.common.bus import Bus, MemoryNetwork
 from uavcov.common.errors import InputError, UavcovError
+from uavcov.common.keys import UAV_TOPICS, KeySpace, delivery
 from uavcov.common.zenoh_bus import ZenohBus, ZenohSettings, open_bus, zenoh_config
 
 DEADLINE_S = 5.0
@@ -159,8 +167,11 @@ def test_double_star_matches_any_depth(pair: Pair) -> None:
     rec = subscribe_ready(pair.a, pair.b, "ns/**", "ns/probe")
     for key in ("ns/uav/1/telemetry", "ns/a/b/c/d/e", "other/ns/x", "ns/alive/ground"):
         pair.a.put(key, key.encode())
-    put_sentinel(pair.a, rec, "ns/end")
-    assert rec.seen_keys() == ["ns/uav/1/telemetry", "ns/a/b/c/d/e", "ns/alive/ground", "ns/end"]
+    put_sentinel(pair.a, rec, "ns/uav/2/telemetry")  # a sentinel per class: telemetry ...
+    put_sentinel(pair.a, rec, "ns/end")  # ... and the reliable rest
+    assert sorted(rec.seen_keys()) == sorted(["ns/uav/1/telemetry", "ns/a/b/c/d/e",
+                                              "ns/alive/ground", "ns/uav/2/telemetry",
+                                              "ns/end"])
     payloads = dict(rec.snapshot())
     assert payloads["ns/a/b/c/d/e"] == b"ns/a/b/c/d/e"
 
@@ -201,6 +212,150 @@ def test_a_failing_callback_does_not_stop_later_deliveries(
     assert ("ns/f/2", b"fine") in seen.snapshot()
     assert wait_until(lambda: any("subscriber callback failed" in r.getMessage()
                                   for r in caplog.records))
+
+
+# ---- quality of service -----------------------------------------------------------------------
+
+
+def test_only_telemetry_is_best_effort_whatever_the_namespace() -> None:
+    for keys in (KeySpace(), KeySpace("site-a/fleet.2")):
+        for topic in UAV_TOPICS:
+            expected = "best_effort" if topic == "telemetry" else "reliable"
+            assert delivery(keys.uav(7, topic)) == expected, topic
+        assert delivery(keys.every_uav("telemetry")) == "best_effort"
+        for key in (keys.mission(), keys.alive_ground(), keys.alive_uav(3)):
+            assert delivery(key) == "reliable", key
+    # a topic added later is reliable without anyone listing it
+    assert delivery("uavcov/uav/1/track") == delivery("uavcov/uav/1/anything-new") == "reliable"
+    # "telemetry" is a UAV topic only as <ns>/uav/<id>/telemetry
+    for key in ("telemetry", "ns/telemetry", "ns/x/1/telemetry", "ns/uav/1/telemetry/more"):
+        assert delivery(key) == "reliable", key
+
+
+def test_order_is_kept_within_each_delivery_class(pair: Pair) -> None:
+    rec = subscribe_ready(pair.a, pair.b, "ns/uav/*/*", "ns/uav/9/progress")
+    for i in range(50):
+        pair.a.put("ns/uav/1/telemetry", b"t%d" % i)
+        pair.a.put("ns/uav/1/progress", b"p%d" % i)
+    put_sentinel(pair.a, rec, "ns/uav/2/telemetry")
+    put_sentinel(pair.a, rec, "ns/uav/2/progress")
+    seen = rec.snapshot()
+    assert [p for k, p in seen if k == "ns/uav/1/telemetry"] == [b"t%d" % i for i in range(50)]
+    assert [p for k, p in seen if k == "ns/uav/1/progress"] == [b"p%d" % i for i in range(50)]
+
+
+@dataclass
+class Narrow:
+    """``src`` puts to ``dst`` over a link that ``congest(True)`` makes too narrow for the
+    traffic and ``congest(False)`` widens again."""
+
+    src: Bus
+    dst: Bus
+    congest: Callable[[bool], None]
+
+
+#: Bytes per second of the congested Zenoh link: far less than a loop of puts sends.
+NARROW_RATE = 500_000.0
+#: Socket buffers of the narrow link (the relay's and the client's send buffer): small, so
+#: that it pushes back after a fraction of a second rather than megabytes.
+NARROW_BUFFER = 32768
+
+
+@pytest.fixture(params=["memory", "zenoh-through-a-narrow-link"])
+def narrow(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Narrow]:
+    if request.param == "memory":
+        net = MemoryNetwork()
+        src, dst = net.session(), net.session()
+        try:
+            yield Narrow(src, dst, net.set_congested)
+        finally:
+            src.close()
+            dst.close()
+        return
+    router, endpoint = open_router()
+    relay = LinkRelay(int(endpoint.rsplit(":", 1)[1]), buffer_bytes=NARROW_BUFFER,
+                      socket_buffer_bytes=NARROW_BUFFER)
+    client: ZenohBus | None = None
+    try:
+        relay.start()
+        conf = tmp_path / "narrow.json5"
+        conf.write_text(f"{{ transport: {{ link: {{ tcp: {{ so_sndbuf: {NARROW_BUFFER} }} }} }} }}")
+        client = open_bus(ZenohSettings(mode="client", connect=(relay.endpoint,),
+                                        config_file=conf), DEADLINE_S)
+        yield Narrow(client, router,
+                     lambda on: relay.set_rate(NARROW_RATE if on else None))
+    finally:
+        if client is not None:
+            client.close()
+        router.close()
+        relay.stop()
+
+
+def test_a_congested_link_drops_telemetry_and_never_a_reliable_put(narrow: Narrow) -> None:
+    rec = subscribe_ready(narrow.src, narrow.dst, "ns/uav/*/*", "ns/uav/9/progress")
+    narrow.congest(True)
+    fill = b"x" * 2000  # under Zenoh's 3 KiB shared-memory threshold: it crosses the link
+    sent = 2000  # 4 MB of telemetry: 8 s of this link
+    longest_telemetry_put_s = 0.0
+    for i in range(sent):
+        start = time.perf_counter()
+        narrow.src.put("ns/uav/1/telemetry", b"%06d" % i + fill)
+        longest_telemetry_put_s = max(longest_telemetry_put_s, time.perf_counter() - start)
+        if i % 100 == 0:
+            narrow.src.put("ns/uav/1/progress", b"%06d" % i)
+    narrow.src.put("ns/uav/1/progress", b"sentinel")
+    assert rec.wait_for(("ns/uav/1/progress", b"sentinel"), 30.0)
+    seen = rec.snapshot()
+    progress = [p for k, p in seen if k == "ns/uav/1/progress"]
+    assert progress == [b"%06d" % i for i in range(0, sent, 100)] + [b"sentinel"]
+    telemetry = [int(p[:6]) for k, p in seen
+                 if k == "ns/uav/1/telemetry" and isinstance(p, bytes)]
+    assert len(telemetry) < sent  # some were dropped ...
+    assert telemetry == sorted(set(telemetry))  # ... the rest in order, once each
+    assert longest_telemetry_put_s < 1.0  # a DROP put never waits for the link
+    narrow.congest(False)
+    put_sentinel(narrow.src, rec, "ns/uav/2/telemetry")  # and flows again once it is wide
+
+
+def test_zenoh_samples_carry_the_qos_of_their_key() -> None:
+    router, endpoint = open_router()
+    raw = zenoh.open(zenoh_config(ZenohSettings(mode="client", connect=(endpoint,))))
+    try:
+        with open_client(endpoint) as client:
+            seen: list[tuple[str, object, object, bool]] = []
+            lock = threading.Lock()
+
+            def on_sample(sample: zenoh.Sample) -> None:
+                with lock:
+                    seen.append((str(sample.key_expr), sample.congestion_control,
+                                 sample.priority, sample.express))
+
+            raw.declare_subscriber("ns/**", on_sample)
+            keys = ["ns/uav/1/telemetry", "ns/uav/1/progress", "ns/uav/1/track",
+                    "ns/uav/1/command", "ns/ground/mission"]
+
+            def all_seen() -> bool:
+                for key in keys:
+                    client.put(key, b"qos")
+                with lock:
+                    return {k for k, *_ in seen} >= set(keys)
+
+            assert wait_until(all_seen)
+            with lock:
+                qos = {k: rest for k, *rest in seen}
+        assert qos["ns/uav/1/telemetry"] == [zenoh.CongestionControl.DROP, zenoh.Priority.DATA,
+                                             False]
+        for key in keys[1:]:
+            assert qos[key] == [zenoh.CongestionControl.BLOCK, zenoh.Priority.DATA_HIGH, True]
+    finally:
+        raw.close()  # type: ignore[no-untyped-call]
+        router.close()
+
+
+def test_zenoh_congestion_waits_are_what_docs_protocol_md_says() -> None:
+    queue = get(ZenohSettings(mode="client"), "transport/link/tx/queue/congestion_control")
+    assert queue == {"drop": {"wait_before_drop": 1000, "max_wait_before_drop_fragments": 50000},
+                     "block": {"wait_before_close": 5_000_000}}  # microseconds
 
 
 # ---- queries ----------------------------------------------------------------------------------
