@@ -7,6 +7,8 @@ Under a namespace (default ``uavcov``, ``--namespace``)::
     <ns>/uav/<id>/telemetry    agent -> ground, >= 10 Hz
     <ns>/uav/<id>/progress     agent -> ground: visited PoIs and state changes
     <ns>/uav/<id>/capture      agent -> ground: each photo the vehicle confirmed
+    <ns>/uav/<id>/track        agent -> ground: the track flown while the ground was
+                               out of reach, once it is back
     <ns>/uav/<id>/command      ground -> agent: commands (landing clearance, rtl, pause,
                                resume)
     <ns>/uav/<id>/ack          agent -> ground: the answer to each command received
@@ -26,9 +28,10 @@ __all__ = ["BEST_EFFORT_TOPICS", "DEFAULT_NAMESPACE", "UAV_TOPICS", "Delivery", 
 
 DEFAULT_NAMESPACE = "uavcov"
 
-UavTopic = Literal["assignment", "tour", "telemetry", "progress", "capture", "command", "ack"]
+UavTopic = Literal["assignment", "tour", "telemetry", "progress", "capture", "track",
+                   "command", "ack"]
 UAV_TOPICS: tuple[UavTopic, ...] = ("assignment", "tour", "telemetry", "progress", "capture",
-                                    "command", "ack")
+                                    "track", "command", "ack")
 
 _CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
@@ -73,6 +76,10 @@ class KeySpace:
     def capture(self, uav_id: int) -> str:
         """``<ns>/uav/<id>/capture``: the photos the vehicle confirmed."""
         return self.uav(uav_id, "capture")
+
+    def track(self, uav_id: int) -> str:
+        """``<ns>/uav/<id>/track``: the track flown out of the ground's reach."""
+        return self.uav(uav_id, "track")
 
     def command(self, uav_id: int) -> str:
         return self.uav(uav_id, "command")
@@ -126,6 +133,7 @@ class KeySpace:
         if not (uav.isascii() and uav.isdigit()) or uav.startswith("0"):
             return None
         return int(uav), topic
+
 
 # ---- quality of service ---------------------------------------------------------------------
 

@@ -26,6 +26,7 @@ __all__ = [
     "COMMANDS",
     "GA_KINDS",
     "MAX_MESSAGE_BYTES",
+    "MAX_TRACK_POINTS",
     "MISSION_STATES",
     "SCHEMA_VERSION",
     "Assignment",
@@ -39,6 +40,7 @@ __all__ = [
     "SchemaError",
     "Telemetry",
     "Tour",
+    "Track",
     "decode",
     "decode_as",
     "encode",
@@ -48,6 +50,10 @@ SCHEMA_VERSION = 1
 
 #: Larger payloads are refused before decoding (an assignment of 10,000 PoIs is ~300 kB).
 MAX_MESSAGE_BYTES = 4 * 1024 * 1024
+
+#: A ``track`` message carries at most this many points (~25 kB); a longer track is split
+#: into several messages.
+MAX_TRACK_POINTS = 1000
 
 #: An agent's states, in the order a normal flight goes through them (then ``failed``).
 #: ``paused`` (an operator's pause, in the air or before take-off) may come between
@@ -139,7 +145,8 @@ def _optional(inner: Check) -> Check:
     return check
 
 
-def _seq(inner: Check, length: int | None = None, min_len: int = 0) -> Check:
+def _seq(inner: Check, length: int | None = None, min_len: int = 0,
+         max_len: int | None = None) -> Check:
     def check(v: Any, source: str, name: str) -> tuple[Any, ...]:
         if not isinstance(v, (list, tuple)):
             raise _fail(source, name, v, "is not a list")
@@ -147,6 +154,9 @@ def _seq(inner: Check, length: int | None = None, min_len: int = 0) -> Check:
             raise _fail(source, name, v, f"must have {length} elements")
         if len(v) < min_len:
             raise _fail(source, name, v, f"must have at least {min_len} elements")
+        if max_len is not None and len(v) > max_len:
+            raise SchemaError(source, name, f"{len(v)} elements is over the limit of "
+                              f"{max_len}")
         return tuple(inner(x, source, f"{name}[{i}]") for i, x in enumerate(v))
     return check
 
@@ -362,7 +372,10 @@ class Telemetry(_Message):
 
 @dataclass(frozen=True)
 class Progress(_Message):
-    """An agent's state change or event, numbered ``seq`` = 1, 2, ... per agent run.
+    """An agent's state change or event, numbered ``seq`` = 1, 2, ... per UAV and mission
+    (``mission_id``), the numbering kept across agent restarts (the agent's on-disk
+    outbox, :mod:`uavcov.onboard.outbox`, holds the last number): ``(uav, mission_id,
+    seq)`` names one message, and a copy delivered again is the same message.
 
     ``event``: ``"state"`` (``state`` changed), ``"visited"`` (PoI ``poi_id`` reached),
     ``"warning"`` or ``"failed"`` (``message`` says what, in the vehicle's words);
@@ -422,6 +435,47 @@ class Capture(_Message):
         "pitch_deg": _float(-180, 180), "yaw_deg": _float(-360, 360),
         "distance_m": _optional(_float(0)),
     }
+
+
+TrackPoint = tuple[float, float, float, float]
+_POINT_CHECKS = (_float(0), _float(-90, 90), _float(-180, 180), _float())
+
+
+def _track_point(v: Any, source: str, name: str) -> TrackPoint:
+    if not isinstance(v, (list, tuple)) or len(v) != 4:
+        raise _fail(source, name, v, "is not a [t_s, lat_deg, lon_deg, alt_m] point")
+    t, lat, lon, alt = (check(x, source, f"{name}[{i}]")
+                        for i, (check, x) in enumerate(zip(_POINT_CHECKS, v, strict=True)))
+    return (t, lat, lon, alt)
+
+
+@dataclass(frozen=True)
+class Track(_Message):
+    """The track an agent kept of its flight (decimated), sent once the ground station is
+    back after having been out of its reach: the live telemetry of that time never arrived,
+    and the ground fills the holes of its flown track with these positions. ``points``: 1
+    to :data:`MAX_TRACK_POINTS` of ``[t_s, lat_deg, lon_deg, alt_m]`` (vehicle time, WGS84,
+    altitude above home, as in :class:`Telemetry`) in strictly increasing ``t_s``;
+    ``sent_unix_s`` the agent's wall clock when published. A longer track comes as several
+    messages; the same point may come again (the ground keeps it once)."""
+
+    KIND: ClassVar[str] = "track"
+    uav: int
+    mission_id: str
+    points: tuple[TrackPoint, ...]
+    sent_unix_s: float
+
+    CHECKS: ClassVar[Mapping[str, Check]] = {
+        "uav": _int(1), "mission_id": _str(max_len=100),
+        "points": _seq(_track_point, min_len=1, max_len=MAX_TRACK_POINTS),
+        "sent_unix_s": _float(0),
+    }
+
+    def _validate(self, source: str) -> None:
+        for i in range(1, len(self.points)):
+            if not self.points[i][0] > self.points[i - 1][0]:
+                raise SchemaError(source, f"points[{i}][0]", f"t_s {self.points[i][0]!r} is "
+                                  f"not after the previous point's {self.points[i - 1][0]!r}")
 
 
 @dataclass(frozen=True)
@@ -484,14 +538,14 @@ class CommandAck(_Message):
     }
 
 
-Message = (Assignment | Tour | Telemetry | Progress | Capture | MissionSummary | Command
-           | CommandAck)
+Message = (Assignment | Tour | Telemetry | Progress | Capture | Track | MissionSummary
+           | Command | CommandAck)
 _KINDS: dict[str, type[_Message]] = {
     cls.KIND: cls for cls in (Assignment, Tour, Telemetry, Progress, MissionSummary, Command,
-                              CommandAck, Capture)}
+                              CommandAck, Capture, Track)}
 
-M = TypeVar("M", Assignment, Tour, Telemetry, Progress, Capture, MissionSummary, Command,
-            CommandAck)
+M = TypeVar("M", Assignment, Tour, Telemetry, Progress, Capture, Track, MissionSummary,
+            Command, CommandAck)
 
 
 # ---- encoding ---------------------------------------------------------------------------------

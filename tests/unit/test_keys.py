@@ -18,6 +18,7 @@ def test_default_namespace_keys() -> None:
     assert keys.command(3) == "uavcov/uav/3/command"
     assert keys.ack(3) == "uavcov/uav/3/ack"
     assert keys.capture(3) == "uavcov/uav/3/capture"
+    assert keys.track(3) == "uavcov/uav/3/track"
     assert keys.alive_uav(3) == "uavcov/alive/uav/3"
     assert keys.mission() == "uavcov/ground/mission"
     assert keys.alive_ground() == "uavcov/alive/ground"

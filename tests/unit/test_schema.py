@@ -4,11 +4,14 @@ the key it came on, the field and the value."""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from typing import Any
 
 import msgpack
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from uavcov.common.errors import InputError
 from uavcov.common.schema import (
@@ -25,6 +28,7 @@ from uavcov.common.schema import (
     SchemaError,
     Telemetry,
     Tour,
+    Track,
     decode,
     decode_as,
     encode,
@@ -94,8 +98,14 @@ def ack() -> CommandAck:
                       message="already returning: nothing to pause", sent_unix_s=1714550001.5)
 
 
+def track() -> Track:
+    return Track(uav=2, mission_id="m-20240501-1",
+                 points=((81.0, 47.3978, 8.5457, 60.1), (83.0, 47.39785, 8.54575, 60.0)),
+                 sent_unix_s=1714550002.0)
+
+
 MESSAGES: list[Message] = [assignment(), camera_assignment(), tour(), telemetry(), progress(),
-                           capture(), mission(), command(), ack()]
+                           capture(), track(), mission(), command(), ack()]
 IDS = [m.KIND if m != camera_assignment() else "assignment+camera"
        for m in MESSAGES]
 
@@ -349,6 +359,14 @@ def test_an_extra_field_is_named(message: Message) -> None:
     (capture(), "lon_deg", 180.5, "lon_deg", "is outside [-180, 180]"),
     (capture(), "distance_m", -0.1, "distance_m", "is below 0"),
     (capture(), "roll_deg", math.inf, "roll_deg", "is not a finite number"),
+    (track(), "points", [], "points", "must have at least 1 elements"),
+    (track(), "points", [[1.0, 47.0, 8.0]], "points[0]", "is not a [t_s, lat_deg, lon_deg"),
+    (track(), "points", [[1.0, 91.0, 8.0, 1.0]], "points[0][1]", "is outside [-90, 90]"),
+    (track(), "points", [[-1.0, 47.0, 8.0, 1.0]], "points[0][0]", "is below 0"),
+    (track(), "points", [[1.0, 47.0, 8.0, math.nan]], "points[0][3]", "not a finite number"),
+    (track(), "points", [[2.0, 47.0, 8.0, 1.0], [2.0, 47.0, 8.0, 1.0]], "points[1][0]",
+     "is not after the previous point's"),
+    (track(), "sent_unix_s", -1.0, "sent_unix_s", "is below 0"),
 ], ids=lambda v: v if isinstance(v, str) and "/" not in v and len(v) < 30 else None)
 def test_out_of_range_values_are_named(message: Message, name: str, value: object, field: str,
                                        says: str) -> None:
@@ -376,3 +394,32 @@ def test_operator_states_and_commands_are_part_of_the_schema() -> None:
     for state in ("paused", "recalled"):
         p = dataclasses.replace(progress(), event="state", state=state)
         assert decode(encode(p), KEY) == p
+
+
+def test_a_track_carries_at_most_max_track_points_and_longer_ones_are_refused() -> None:
+    from uavcov.common.schema import MAX_TRACK_POINTS
+
+    full = [[float(i), 47.0, 8.0, 30.0] for i in range(MAX_TRACK_POINTS)]
+    assert len(decode_as(with_field(track(), "points", full), Track, KEY).points) == \
+        MAX_TRACK_POINTS
+    err = refused(with_field(track(), "points", [*full, [1e6, 47.0, 8.0, 30.0]]))
+    assert err.field == "points"
+    assert f"{MAX_TRACK_POINTS + 1} elements is over the limit of {MAX_TRACK_POINTS}" in str(err)
+
+
+@given(st.lists(st.one_of(
+    st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-5, 5),
+                       st.none(), st.text(max_size=2)), max_size=5),
+    st.integers(-(2**63), 2**63 - 1), st.none()), max_size=8))
+@settings(max_examples=300, deadline=None, database=None)  # no .hypothesis/ in the tree
+def test_a_track_with_any_points_decodes_or_is_a_schema_error(points: list[Any]) -> None:
+    data = with_field(track(), "points", points)
+    try:
+        message = decode(data, KEY)
+    except SchemaError as err:
+        problem: SchemaError | None = err
+    else:
+        problem = None
+        assert isinstance(message, Track)
+        assert all(b[0] > a[0] for a, b in itertools.pairwise(message.points))
+    assert problem is None or problem.field.startswith("points"), str(problem)

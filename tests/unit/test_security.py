@@ -209,7 +209,7 @@ def expected_rules(n: int) -> list[dict[str, Any]]:
     return [
         rule("publish", "ingress", ["put", "delete"],
              [f"{ns}/uav/{n}/tour", f"{ns}/uav/{n}/telemetry", f"{ns}/uav/{n}/progress",
-              f"{ns}/uav/{n}/capture", f"{ns}/uav/{n}/ack"]),
+              f"{ns}/uav/{n}/capture", f"{ns}/uav/{n}/track", f"{ns}/uav/{n}/ack"]),
         rule("alive", "ingress", ["liveliness_token"], [f"{ns}/alive/uav/{n}"]),
         rule("subscribe", "ingress", ["declare_subscriber"],
              [f"{ns}/uav/{n}/assignment", f"{ns}/uav/{n}/command"]),
@@ -344,3 +344,18 @@ def test_the_cli_runs_certs_and_acl_and_reports_bad_input(
         "tls/gs.local:7447"]
     assert main(["certs", "--out", str(tls), "--uavs", "1,x"]) == 2
     assert "--uavs: 'x' is not a UAV id" in capsys.readouterr().err
+
+
+def test_an_agent_may_put_its_own_track_and_not_another_uavs() -> None:
+    from uavcov.common.bus import key_matches
+
+    keys = KeySpace()
+    acl = access_control(keys, (1, 2), "usrpwd")
+    by_id = {r["id"]: r for r in acl["rules"]}
+    (policy,) = [p for p in acl["policies"] if p["subjects"] == ["uav1"]]
+    puts = [e for rid in policy["rules"] for e in by_id[rid]["key_exprs"]
+            if by_id[rid]["flows"] == ["ingress"] and "put" in by_id[rid]["messages"]]
+    assert any(key_matches(e, keys.track(1)) for e in puts)
+    assert not any(key_matches(e, keys.track(2)) for e in puts)
+    assert all("*" not in e for e in puts)  # its own keys, spelled out
+
