@@ -309,11 +309,15 @@ def telemetry_message(record: TelemetryRecord, mission_id: str, sent_unix_s: flo
 
 
 class ProgressLog:
-    """Numbers one agent run's Progress messages: ``seq`` 1, 2, 3, ..."""
+    """Numbers the Progress messages of one UAV's mission: ``seq`` 1, 2, 3, ..., going on
+    from ``seq`` (the last number used, 0: none yet; a restarted agent's outbox keeps it,
+    :meth:`~uavcov.onboard.outbox.Outbox.last_seq`). InputError for a negative ``seq``."""
 
-    def __init__(self, uav: int, mission_id: str, revision: int) -> None:
+    def __init__(self, uav: int, mission_id: str, revision: int, seq: int = 0) -> None:
+        if seq < 0:
+            raise InputError("outbox", "seq", f"{seq} is not a Progress number (>= 0)")
         self.uav, self.mission_id, self.revision = uav, mission_id, revision
-        self.seq = 0
+        self.seq = seq
 
     def make(self, event: str, state: str, *, t_s: float, sent_unix_s: float,
              visited: Sequence[int] = (), poi_id: int | None = None,
@@ -344,6 +348,7 @@ class FlightReporter:
         self._send, self._clock, self._wall = send, clock, wall
         self.state: State = "waiting"
         self.visited: list[int] = []
+        self._announced = False  # a first message was sent (the initial ``waiting``)
         self._seen_armed = False
         self._resume_to: State = "flying"  # the state a pause left
 
@@ -352,6 +357,7 @@ class FlightReporter:
         return self.state in _TERMINAL
 
     def _put(self, event: str, *, poi_id: int | None = None, message: str = "") -> None:
+        self._announced = True
         self._send(self.log.make(event, self.state, t_s=self._clock(),
                                  sent_unix_s=self._wall(), visited=self.visited,
                                  poi_id=poi_id, message=message))
@@ -359,7 +365,7 @@ class FlightReporter:
     def set_state(self, state: State, message: str = "") -> None:
         """Enter ``state`` (one ``"state"`` message; none if already there, except the
         very first message, which announces the initial ``waiting``)."""
-        if self.finished or (state == self.state and self.log.seq > 0):
+        if self.finished or (state == self.state and self._announced):
             return
         if self.state == "paused" and state in ("uploading", "ready"):
             self._resume_to = state  # the preparations go on quietly while paused
@@ -373,12 +379,6 @@ class FlightReporter:
     def warning(self, message: str) -> None:
         if not self.finished:
             self._put("warning", message=message)
-
-    def resend(self, why: str) -> None:
-        """Announce the current state (and every PoI visited) again, e.g. to a ground
-        station that restarted and may have missed messages; also after the end."""
-        if self.log.seq > 0:
-            self._put("failed" if self.state == "failed" else "state", message=why)
 
     def fail(self, message: str) -> None:
         """The run failed: one ``"failed"`` event in state ``failed``, with the message."""

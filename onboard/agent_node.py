@@ -22,7 +22,13 @@ until the ground's router answers), then :func:`run_agent` does the work over an
    (states, take-off stagger); every telemetry record goes out as a Telemetry message,
    every state change, visited PoI and warning as a Progress message, every photo the
    vehicle confirmed as a Capture message on ``<ns>/uav/N/capture`` (with the PoI it
-   shows, as the flight's core matched it: :mod:`~uavcov.onboard.captures`);
+   shows, as the flight's core matched it: :mod:`~uavcov.onboard.captures`). Every
+   Progress and Capture goes through the on-disk outbox (:mod:`~uavcov.onboard.outbox`,
+   ``--store-dir``) before the bus: while the ground's liveliness is gone nothing is put
+   (telemetry neither) and a decimated track is kept; when it is back, everything kept
+   of the mission is put again in order, then the track as Track messages on
+   ``<ns>/uav/N/track``, then live telemetry resumes. A restarted agent numbers its
+   Progress on from the outbox and delivers what it kept before its first message;
 5. from the assignment on, it subscribes to ``<ns>/uav/N/command`` and answers every
    command for this UAV and mission with one CommandAck on ``<ns>/uav/N/ack`` (again,
    with the same answer, for a resend of the same ``seq`` and command; applied once):
@@ -35,8 +41,9 @@ until the ground's router answers), then :func:`run_agent` does the work over an
    What that relies on: the query leaves on the same client -> router link and at the
    same priority (Zenoh's default, DATA) as the puts before it, and a link delivers in
    order, so a reply means the router has the last Progress; without a ground, the query
-   ends at once (no queryable) or after ``flush_timeout_s``. Closing the session then
-   drops the liveliness token.
+   ends at once (no queryable) or after ``flush_timeout_s``. If the ground's token is
+   gone then, it first waits up to ``final_wait_s`` for it and delivers what was kept.
+   Closing the session then drops the liveliness token.
 
 Exit status: 0 when the flight succeeded (every PoI visited, landed, disarmed), when the
 operator recalled it (``rtl``: landed and disarmed, or never flown; state ``recalled``),
@@ -96,6 +103,7 @@ from .autopilot.base import Autopilot, AutopilotError, ItemKind, MissionItem
 from .autopilot.readiness import READY_TIMEOUT_S
 from .captures import CapturePublisher
 from .flight import Action, CommandAnswer, FlightCore, FlightLimits, FlightMission, Outcome
+from .outbox import DEFAULT_MAX_RECORDS, Courier, Outbox, store_path
 
 if TYPE_CHECKING:
     from .telemetry import TelemetryRecord
@@ -119,7 +127,9 @@ class AgentOptions:
     file (TLS, credentials...); ``mavlink``: autopilot URL, None = the built-in simulator
     (``sim_args`` extra flags); ``speedup``: vehicle seconds per wall second;
     ``timeout_s``: wall limit of the whole run (waiting included), None = none;
-    ``ready_timeout_s``: wall seconds to wait for a booting vehicle (as ``fly``'s)."""
+    ``ready_timeout_s``: wall seconds to wait for a booting vehicle (as ``fly``'s);
+    ``store_dir``: the folder of the on-disk outbox (``uav-<id>.db``; None = kept in
+    memory only, nothing survives a restart), ``store_max_records`` its bound."""
 
     uav_id: int
     connect: tuple[str, ...] = (DEFAULT_CONNECT,)
@@ -130,6 +140,8 @@ class AgentOptions:
     sim_args: tuple[str, ...] = ()
     timeout_s: float | None = None
     ready_timeout_s: float = READY_TIMEOUT_S
+    store_dir: Path | None = None
+    store_max_records: int = DEFAULT_MAX_RECORDS
 
 
 def check_options(opts: AgentOptions) -> KeySpace:
@@ -149,6 +161,15 @@ def check_options(opts: AgentOptions) -> KeySpace:
         raise InputError("command line", "--namespace", str(exc)) from None
     if opts.zenoh_config is not None and not opts.zenoh_config.is_file():
         raise InputError(str(opts.zenoh_config), "--zenoh-config", "no such file")
+    if opts.store_max_records < 1:
+        raise InputError("command line", "--store-max-records",
+                         f"{opts.store_max_records} must be at least 1")
+    if opts.store_dir is not None:
+        if opts.store_dir.exists() and not opts.store_dir.is_dir():
+            raise InputError(str(opts.store_dir), "--store-dir", "is not a folder")
+        db = store_path(opts.store_dir, opts.uav_id)
+        if db.exists() and not db.is_file():
+            raise InputError(str(db), "--store-dir", "is not a file")
     if opts.mavlink is not None:
         from .autopilot.mavlink import pymavlink_device
 
@@ -250,9 +271,28 @@ def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory,
     ``connect_autopilot(mission)`` gives the vehicle; ``clock`` the vehicle time (s),
     default wall seconds since the start x ``opts.speedup``; ``wall`` the Unix time of the
     messages' ``sent_unix_s``; ``on_flight_start`` runs once the vehicle is connected.
-    Raises InputError for bad options; the caller closes ``bus``.
+    Raises InputError for bad options (an outbox that cannot be opened included); the
+    caller closes ``bus``.
     """
     keys = check_options(opts)
+    path = None if opts.store_dir is None else store_path(opts.store_dir, opts.uav_id)
+    outbox = Outbox(path, max_records=opts.store_max_records, wall=wall, uav=opts.uav_id)
+    try:
+        return _run(bus, opts, keys, outbox, connect_autopilot, clock=clock, wall=wall,
+                    monotonic=monotonic, limits=limits, query_timeout_s=query_timeout_s,
+                    requery_s=requery_s, flush_timeout_s=flush_timeout_s,
+                    final_wait_s=final_wait_s, on_flight_start=on_flight_start)
+    finally:
+        outbox.close()
+
+
+def _run(bus: Bus, opts: AgentOptions, keys: KeySpace, outbox: Outbox,
+         connect_autopilot: AutopilotFactory, *, clock: Callable[[], float] | None,
+         wall: Callable[[], float], monotonic: Callable[[], float],
+         limits: FlightLimits | None, query_timeout_s: float, requery_s: float,
+         flush_timeout_s: float, final_wait_s: float,
+         on_flight_start: Callable[[], None]) -> int:
+    """:func:`run_agent` with its outbox open."""
     uav = opts.uav_id
     started = monotonic()
     vehicle_clock = clock or (lambda: (monotonic() - started) * opts.speedup)
@@ -278,21 +318,32 @@ def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory,
         "uav": uav, "mission": a.mission, "mission_id": a.mission_id, "revision": a.revision,
         "pois": len(a.poi_ids), "takeoff_delay_s": a.takeoff_delay_s, "seed": a.seed})
 
+    desk = _CommandDesk(a, lambda ack: bus.put(keys.ack(uav), encode(ack)), wall)
+    ground = _GroundWatch(on_back=desk.forget)
+    courier = Courier(outbox, uav, a.mission_id, keys, bus.put, ground_gone=ground.gone,
+                      ground_back=ground.take_back, wall=wall)
+    kept = outbox.count(a.mission_id)
+    if kept:  # an earlier run of this agent flew this mission: what it kept goes first
+        courier.back(f"{kept} records kept by an earlier run of this agent")
+        courier.drain()
+
     def send(p: Progress) -> None:
-        bus.put(keys.progress(uav), encode(p))
+        courier.send(p)
         log.info("progress %d: %s %s", p.seq, p.event, p.state, extra={
             "uav": uav, "seq": p.seq, "event": p.event, "state": p.state, "poi_id": p.poi_id,
             "text": p.message})
 
-    reporter = FlightReporter(ProgressLog(uav, a.mission_id, a.revision), (), send,
+    first = outbox.last_seq("progress", a.mission_id)
+    if first:
+        log.info("progress numbered on from the outbox", extra={
+            "uav": uav, "mission_id": a.mission_id, "last_seq": first})
+    reporter = FlightReporter(ProgressLog(uav, a.mission_id, a.revision, first), (), send,
                               vehicle_clock, wall)
-    desk = _CommandDesk(a, lambda ack: bus.put(keys.ack(uav), encode(ack)), wall)
     commands = bus.subscribe(keys.command(uav), desk.offer)
-    ground = _GroundWatch(on_back=desk.forget)
     watch = bus.watch_alive(keys.alive_ground(), ground.on_alive)
     try:
         status = _work(bus, keys, opts, a, reporter, connect_autopilot, vehicle_clock,
-                       expired, wall, limits, ground, inbox, desk, on_flight_start)
+                       expired, wall, limits, courier, inbox, desk, on_flight_start)
     except KeyboardInterrupt:
         reporter.fail("interrupted")
         status = 1
@@ -302,11 +353,11 @@ def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory,
     finally:
         sub.undeclare()
         commands.undeclare()
-        if not ground.alive.is_set() and ground.seen:
+        if ground.gone():
             log.info("waiting for the ground station to come back before exiting",
                      extra={"uav": uav, "timeout_s": final_wait_s})
-            if ground.alive.wait(final_wait_s):
-                reporter.resend("the ground station is back")
+            ground.alive.wait(final_wait_s)
+        courier.finish()
         watch.undeclare()
         _flush(bus, keys, uav, flush_timeout_s)
     return status
@@ -314,8 +365,9 @@ def run_agent(bus: Bus, opts: AgentOptions, connect_autopilot: AutopilotFactory,
 
 class _GroundWatch:
     """The ground station's liveliness: ``alive`` while its token exists; ``back`` set
-    when it reappears after having gone (a restarted ground station, whose command
-    numbering starts again: ``on_back`` runs then)."""
+    when it reappears after having gone (a link back, or a restarted ground station,
+    whose command numbering starts again: ``on_back`` runs then). Set by the bus thread,
+    read by the main thread (:meth:`gone`, :meth:`take_back`)."""
 
     def __init__(self, on_back: Callable[[], None] = lambda: None) -> None:
         self.alive = threading.Event()
@@ -327,14 +379,25 @@ class _GroundWatch:
     def on_alive(self, key: str, alive: bool) -> None:
         if alive:
             self.seen = True
-            self.alive.set()
             if self._gone:
                 self._gone = False
-                self.back.set()
+                self.back.set()  # before alive: whoever sees it alive again sees it back
                 self._on_back()
+            self.alive.set()
         else:
             self.alive.clear()
             self._gone = True
+
+    def gone(self) -> bool:
+        """Its token was seen and is gone now."""
+        return self.seen and not self.alive.is_set()
+
+    def take_back(self) -> bool:
+        """Whether it came back since the last call (True once per return)."""
+        if not self.back.is_set():
+            return False
+        self.back.clear()
+        return True
 
 
 class _CommandDesk:
@@ -451,10 +514,11 @@ class _CommandDesk:
 def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter: FlightReporter,
           connect_autopilot: AutopilotFactory, clock: Callable[[], float],
           expired: Callable[[], bool], wall: Callable[[], float],
-          limits: FlightLimits | None, ground: _GroundWatch, inbox: _Inbox,
+          limits: FlightLimits | None, courier: Courier, inbox: _Inbox,
           desk: _CommandDesk, on_flight_start: Callable[[], None]) -> int:
     """Solve, publish the tour, fly (amending the mission in flight on a re-plan, taking
-    the commands ``desk`` collects); the exit status: 0 also when recalled."""
+    the commands ``desk`` collects, reporting through ``courier``); the exit status: 0
+    also when recalled."""
     uav = opts.uav_id
     reporter.set_state("waiting", f"assignment revision {a.revision} received: "
                                   f"{len(a.poi_ids)} PoIs")
@@ -501,18 +565,19 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
     frame = EnuFrame(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_m)
     last_fix: list[TelemetryRecord] = []
     cores: list[FlightCore] = []  # the flight's, once it exists: its photos go out
-    photos = CapturePublisher(uav, a.mission_id,
-                              lambda m: bus.put(keys.capture(uav), encode(m)))
+    photos = CapturePublisher(uav, a.mission_id, courier.send)
 
     def publish(record: TelemetryRecord) -> None:
-        bus.put(keys.telemetry(uav), encode(telemetry_message(record, a.mission_id, wall())))
+        # kept for the track when due; put only while the ground is reachable (a catch-up
+        # after an outage goes first: a batch of what was kept per record)
+        if courier.telemetry(record.t_s, record.lat_deg, record.lon_deg, record.alt_m,
+                             len(record.visited)):
+            bus.put(keys.telemetry(uav),
+                    encode(telemetry_message(record, a.mission_id, wall())))
         for c in cores:
             photos.send_new(c.capture_matches)
         last_fix[:] = [record]
         reporter.on_record(record)
-        if ground.back.is_set():  # a restarted ground may have missed state changes
-            ground.back.clear()
-            reporter.resend("the ground station is back")
 
     def emit(line: str) -> None:
         log.info(line, extra={"uav": uav})

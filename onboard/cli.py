@@ -2,11 +2,12 @@
 
 * ``uav-agent --id N [--connect ENDPOINT ...] [--zenoh-config FILE] [--namespace NS]
   [--mavlink URL] [--speedup X] [--sim-arg ARG] [--timeout S] [--ready-timeout S]
-  [--log-format text|json]``
+  [--store-dir DIR] [--store-max-records N] [--log-format text|json]``
   (no subcommand) runs the networked agent: it joins the ground station's Zenoh router
   (client mode, default ``tcp/127.0.0.1:7447``), waits for its assignment, solves its
-  tour onboard, flies it and reports telemetry and progress, see
-  :mod:`uavcov.onboard.agent_node`;
+  tour onboard, flies it and reports telemetry and progress, keeping what it reports in
+  its on-disk outbox ``DIR/uav-N.db`` (default ``./uavcov-agent-store``) until the
+  ground has it, see :mod:`uavcov.onboard.agent_node` and :mod:`uavcov.onboard.outbox`;
 * ``uav-agent tsp FILE [--ga paper|enhanced] [--seed N] [--time-budget S] ...`` solves a
   TSPLIB ``EUC_2D`` file (node 1 is the base) or a JSON list of ``[x, y]`` points (the
   first is the base) with the onboard GA and prints one JSON object
@@ -35,6 +36,8 @@ from typing import Any, get_args
 
 from uavcov.common.errors import InputError
 from uavcov.common.logs import LogFormat, configure_logging
+
+from .outbox import DEFAULT_MAX_RECORDS, DEFAULT_STORE_DIR
 
 __all__ = ["main"]
 
@@ -71,6 +74,16 @@ def _parser() -> argparse.ArgumentParser:
                    help="give up after S wall seconds, waiting included (RTL if flying)")
     p.add_argument("--ready-timeout", type=float, metavar="S", dest="agent_ready_timeout",
                    help=_READY_HELP)
+    p.add_argument("--store-dir", type=Path, metavar="DIR", dest="agent_store_dir",
+                   help="the on-disk outbox's folder: every progress message and photo, "
+                   "and the track flown, are kept in DIR/uav-N.db and delivered again "
+                   "once a ground out of reach is back, across agent restarts (default "
+                   f"./{DEFAULT_STORE_DIR})")
+    p.add_argument("--store-max-records", type=int, metavar="N",
+                   dest="agent_store_max_records",
+                   help="the outbox's bound: past N records the oldest track points go "
+                   "first, never this mission's progress or photos (default "
+                   f"{DEFAULT_MAX_RECORDS:,})")
     p.add_argument("--log-format", choices=get_args(LogFormat), default="text",
                    help="log lines on stderr: text (default) or json (one object a line)")
     sub = p.add_subparsers(dest="command", required=False)
@@ -212,7 +225,10 @@ def _agent(args: argparse.Namespace) -> int:
         namespace=args.namespace or DEFAULT_NAMESPACE, mavlink=args.agent_mavlink,
         speedup=1.0 if args.agent_speedup is None else args.agent_speedup,
         sim_args=tuple(args.agent_sim_args), timeout_s=args.agent_timeout,
-        ready_timeout_s=_ready_timeout(args.agent_ready_timeout)))
+        ready_timeout_s=_ready_timeout(args.agent_ready_timeout),
+        store_dir=args.agent_store_dir or DEFAULT_STORE_DIR,
+        store_max_records=(DEFAULT_MAX_RECORDS if args.agent_store_max_records is None
+                           else args.agent_store_max_records)))
 
 
 def _ready_timeout(value: float | None) -> float:

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import itertools
 import logging
 import threading
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 from typing import Any
 
 import msgpack
@@ -30,6 +32,7 @@ from uavcov.common.schema import (
     SchemaError,
     Telemetry,
     Tour,
+    Track,
     decode,
     encode,
 )
@@ -58,6 +61,7 @@ from uavcov.onboard.autopilot import (
     TelemetrySample,
 )
 from uavcov.onboard.flight import FlightMission
+from uavcov.onboard.outbox import Outbox, store_path
 
 KEYS = KeySpace()
 NOMINAL = ("waiting", "solving", "uploading", "ready", "flying", "returning", "landed", "done")
@@ -608,7 +612,9 @@ def test_no_assignment_before_the_timeout_exits_1() -> None:
 @pytest.mark.parametrize(("opts", "flag"), [({"uav_id": 0}, "--id"),
                                             ({"speedup": 0.0}, "--speedup"),
                                             ({"timeout_s": -1.0}, "--timeout"),
-                                            ({"namespace": "a/*"}, "--namespace")])
+                                            ({"namespace": "a/*"}, "--namespace"),
+                                            ({"store_max_records": 0},
+                                             "--store-max-records")])
 def test_bad_options_are_input_errors(opts: dict[str, Any], flag: str) -> None:
     options = {"uav_id": 1, **opts}
     with pytest.raises(InputError, match=flag):
@@ -622,6 +628,25 @@ def test_cli_without_a_command_checks_the_options_before_joining() -> None:
     assert main(["--id", "1", "--speedup", "-1"]) == 2
     assert main(["--id", "1", "--mavlink", "carrier-pigeon"]) == 2
     assert main(["--id", "1", "--zenoh-config", "/nonexistent/zenoh.json5"]) == 2
+    assert main(["--id", "1", "--store-max-records", "0"]) == 2
+
+
+def test_a_store_dir_that_is_not_a_folder_of_outboxes_is_bad_input(tmp_path: Path) -> None:
+    from uavcov.onboard.cli import main
+
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert main(["--id", "1", "--store-dir", str(afile)]) == 2
+    with pytest.raises(InputError, match="--store-dir: is not a folder"):
+        run_agent(MemoryBus(), AgentOptions(uav_id=1, store_dir=afile), Vehicle())
+    (tmp_path / "s" / "uav-1.db").mkdir(parents=True)
+    with pytest.raises(InputError, match="is not a file"):
+        run_agent(MemoryBus(), AgentOptions(uav_id=1, store_dir=tmp_path / "s"), Vehicle())
+    junk = tmp_path / "junk"
+    junk.mkdir()
+    (junk / "uav-1.db").write_bytes(b"\x00" * 4096)
+    with pytest.raises(InputError, match="not a uavcov agent outbox"):
+        run_agent(MemoryBus(), AgentOptions(uav_id=1, store_dir=junk), Vehicle())
 
 
 # ------------------------------------------------------------------ the pure parts
@@ -975,3 +1000,181 @@ def test_a_camera_tour_reports_its_stops_and_holds_in_its_flight_time() -> None:
     mission = mission_from_assignment(a, route.path_m, route.path_poi)
     back = resumed_tour_message(a, mission)
     assert back.flight_time_s == pytest.approx(tour.flight_time_s, rel=1e-6)
+
+
+# ------------------------------------------------------------------ out of the ground's reach
+
+
+class CutLink:
+    """The agent's session behind a radio link the test cuts: puts made while ``cut`` are
+    lost without an error (as Zenoh's are on a dead link); the rest is the session's."""
+
+    def __init__(self, bus: MemoryBus) -> None:
+        self.bus = bus
+        self.cut = False
+        self.lost: list[str] = []
+
+    def put(self, key: str, payload: bytes) -> None:
+        if self.cut:
+            self.lost.append(key)
+        else:
+            self.bus.put(key, payload)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.bus, name)
+
+
+class Outage:
+    """A radio outage in vehicle seconds: the link dies once the ground has ``after``
+    visited PoIs; the ground's token is seen gone ``lease_s`` later (Zenoh's lease); link
+    and token are back ``length_s`` after the cut. Driven from the vehicle's polls."""
+
+    def __init__(self, ground: Ground, link: CutLink, *, after: int = 2, lease_s: float = 2.0,
+                 length_s: float = 8.0, comes_back: bool = True) -> None:
+        self.ground, self.link = ground, link
+        self.after, self.lease_s, self.length_s = after, lease_s, length_s
+        self.comes_back = comes_back
+        self.token: Any = ground.bus.declare_alive(KEYS.alive_ground())
+        self.cut_at: float | None = None
+        self.gone_at: float | None = None
+        self.back_at: float | None = None
+
+    def on_poll(self, now_s: float) -> None:
+        visits = {p.poi_id for p in self.ground.of(Progress) if p.event == "visited"}
+        if self.cut_at is None and len(visits) >= self.after:
+            self.cut_at, self.link.cut = now_s, True
+        elif self.cut_at is not None and self.gone_at is None and \
+                now_s >= self.cut_at + self.lease_s:
+            self.gone_at = now_s
+            self.token.undeclare()
+        elif self.comes_back and self.cut_at is not None and self.gone_at is not None \
+                and self.back_at is None and now_s >= self.cut_at + self.length_s:
+            self.back_at, self.link.cut = now_s, False
+            self.token = self.ground.bus.declare_alive(KEYS.alive_ground())
+
+
+class OutageVehicle(Vehicle):
+    def __init__(self, outage: Outage | None = None) -> None:
+        super().__init__()
+        self.outage = outage
+
+    @contextlib.contextmanager
+    def __call__(self, mission: FlightMission) -> Iterator[FakeAutopilot]:
+        with super().__call__(mission) as fake:
+            poll = fake.poll
+
+            def polled(timeout_s: float) -> list[Any]:
+                events = poll(timeout_s)
+                if self.outage is not None:
+                    self.outage.on_poll(fake.time_s)
+                return events
+
+            fake.poll = polled  # type: ignore[method-assign]
+            yield fake
+
+
+def line_assignment(**changes: Any) -> Assignment:
+    """Twelve PoIs 60 m apart along a line, no no-fly zone: a flight of ~15 polls."""
+    return assignment(poi_ids=tuple(range(20, 32)),
+                      pois_enu_m=tuple((60.0 * k, 30.0) for k in range(12)),
+                      no_fly_enu_m=(), **changes)
+
+
+def run_cut(link: CutLink, vehicle: Vehicle, store: Path, **kw: Any) -> int:
+    return run_agent(link, AgentOptions(uav_id=1, store_dir=store), vehicle,
+                     clock=vehicle.clock, query_timeout_s=0.1, requery_s=0.1,
+                     flush_timeout_s=0.1, **kw)
+
+
+def first_copies(progress: list[Progress]) -> list[Progress]:
+    """What the ground keeps: the first copy of each (uav, mission_id, seq)."""
+    seen: set[tuple[int, str, int]] = set()
+    out = []
+    for p in progress:
+        if (p.uav, p.mission_id, p.seq) not in seen:
+            seen.add((p.uav, p.mission_id, p.seq))
+            out.append(p)
+    return out
+
+
+def test_an_outage_mid_flight_loses_nothing_each_visit_arrives_once_and_the_track_fills_it(
+        tmp_path: Path) -> None:
+    net = MemoryNetwork()
+    a = line_assignment(camera=CAMERA)
+    ground = Ground(net, a)
+    ground.bus.subscribe("uavcov/uav/*/track", ground._collect)
+    link = CutLink(net.session())
+    outage = Outage(ground, link)
+    vehicle = OutageVehicle(outage)
+    try:
+        status = run_cut(link, vehicle, tmp_path / "store")
+    finally:
+        link.bus.close()
+
+    assert status == 0
+    assert outage.back_at is not None  # the outage happened mid-flight, and ended in it
+    assert KEYS.progress(1) in link.lost  # puts made before the token went were lost
+    raw = ground.of(Progress)
+    kept = first_copies(raw)
+    assert len(raw) > len(kept)  # what the ground had came again: it deduplicates
+    assert [p.seq for p in kept] == sorted(p.seq for p in kept)  # in order, none skipped
+    assert [p.seq for p in kept] == list(range(1, len(kept) + 1))
+    (tour,) = ground.of(Tour)
+    visits = [p.poi_id for p in kept if p.event == "visited"]
+    assert visits == list(tour.poi_order)  # every PoI once, the ones in the dark included
+    assert kept[-1].state == "done"
+    photos = {c.image_index: c.poi_id for c in ground.of(Capture)}
+    assert sorted(photos.values()) == sorted(a.poi_ids)  # one photo per PoI
+    # live telemetry stops while away; the track messages fill the hole
+    tele = sorted(t.t_s for t in ground.of(Telemetry))
+    assert outage.cut_at is not None
+    hole = max(b - a_ for a_, b in itertools.pairwise(tele))
+    assert hole >= outage.length_s - 1.0
+    tracks = ground.of(Track)
+    assert tracks
+    points = sorted({p[0] for m in tracks for p in m.points})
+    known = sorted(set(tele) | set(points))
+    assert max(b - a_ for a_, b in itertools.pairwise(known)) <= 2.0
+    assert min(points) <= outage.cut_at
+    assert max(points) >= outage.back_at - 1.0
+    # live telemetry resumes only once what was kept, the track last, is delivered
+    order = ground.messages
+    resumed = next(i for i, m in enumerate(order)
+                   if isinstance(m, Telemetry) and m.t_s > outage.cut_at)
+    assert any(isinstance(m, Track) for m in order[:resumed])
+
+
+def test_a_restarted_agent_numbers_on_and_delivers_what_it_kept_while_out_of_reach(
+        tmp_path: Path) -> None:
+    net = MemoryNetwork()
+    a = line_assignment()
+    ground = Ground(net, a)
+    link = CutLink(net.session())
+    outage = Outage(ground, link, after=3, comes_back=False)  # never back in this run
+    try:
+        assert run_cut(link, OutageVehicle(outage), tmp_path / "store",
+                       final_wait_s=0.05) == 0
+    finally:
+        link.bus.close()
+    before = first_copies(ground.of(Progress))
+    assert before[-1].state != "done"  # the end of the first run never reached the ground
+    box = Outbox(store_path(tmp_path / "store", 1))
+    kept_seqs = box.last_seq("progress", a.mission_id)
+    box.close()
+    assert kept_seqs > before[-1].seq
+
+    outage.token = ground.bus.declare_alive(KEYS.alive_ground())  # the ground in reach again
+    ground.messages.clear()
+    second = CutLink(net.session())
+    try:
+        assert run_cut(second, OutageVehicle(), tmp_path / "store") == 0
+    finally:
+        second.bus.close()
+    got = ground.of(Progress)
+    first_run = [p for p in got if p.seq <= kept_seqs]
+    assert [p.seq for p in first_run] == list(range(1, kept_seqs + 1))  # delivered first
+    assert got[:kept_seqs] == first_run
+    assert first_run[-1].state == "done"
+    rest = got[kept_seqs:]
+    assert rest[0].state == "waiting"
+    assert [p.seq for p in rest] == list(range(kept_seqs + 1, kept_seqs + 1 + len(rest)))
