@@ -3,7 +3,8 @@ simulated quadcopter), connected to this ground station over loopback Zenoh.
 
 Agents are started with :mod:`subprocess` (fork + exec), never by forking this process,
 which has a Zenoh session open. Their output goes to ``agents/uav-<id>.log`` under the
-state folder; :meth:`LocalFleet.stop` ends them (SIGTERM, then SIGKILL).
+state folder, their on-disk outboxes (what they could not deliver while out of contact) to
+``agents/store/``; :meth:`LocalFleet.stop` ends them (SIGTERM, then SIGKILL).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ class LocalFleet:
         return [sys.executable, "-m", "uavcov.onboard", option("id", uav),
                 option("connect", self.connect), option("namespace", self.namespace),
                 option("speedup", f"{self.speedup:g}"), option("log-format", "json"),
-                *self.extra_args]
+                option("store-dir", self.log_dir / "store"), *self.extra_args]
 
     def start(self) -> None:
         """Start every agent (returns at once; readiness is their liveliness token)."""

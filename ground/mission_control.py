@@ -31,7 +31,15 @@ from shapely.geometry import Point
 
 from uavcov.common.errors import InfeasibleMissionError
 from uavcov.common.geometry import EnuFrame
-from uavcov.common.schema import Assignment, AssignmentCamera, Capture, Progress, Telemetry, Tour
+from uavcov.common.schema import (
+    Assignment,
+    AssignmentCamera,
+    Capture,
+    Progress,
+    Telemetry,
+    Tour,
+    Track,
+)
 
 from .captures import CaptureBook
 from .contact import ContactPolicy, grace_s, remaining_flight_s
@@ -205,6 +213,8 @@ class UavStatus:
     last_rx_s: float | None = None  # ground wall time of the last telemetry
     rejoin_by_s: float | None = None  # after a ground restart: give up if not back by then
     assigned_ever: set[int] = field(default_factory=set)
+    progress_seqs: set[int] = field(default_factory=set)  # the Progress seqs handled
+    progress_sent_s: float = 0.0  # the latest sent_unix_s among them
     recalled: bool = False  # the operator's RTL was accepted: its PoIs went to the others
     contact_lost_s: float | None = None  # ground wall time it was last heard, out of contact
     grace_s: float = 0.0        # how long out of contact before it is presumed lost
@@ -382,6 +392,16 @@ class MissionControl:
             st.clock_ref = (now_s, vehicle_s)
 
     def on_progress(self, p: Progress, now_s: float) -> list[Event]:
+        # (uav, mission_id, seq) names one message: a copy delivered again (an agent back
+        # in reach re-sends what its outbox kept) is dropped here. A seen seq sent later
+        # than every Progress of this UAV is a new message of an agent that lost its
+        # outbox and numbers from 1 again: handled.
+        seen = self._mine(p.uav, p.mission_id)
+        if seen is not None:
+            if p.seq in seen.progress_seqs and p.sent_unix_s <= seen.progress_sent_s:
+                return []
+            seen.progress_seqs.add(p.seq)
+            seen.progress_sent_s = max(seen.progress_sent_s, p.sent_unix_s)
         st = self._mine(p.uav, p.mission_id)
         if st is None:
             return self._stale("progress", p.uav, p.mission_id, now_s)
@@ -420,6 +440,67 @@ class MissionControl:
         return [Event(now_s, "poi_captured", c.uav,
                       f"UAV {c.uav} photographed PoI {poi} (image {c.image_index})",
                       {"poi": poi, "image_index": c.image_index})]
+
+    def on_track(self, t: Track, now_s: float) -> list[Event]:
+        """Positions a UAV flew while out of the ground's reach (its telemetry of that time
+        never arrived), into its flown track where the track has a hole: past its last
+        position, before its first, or inside a stretch of more than 3 x
+        :data:`TRACK_PERIOD_S` without one (a point the track has, same ``t_s``, or one
+        inside a stretch it covers changes nothing; one older than a new vehicle clock's
+        first position is left out). ``flown_m`` gains the path through the points in
+        place of the straight line it counted across the hole; a point past the end
+        becomes the UAV's last position. One ``track_backfill`` event when points were
+        taken."""
+        from bisect import bisect_right
+        from collections.abc import Sequence
+        from itertools import pairwise
+
+        st = self._mine(t.uav, t.mission_id)
+        if st is None:
+            return self._stale("track", t.uav, t.mission_id, now_s)
+        gap_s = 3 * TRACK_PERIOD_S
+        start = next((i for i in range(len(st.track) - 1, 0, -1)
+                      if st.track[i][0] < st.track[i - 1][0]), 0)  # this vehicle clock's
+        life = st.track[start:]
+        times = [r[0] for r in life]
+        known = {r[0] for r in st.track}
+        end_t = max(times[-1] if times else -math.inf,
+                    st.last.t_s if st.last is not None else -math.inf)
+        fill: list[tuple[float, float, float, float, float, float, float]] = []
+        tail: list[tuple[float, float, float, float, float, float, float]] = []
+        for ts, lat, lon, alt in t.points:
+            if ts in known:
+                continue
+            i = bisect_right(times, ts)
+            if ts > end_t:
+                into = tail
+            elif (i == 0 and start == 0) or (0 < i < len(times)
+                                              and times[i] - times[i - 1] > gap_s):
+                into = fill
+            else:
+                continue
+            e, n, _ = self.frame.point_to_enu(lat, lon)
+            into.append((ts, e, n, alt, lat, lon, alt))
+        if not fill and not tail:
+            return []
+
+        def length(rows: Sequence[tuple[float, ...]]) -> float:
+            return sum(math.hypot(b[1] - a[1], b[2] - a[2]) for a, b in pairwise(rows))
+
+        merged = sorted(life + fill, key=lambda r: r[0])
+        st.flown_m += length(merged) - length(life)
+        if tail:
+            if st.last_enu_m is not None:
+                st.flown_m += math.hypot(tail[0][1] - st.last_enu_m[0],
+                                         tail[0][2] - st.last_enu_m[1])
+            st.flown_m += length(tail)
+            st.last_enu_m = (tail[-1][1], tail[-1][2])
+        st.track[start:] = merged + tail
+        got = sorted(r[0] for r in fill + tail)
+        return [Event(now_s, "track_backfill", t.uav,
+                      f"UAV {t.uav}: {len(got)} track points flown out of contact received "
+                      f"(vehicle time {got[0]:.1f}-{got[-1]:.1f} s)",
+                      {"points": len(got), "from_t_s": got[0], "to_t_s": got[-1]})]
 
     def landing_clearances(self, now_s: float) -> list[Event]:
         """Landing one at a time: clear the first holding UAV once nobody is landing;
@@ -633,6 +714,18 @@ class MissionControl:
 
     # ---- persistence ------------------------------------------------------------------
 
+    @staticmethod
+    def _seq_ranges(seqs: set[int]) -> list[list[int]]:
+        """``seqs`` as sorted ``[first, last]`` runs (a mission's Progress seqs are a run
+        or a few: the snapshot stays small)."""
+        runs: list[list[int]] = []
+        for q in sorted(seqs):
+            if runs and q == runs[-1][1] + 1:
+                runs[-1][1] = q
+            else:
+                runs.append([q, q])
+        return runs
+
     def snapshot(self, *, whole: bool = True) -> dict[str, Any]:
         """The mission's state as plain data (JSON-able), without the tracks (the store
         keeps those row by row); :meth:`restore` rebuilds it. ``whole=False`` leaves out
@@ -649,6 +742,8 @@ class MissionControl:
                 "last_enu_m": st.last_enu_m, "message": st.message,
                 "tour_revision": None if st.tour is None else st.tour.revision,
                 "recalled": st.recalled,
+                "progress_seqs": self._seq_ranges(st.progress_seqs),
+                "progress_sent_s": st.progress_sent_s,
             }
             if whole:
                 d["last"] = None if st.last is None else st.last.to_map()
@@ -703,6 +798,9 @@ class MissionControl:
             st.last_enu_m = None if d["last_enu_m"] is None else tuple(d["last_enu_m"])
             st.message = d["message"]
             st.recalled = bool(d.get("recalled", False))
+            st.progress_seqs = {q for lo, hi in d.get("progress_seqs", ())
+                                for q in range(int(lo), int(hi) + 1)}
+            st.progress_sent_s = float(d.get("progress_sent_s", 0.0))
             st.tour = msg(Tour, d["tour"])
             st.last = msg(Telemetry, d.get("last"))
             st.track = list(tracks.get(int(u), []))

@@ -40,6 +40,7 @@ from uavcov.common.schema import (
     SchemaError,
     Telemetry,
     Tour,
+    Track,
     decode,
     encode,
 )
@@ -195,7 +196,8 @@ class _Station:
 
     def declare(self, stack: contextlib.ExitStack) -> None:
         k = self.keys
-        topics: tuple[UavTopic, ...] = ("tour", "telemetry", "progress", "capture", "ack")
+        topics: tuple[UavTopic, ...] = ("tour", "telemetry", "progress", "capture", "track",
+                                        "ack")
         for topic in topics:
             ent = self.bus.subscribe(k.every_uav(topic),
                                      lambda key, payload: self.inbox.put(
@@ -419,6 +421,19 @@ class _Station:
         if isinstance(msg, Capture) and topic == "capture" and msg.uav == uav:
             self.recorder.write("captures", {"rx_unix_s": rx_unix_s, **msg.to_map()})
             return self.core.on_capture(msg, now)
+        if isinstance(msg, Track) and topic == "track" and msg.uav == uav:
+            # the points taken into the flown track (not those it had) go where telemetry
+            # goes: the store's track and telemetry.jsonl, each a "track" row marked backfill
+            st = self.core.uavs.get(msg.uav)
+            had = {row[0] for row in st.track} if st is not None else set()
+            events = self.core.on_track(msg, now)
+            for row in [] if st is None else [r for r in st.track if r[0] not in had]:
+                self.store.add_track(msg.uav, row)
+                self.recorder.write("telemetry", {
+                    "rx_unix_s": rx_unix_s, "kind": msg.KIND, "uav": msg.uav,
+                    "mission_id": msg.mission_id, "t_s": row[0], "lat_deg": row[4],
+                    "lon_deg": row[5], "alt_m": row[6], "backfill": True})
+            return events
         if isinstance(msg, CommandAck) and topic == "ack" and msg.uav == uav:
             self.recorder.write("acks", {"rx_unix_s": rx_unix_s, **msg.to_map()})
             return self._on_ack(msg, now)
