@@ -106,6 +106,17 @@ def is_dropped(sock: socket.socket) -> bool:
         return False
 
 
+def is_refused(relay: LinkRelay) -> bool:
+    """Whether a new connection to ``relay`` is reset at once (accepted by the kernel, then
+    reset by the relay: the reset may already be there when ``connect`` returns)."""
+    try:
+        sock = connect(relay)
+    except ConnectionResetError:
+        return True
+    with sock:
+        return is_dropped(sock)
+
+
 def wait_until(condition: object, timeout_s: float = DEADLINE_S) -> bool:
     assert callable(condition)
     deadline = time.monotonic() + timeout_s
@@ -141,8 +152,7 @@ def test_cut_resets_every_connection_and_refuses_new_ones_until_restored(
         assert is_dropped(first)
         assert is_dropped(second)
         assert wait_until(lambda: echo.closed == 2)  # the upstream side is closed too
-        with connect(relay) as refused:  # the kernel accepts it; the relay resets it
-            assert is_dropped(refused)
+        assert is_refused(relay)
         assert relay.stats().refused == 1
         assert echo.connections == 2  # nothing reached the other side
         relay.restore()
