@@ -76,8 +76,8 @@ from uavcov.common.bus import MemoryNetwork
 from uavcov.common.keys import KeySpace
 from uavcov.common.schema import Assignment, Progress, SchemaError, Telemetry, decode, encode
 from uavcov.common.zenoh_bus import ZenohBus, ZenohSettings, open_bus
+from uavcov.ground.fleet_plan import FleetSettings
 from uavcov.ground.local_fleet import free_loopback_port
-from uavcov.ground.mission_control import FleetSettings
 from uavcov.ground.plan_model import Plan
 from uavcov.ground.station import StationOptions, _Recorder, _Station
 from uavcov.ground.store import DB_NAME, MissionStore, StoredMission, TrackRow

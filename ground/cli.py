@@ -581,8 +581,8 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
 
     from uavcov.common.zenoh_bus import ZenohSettings, open_bus, zenoh_config
 
+    from .fleet_plan import FleetSettings
     from .local_fleet import LocalFleet, free_loopback_port
-    from .mission_control import FleetSettings
     from .station import StationOptions, run_station
 
     listen = sa.listen

@@ -1,10 +1,9 @@
 """The ground station's view of a flying mission (pure): assignments out, tours, telemetry
 and progress in, per-UAV status, fleet coverage, and the final report.
 
-:func:`make_assignments` turns a :class:`~uavcov.ground.plan_model.Plan` into one
-:class:`~uavcov.common.schema.Assignment` per UAV, with distinct cruise altitudes and
-staggered take-offs (:class:`FleetSettings`). :class:`MissionControl` takes the decoded
-messages and liveliness changes in arrival order, each with the ground's wall time
+The assignments come from :func:`~uavcov.ground.fleet_plan.make_assignments` (re-exported
+here with :class:`~uavcov.ground.fleet_plan.FleetSettings`). :class:`MissionControl` takes
+the decoded messages and liveliness changes in arrival order, each with the ground's wall time
 ``now_s``, and returns the :class:`Event` s worth logging; it reads no clock and does no
 I/O (the shell is :mod:`uavcov.ground.station`).
 
@@ -27,13 +26,10 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from shapely.geometry import Point
 
-from uavcov.common.errors import InfeasibleMissionError
 from uavcov.common.geometry import EnuFrame
 from uavcov.common.schema import (
     Assignment,
-    AssignmentCamera,
     Capture,
     Progress,
     Telemetry,
@@ -42,8 +38,8 @@ from uavcov.common.schema import (
 )
 
 from .captures import CaptureBook
-from .contact import ContactPolicy, grace_s, remaining_flight_s
-from .plan_model import Plan
+from .contact import grace_s, remaining_flight_s
+from .fleet_plan import FleetSettings, make_assignments
 from .replan import Recipient, reallocate
 
 __all__ = ["Event", "FleetSettings", "MissionControl", "UavStatus", "make_assignments"]
@@ -72,109 +68,6 @@ CLOCK_RATE_WINDOW_S = 2.0
 #: 10 m/s: enough for the figures and GeoJSON; telemetry.jsonl keeps every message, and
 #: 50 UAVs x 10 Hz kept whole were the ground's memory growth and a fifth of its CPU).
 TRACK_PERIOD_S = 0.5
-
-@dataclass(frozen=True)
-class FleetSettings:
-    """How UAVs sharing one base keep apart.
-
-    ``altitude_separation_m``: cruise altitudes differ by at least this (m); a UAV whose
-    planned altitude is too close to the one below (in id order) is raised.
-    ``takeoff_stagger_s``: vehicle seconds between successive take-offs (id order);
-    landings are staggered by the same tours' different lengths and altitudes.
-    ``pad_spacing_m``: each UAV takes off from and lands on its own pad, on a square grid
-    this far apart starting at the base (m). ``sequential_landing``: a UAV back from its
-    tour holds over its pad at its cruise altitude until the ground clears it to land,
-    one UAV at a time, in arrival order; it lands without clearance after
-    ``hold_timeout_s`` vehicle seconds or on a low battery. A UAV whose agent's liveliness
-    goes, or whose telemetry stops for ``telemetry_timeout_s`` wall seconds while airborne
-    (a frozen agent keeps its liveliness until the lease ends), is out of contact; it is
-    presumed ``lost`` after ``lost_after_s`` wall seconds (0: at once), or with None its
-    remaining flight plus ``lost_margin_s``, at most ``lost_cap_s``
-    (:class:`~uavcov.ground.contact.ContactPolicy`).
-    With ``replan`` the unvisited PoIs of a lost or aborting UAV go to the UAVs still
-    flying (:mod:`uavcov.ground.replan`). ``resend_s``: wall seconds before an unanswered
-    landing clearance is sent again; ``reserve_fraction`` of each UAV's endurance is
-    kept unused when re-planning; ``rejoin_grace_s``: after a ground restart, wall seconds
-    an agent has to reappear before it is given up.
-    """
-
-    altitude_separation_m: float = 5.0
-    takeoff_stagger_s: float = 10.0
-    pad_spacing_m: float = 5.0
-    sequential_landing: bool = True
-    hold_timeout_s: float = 900.0
-    lost_after_s: float | None = None
-    lost_margin_s: float = 60.0
-    lost_cap_s: float = 900.0
-    telemetry_timeout_s: float = 5.0
-    replan: bool = True
-    resend_s: float = 2.0
-    reserve_fraction: float = 0.2
-    rejoin_grace_s: float = 20.0
-
-    @property
-    def contact(self) -> ContactPolicy:
-        return ContactPolicy(self.lost_after_s, self.lost_margin_s, self.lost_cap_s)
-
-
-def pad_offsets(n: int, spacing_m: float) -> list[tuple[float, float]]:
-    """Offsets (east, north) in m of ``n`` pads on a square grid; the first is (0, 0)."""
-    cols = max(1, math.ceil(math.sqrt(n)))
-    return [((k % cols) * spacing_m, (k // cols) * spacing_m) for k in range(n)]
-
-
-def cruise_altitudes(planned_m: list[float], separation_m: float) -> list[float]:
-    """Distinct cruise altitudes (m): each at least ``separation_m`` above the previous."""
-    out: list[float] = []
-    for alt in planned_m:
-        out.append(alt if not out else max(alt, out[-1] + separation_m))
-    return out
-
-
-def make_assignments(plan: Plan, mission_id: str, fleet: FleetSettings) -> dict[int, Assignment]:
-    """One revision-0 assignment per UAV of ``plan``, keyed by UAV id."""
-    mission = plan.mission
-    shares = sorted(plan.shares, key=lambda s: s.uav.id)
-    altitudes = cruise_altitudes([s.uav.altitude_m for s in shares],
-                                 fleet.altitude_separation_m)
-    r = mission.routing
-    frame = mission.frame
-    no_fly = tuple(
-        tuple((float(x), float(y)) for x, y in list(z.polygon.exterior.coords)[:-1])
-        for z in mission.no_fly)
-    bx, by = float(mission.base_m[0]), float(mission.base_m[1])
-    pads = [(bx + dx, by + dy) for dx, dy in pad_offsets(len(shares), fleet.pad_spacing_m)]
-    for k, pad in enumerate(pads):
-        for z in mission.no_fly:
-            if z.polygon.distance(Point(pad)) < 1e-9:
-                raise InfeasibleMissionError(
-                    f"{mission.source}: base: UAV {shares[k].uav.id}'s pad at "
-                    f"({pad[0]:.1f}, {pad[1]:.1f}) m lies in no-fly zone {z.name!r}; "
-                    f"move the base or lower --pad-spacing ({fleet.pad_spacing_m:g} m)")
-    cam = mission.camera
-    camera = None if cam is None else AssignmentCamera(
-        hold_s=float(cam.hold_s), yaw_deg=float(cam.yaw_deg) % 360.0, trigger="digicam",
-        altitude_m=float(cam.altitude_m), gsd_cm=float(cam.gsd_cm))
-    out: dict[int, Assignment] = {}
-    for rank, (share, alt) in enumerate(zip(shares, altitudes, strict=True)):
-        ids = share.poi_ids
-        out[share.uav.id] = Assignment(
-            uav=share.uav.id, mission=mission.name, mission_id=mission_id, revision=0,
-            origin_lat_deg=frame.origin_lat_deg, origin_lon_deg=frame.origin_lon_deg,
-            origin_alt_m=frame.origin_alt_m,
-            base_enu_m=(bx, by), pad_enu_m=pads[rank],
-            poi_ids=tuple(int(i) for i in ids),
-            pois_enu_m=tuple((float(plan.pois_m[i, 0]), float(plan.pois_m[i, 1])) for i in ids),
-            no_fly_enu_m=no_fly, altitude_m=float(alt), speed_mps=share.uav.speed_mps,
-            endurance_s=share.uav.endurance_s,
-            takeoff_delay_s=rank * fleet.takeoff_stagger_s,
-            land_on_clearance=fleet.sequential_landing, hold_timeout_s=fleet.hold_timeout_s,
-            ga=r.ga, population=r.population, generations=r.generations,
-            time_budget_s=r.time_budget_s, clearance_m=r.clearance_m,
-            seed=mission.seed, camera=camera,
-        )
-    return out
-
 
 @dataclass(frozen=True)
 class Event:
@@ -242,7 +135,8 @@ class MissionControl:
     """The mission's state, fed with messages; see the module docstring."""
 
     def __init__(self, assignments: dict[int, Assignment], *, started_s: float,
-                 fleet: FleetSettings = FleetSettings()) -> None:
+                 fleet: FleetSettings | None = None) -> None:
+        fleet = fleet or FleetSettings()
         if not assignments:
             raise ValueError("a mission needs at least one UAV")
         first = next(iter(assignments.values()))

@@ -48,7 +48,8 @@ from uavcov.common.schema import (
 from .dashboard.feed import DASHBOARD_RECORD, FrameRecorder, LiveFeed
 from .dashboard.frames import FrameBuilder, static_map
 from .fleet_commands import CommandRequest, CommandResult, CommandTracker, Finished, UavAnswer
-from .mission_control import Event, FleetSettings, MissionControl, make_assignments
+from .fleet_plan import FleetSettings, make_assignments
+from .mission_control import Event, MissionControl
 from .plan_model import Plan
 from .store import DB_NAME, MissionStore, StoredMission
 

@@ -14,8 +14,8 @@ from pathlib import Path
 from fleet_support import Proc, ground, mission_toml, uav_sim, wait_for_file_line
 
 from uavcov.common.geometry import EnuFrame
+from uavcov.ground.fleet_plan import pad_offsets
 from uavcov.ground.local_fleet import free_loopback_port
-from uavcov.ground.mission_control import pad_offsets
 
 SPEEDUP = "20"
 BASE_M = (-40.0, -40.0)

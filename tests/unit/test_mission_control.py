@@ -11,12 +11,8 @@ from uavcov.common.footprint import parse_footprint
 from uavcov.common.geometry import EnuFrame
 from uavcov.common.mission import Mission, NoFlyZone, RoutingSettings, UavSpec
 from uavcov.common.schema import Assignment, Progress, Telemetry, Tour, decode, encode
-from uavcov.ground.mission_control import (
-    FleetSettings,
-    MissionControl,
-    cruise_altitudes,
-    make_assignments,
-)
+from uavcov.ground.fleet_plan import FleetSettings, cruise_altitudes, make_assignments
+from uavcov.ground.mission_control import MissionControl
 from uavcov.ground.plan_model import Plan
 from uavcov.ground.planner import plan_mission
 
