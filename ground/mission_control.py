@@ -37,6 +37,7 @@ from uavcov.common.schema import (
     Track,
 )
 
+from . import mission_views
 from .captures import CaptureBook
 from .contact import grace_s, remaining_flight_s
 from .fleet_plan import FleetSettings, make_assignments
@@ -737,81 +738,17 @@ class MissionControl:
         seen = set(st.visited) | self.visited
         return [i for i in st.assignment.poi_ids if i not in seen]
 
-    def _shown_state(self, st: UavStatus, now_s: float | None) -> str:
-        """The state as the operator reads it: ``flying, out of contact 12 s``."""
-        if st.out_of_contact:
-            away = "" if now_s is None else f" {now_s - (st.contact_lost_s or now_s):.0f} s"
-            return f"{st.state}, out of contact{away}"
-        if st.alive or st.terminal:
-            return st.state
-        return f"{st.state} (offline)" if st.ever_alive else "not joined"
-
     def status_rows(self, now_s: float | None = None) -> list[dict[str, Any]]:
-        """One row per UAV: state (with how long it has been out of contact, given
-        ``now_s``), PoIs visited / assigned, flown km, battery, altitude."""
-        rows = []
-        for st in self.uavs.values():
-            last = st.last
-            rows.append({
-                "uav": st.uav, "state": self._shown_state(st, now_s),
-                "visited": len(set(st.visited) & st.assigned_ever),
-                "assigned": len(st.assigned_ever), "flown_km": st.flown_m / 1000,
-                "battery_pct": None if last is None else last.battery_pct,
-                "alt_m": None if last is None else last.alt_m,
-                "mode": "" if last is None else last.mode,
-                "captures": len(self.photos.of_uav(st.uav)),
-            })
-        return rows
+        """One row per UAV (:func:`~uavcov.ground.mission_views.status_rows`)."""
+        return mission_views.status_rows(self, now_s)
 
     def status_text(self, now_s: float) -> str:
-        """The terminal status block: one line per UAV, then the fleet line."""
-        lines = []
-        for r in self.status_rows(now_s):
-            batt = "  -  " if r["battery_pct"] is None else f"{r['battery_pct']:4.0f}%"
-            alt = "   -  " if r["alt_m"] is None else f"{r['alt_m']:5.1f}m"
-            photos = f"  photos {r['captures']:>4}" if self.camera else ""
-            lines.append(f"  UAV {r['uav']:>3}  {r['state']:<18} {r['mode']:<7} "
-                         f"PoIs {r['visited']:>4}/{r['assigned']:<4} "
-                         f"{r['flown_km']:6.2f} km  batt {batt}  alt {alt}{photos}")
-        what = "photographed" if self.camera else "PoIs"
-        lines.append(f"  fleet: coverage {100 * self.coverage_fraction:5.1f} % "
-                     f"({len(self.covered)}/{len(self.poi_ids)} {what}), "
-                     f"{now_s - self.started_s:6.1f} s")
-        return "\n".join(lines)
+        """The terminal status block (:func:`~uavcov.ground.mission_views.status_text`)."""
+        return mission_views.status_text(self, now_s)
 
     def report(self, now_s: float) -> dict[str, Any]:
-        """The mission report (report.json): per UAV and fleet figures."""
-        uavs = []
-        for st in self.uavs.values():
-            a = st.assignment
-            visited = [i for i in dict.fromkeys(st.visited) if i in st.assigned_ever]
-            uavs.append({
-                "uav": st.uav, "state": st.state, "pois_assigned": len(st.assigned_ever),
-                "revision": a.revision,
-                "pois_visited": len(visited), "unvisited": self.unvisited(st.uav),
-                "altitude_m": a.altitude_m, "takeoff_delay_s": a.takeoff_delay_s,
-                "planned_tour_m": None if st.tour is None else round(st.tour.length_m, 1),
-                "flown_distance_m": round(st.flown_m, 1),
-                "ga_solve_s": None if st.tour is None else round(st.tour.solve_s, 4),
-                "ga_generations": None if st.tour is None else st.tour.generations,
-                "battery_end_pct": None if st.last is None else st.last.battery_pct,
-                "message": st.message,
-                "captures": len(self.photos.of_uav(st.uav)),
-                "pois_captured": len(self.photos.confirmed_by(st.uav)),
-            })
-        return {
-            "kind": "uavcov.report", "version": 1, "mission": self.mission,
-            "mission_id": self.mission_id, "pois": len(self.poi_ids),
-            "pois_visited": len(self.visited),
-            "coverage_fraction": round(self.coverage_fraction, 6),
-            "complete": self.coverage_fraction >= 1.0,
-            "duration_s": round(now_s - self.started_s, 3), "uavs": uavs,
-            "replans": self.replans, "unassigned": sorted(set(self.unassigned) - self.visited),
-            "pois_flown_twice": len(self.flown_twice), "flown_twice": self.flown_twice,
-            "camera": self.camera, "captures": len(self.photos.photos),
-            "pois_captured": len(frozenset(self.photos.confirmed) & self.poi_ids),
-            "uncaptured": self.photos.missing(self.poi_ids) if self.camera else [],
-        }
+        """The mission report, report.json (:func:`~uavcov.ground.mission_views.report`)."""
+        return mission_views.report(self, now_s)
 
     def tracks(self) -> dict[int, np.ndarray]:
         """Each UAV's received track, (k, 7): t_s, e, n, u, lat, lon, alt."""
