@@ -56,6 +56,26 @@ def progress_records(state: Path) -> list[dict[str, Any]]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
+def first_told(state: Path, uav: int) -> dict[int, float]:
+    """PoI -> the earliest ``sent_unix_s`` of a visit of it UAV ``uav`` reported (when the
+    agent made the report: a visit delivered late keeps its time)."""
+    out: dict[int, float] = {}
+    for r in progress_records(state):
+        if r.get("uav") == uav and r.get("event") == "visited":
+            out[r["poi_id"]] = min(out.get(r["poi_id"], math.inf), r["sent_unix_s"])
+    return out
+
+
+def finished(tmp_path: Path, gs: Proc, agents: tuple[Proc, ...]) -> dict[str, Any]:
+    """Every process exited 0 and the mission is complete: the report."""
+    assert gs.finish(150) == 0, "\n".join(gs.lines)
+    for p in agents:
+        assert p.finish(30) == 0, "\n".join(p.lines)
+    doc = report(tmp_path)
+    assert doc["complete"]
+    return doc
+
+
 def fly(procs: list[Proc], tmp_path: Path, mission: Path,
         *ground_args: str) -> tuple[Proc, Proc, Proc, LinkRelay]:
     port = free_loopback_port()
@@ -81,24 +101,19 @@ def test_an_outage_within_the_grace_loses_nothing_and_replans_nothing(
         restore_unix_s = time.time()
         relay.restore()
         gs.wait_for(lambda line: "UAV 1 agent is back" in line, 30)
-        assert gs.finish(150) == 0, "\n".join(gs.lines)
+        doc = finished(tmp_path, gs, (one, two))
     finally:
         relay.stop()
-    for p in (one, two):
-        assert p.finish(30) == 0, "\n".join(p.lines)
-    doc = report(tmp_path)
-    assert doc["complete"]
     assert doc["replans"] == []
     assert doc["pois_flown_twice"] == 0
     rows = {r["uav"]: r for r in doc["uavs"]}
     assert rows[1]["state"] == "done"
     assert rows[1]["pois_visited"] == rows[1]["pois_assigned"]
     # every PoI visited in the dark is in the record, stamped when it was visited
-    visits = {r["poi_id"]: r for r in progress_records(tmp_path / "state")
-              if r.get("uav") == 1 and r.get("event") == "visited"}
+    told = first_told(tmp_path / "state", 1)
     for poi in dark:
-        assert poi in visits, (poi, sorted(visits))
-        assert cut_unix_s <= visits[poi]["sent_unix_s"] <= restore_unix_s + 1.0
+        assert poi in told, (poi, sorted(told))
+        assert cut_unix_s <= told[poi] <= restore_unix_s
     out = "\n".join(gs.lines)
     assert "re-plan (UAV 1" not in out
 
@@ -114,14 +129,9 @@ def test_an_outage_past_the_grace_replans_and_reconciles_when_the_uav_is_back(
         wait_visits(log, len(before) + 1, one, 60)
         relay.restore()
         gs.wait_for(lambda line: "re-split (UAV 1 back)" in line, 30)
-        status = gs.finish(150)
+        doc = finished(tmp_path, gs, (one, two))
     finally:
         relay.stop()
-    assert status == 0, "\n".join(gs.lines)
-    for p in (one, two):
-        assert p.finish(30) == 0, "\n".join(p.lines)
-    doc = report(tmp_path)
-    assert doc["complete"]
     assert doc["pois_visited"] == doc["pois"]
     rows = {r["uav"]: r for r in doc["uavs"]}
     assert rows[1]["state"] == "done"  # the same UAV, not a fresh one
@@ -148,14 +158,10 @@ def test_a_slow_lossy_link_delivers_every_reliable_message_and_thins_telemetry_o
         relay.set_loss(0.05)
         one = agent(procs, tmp_path, 1, relay_port(relay), speedup=SPEEDUP)
         two = agent(procs, tmp_path, 2, port, speedup=SPEEDUP)
-        assert gs.finish(150) == 0, "\n".join(gs.lines)
+        doc = finished(tmp_path, gs, (one, two))
         assert relay.stats().lost_chunks > 0
     finally:
         relay.stop()
-    for p in (one, two):
-        assert p.finish(30) == 0, "\n".join(p.lines)
-    doc = report(tmp_path)
-    assert doc["complete"]
     assert doc["replans"] == []
     seqs = [r["seq"] for r in progress_records(tmp_path / "state") if r.get("uav") == 1]
     assert sorted(set(seqs)) == list(range(1, max(seqs) + 1))  # none missing
@@ -204,19 +210,11 @@ def test_an_agent_restarted_while_out_of_contact_delivers_what_it_kept(
                            alive=lambda: again.proc.poll() is None)
         relay.restore()
         gs.wait_for(lambda line: "UAV 1 agent is back" in line, 30)
-        assert gs.finish(150) == 0, "\n".join(gs.lines)
+        doc = finished(tmp_path, gs, (again, two))
     finally:
         relay.stop()
-    for p in (again, two):
-        assert p.finish(30) == 0, "\n".join(p.lines)
-    doc = report(tmp_path)
-    assert doc["complete"]
     assert doc["replans"] == []
-    first_told: dict[int, float] = {}  # PoI -> the earliest time a visit of it was sent
-    for r in progress_records(tmp_path / "state"):
-        if r.get("uav") == 1 and r.get("event") == "visited":
-            first_told[r["poi_id"]] = min(first_told.get(r["poi_id"], math.inf),
-                                          r["sent_unix_s"])
+    told = first_told(tmp_path / "state", 1)
     for poi in dark:  # from the first agent's store, not re-announced by the second
-        assert poi in first_told, (poi, sorted(first_told))
-        assert cut_unix_s <= first_told[poi] <= kill_unix_s
+        assert poi in told, (poi, sorted(told))
+        assert cut_unix_s <= told[poi] <= kill_unix_s
