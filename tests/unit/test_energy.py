@@ -87,6 +87,16 @@ def test_an_out_and_back_in_still_air_matches_its_energy_worked_by_hand() -> Non
         pytest.approx(by_hand / 3600.0)
 
 
+def test_a_speed_change_costs_its_time_at_the_power_of_its_mean_speed() -> None:
+    # a leg just long enough to speed up from rest to cruise: V / a at the power of V / 2
+    m = model(p_hover_w=170.0, p_cruise_w=100.0)
+    got = leg_energy_j(V * V / (2 * A), 0.0, V, ground_mps=V, speed_mps=V, model=m)
+    assert got == pytest.approx(V / A * 135.0)
+    # and slowing down from cruise to 4 m/s: (V - 4) / a at the power of 7 m/s
+    got = leg_energy_j((V * V - 16.0) / (2 * A), V, 4.0, ground_mps=V, speed_mps=V, model=m)
+    assert got == pytest.approx((V - 4.0) / A * (170.0 - 70.0 * 0.7))
+
+
 def test_the_wind_blows_from_its_direction() -> None:
     west = model(wind_mps=4.0, wind_from_deg=270.0)
     np.testing.assert_allclose(wind_enu_mps(west), [4.0, 0.0], atol=1e-12)
