@@ -9,6 +9,7 @@ Under a namespace (default ``uavcov``, ``--namespace``)::
     <ns>/uav/<id>/capture      agent -> ground: each photo the vehicle confirmed
     <ns>/uav/<id>/track        agent -> ground: the track flown while the ground was
                                out of reach, once it is back
+    <ns>/uav/<id>/sortie       agent -> ground: each sortie's start and end
     <ns>/uav/<id>/command      ground -> agent: commands (landing clearance, rtl, pause,
                                resume)
     <ns>/uav/<id>/ack          agent -> ground: the answer to each command received
@@ -28,10 +29,10 @@ __all__ = ["BEST_EFFORT_TOPICS", "DEFAULT_NAMESPACE", "UAV_TOPICS", "Delivery", 
 
 DEFAULT_NAMESPACE = "uavcov"
 
-UavTopic = Literal["assignment", "tour", "telemetry", "progress", "capture", "track",
+UavTopic = Literal["assignment", "tour", "telemetry", "progress", "capture", "track", "sortie",
                    "command", "ack"]
 UAV_TOPICS: tuple[UavTopic, ...] = ("assignment", "tour", "telemetry", "progress", "capture",
-                                    "track", "command", "ack")
+                                    "track", "sortie", "command", "ack")
 
 _CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
@@ -80,6 +81,10 @@ class KeySpace:
     def track(self, uav_id: int) -> str:
         """``<ns>/uav/<id>/track``: the track flown out of the ground's reach."""
         return self.uav(uav_id, "track")
+
+    def sortie(self, uav_id: int) -> str:
+        """``<ns>/uav/<id>/sortie``: each sortie's start and end (energy missions)."""
+        return self.uav(uav_id, "sortie")
 
     def command(self, uav_id: int) -> str:
         return self.uav(uav_id, "command")

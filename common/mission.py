@@ -16,11 +16,13 @@ from shapely.geometry.base import BaseGeometry
 from .camera import CameraPlan
 from .footprint import Footprint
 from .geometry import EnuFrame
+from .planning.energy import EnergyModel
 from .planning.lloyd import MeshMethod
 
 __all__ = [
     "AllocationMode",
     "AllocationSettings",
+    "EnergySettings",
     "MeshSettings",
     "Mission",
     "NoFlyZone",
@@ -111,6 +113,18 @@ class RoutingSettings:
 
 
 @dataclass(frozen=True)
+class EnergySettings:
+    """The mission file's ``[energy]``: every UAV's battery and power draw and the wind
+    (``model``, docs/energy.md), and ``swap_s``, the time a battery swap takes on the pad
+    (s, >= 0). With it, a UAV's share longer than one battery is flown in sorties from its
+    pad and back (:mod:`uavcov.common.planning.sorties`), each within
+    ``model.usable_wh``; without it, one flight within ``UavSpec.endurance_s``."""
+
+    model: EnergyModel
+    swap_s: float = 120.0
+
+
+@dataclass(frozen=True)
 class Mission:
     """A validated mission, in the local ENU frame ``frame``.
 
@@ -119,7 +133,8 @@ class Mission:
     ``source`` names the input (a file path or ``"command line"``) for messages.
     ``camera``: the survey camera the footprint was derived from (``footprint`` is then
     its overlap rectangle and every UAV flies at ``camera.altitude_m``), or None when the
-    footprint was given directly.
+    footprint was given directly. ``energy``: the battery model of a mission flown in
+    sorties, or None.
     """
 
     name: str
@@ -136,6 +151,7 @@ class Mission:
     priority: tuple[PriorityArea, ...] = ()
     routing: RoutingSettings = RoutingSettings()
     camera: CameraPlan | None = None
+    energy: EnergySettings | None = None
 
     @property
     def region(self) -> BaseGeometry:

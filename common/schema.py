@@ -31,13 +31,16 @@ __all__ = [
     "SCHEMA_VERSION",
     "Assignment",
     "AssignmentCamera",
+    "AssignmentEnergy",
     "Capture",
     "Command",
     "CommandAck",
     "Message",
     "MissionSummary",
     "Progress",
+    "SORTIE_STATES",
     "SchemaError",
+    "Sortie",
     "Telemetry",
     "Tour",
     "Track",
@@ -58,13 +61,20 @@ MAX_TRACK_POINTS = 1000
 #: An agent's states, in the order a normal flight goes through them (then ``failed``).
 #: ``paused`` (an operator's pause, in the air or before take-off) may come between
 #: ``ready``/``flying`` and the next state; ``recalled`` ends a run the operator's ``rtl``
-#: cut short (landed and disarmed, or never flown).
+#: cut short (landed and disarmed, or never flown). ``swapping`` (missions with an energy
+#: model): landed on its pad between two sorties, waiting for its battery to be swapped.
 AGENT_STATES = ("waiting", "solving", "uploading", "ready", "flying", "paused", "returning",
-                "holding", "landing", "landed", "done", "recalled", "failed")
+                "holding", "landing", "landed", "swapping", "done", "recalled", "failed")
 
 #: Ground -> agent commands (``Command.command``): ``land`` is the ground's landing
-#: clearance; ``rtl``, ``pause`` and ``resume`` are the operator's.
-COMMANDS = ("land", "rtl", "pause", "resume")
+#: clearance; ``rtl``, ``pause``, ``resume`` and ``battery_swapped`` (the battery of a UAV
+#: in ``swapping`` was changed: fly the next sortie) are the operator's.
+COMMANDS = ("land", "rtl", "pause", "resume", "battery_swapped")
+
+#: :class:`Sortie` states: ``flying`` (it started), ``done`` (landed, every PoI of it
+#: visited), ``cut`` (landed early: low battery, the operator's rtl; its PoIs left go to
+#: the next sorties).
+SORTIE_STATES = ("flying", "done", "cut")
 
 MISSION_STATES = ("planning", "assigning", "flying", "complete", "failed")
 
@@ -190,7 +200,8 @@ class _Message:
             value = getattr(self, f.name)
             if value is None and f.name in self.ADDED:
                 continue
-            doc[f.name] = asdict(value) if isinstance(value, AssignmentCamera) else value
+            doc[f.name] = (asdict(value) if isinstance(value, AssignmentCamera | AssignmentEnergy)
+                           else value)
         return doc
 
     def _validate(self, source: str) -> None:
@@ -216,19 +227,55 @@ class AssignmentCamera:
     }
 
 
-def _camera(v: Any, source: str, name: str) -> AssignmentCamera:
-    if not isinstance(v, dict):
-        raise _fail(source, name, v, "is not a map")
-    checks = AssignmentCamera.CHECKS
-    unknown = sorted(str(k) for k in v if k not in checks)
-    if unknown:
-        raise SchemaError(source, f"{name}.{unknown[0]}", "unknown field in a camera")
-    values = {}
-    for key, check in checks.items():
-        if key not in v:
-            raise SchemaError(source, f"{name}.{key}", "missing from a camera")
-        values[key] = check(v[key], source, f"{name}.{key}")
-    return AssignmentCamera(**values)
+@dataclass(frozen=True)
+class AssignmentEnergy:
+    """The energy model of a mission longer than one battery
+    (:class:`~uavcov.common.planning.energy.EnergyModel`'s fields, docs/energy.md) and
+    ``swap_s``, the time a battery swap takes on the pad (s). The agent splits its share
+    into sorties with it (:mod:`uavcov.common.planning.sorties`), as the ground did."""
+
+    battery_wh: float
+    reserve_fraction: float
+    p_hover_w: float
+    p_cruise_w: float
+    cruise_mps: float
+    climb_j_per_m: float
+    descent_fraction: float
+    wind_mps: float
+    wind_from_deg: float
+    swap_s: float
+
+    CHECKS: ClassVar[Mapping[str, Check]] = {
+        "battery_wh": _float(positive=True), "reserve_fraction": _float(0, 1),
+        "p_hover_w": _float(positive=True), "p_cruise_w": _float(positive=True),
+        "cruise_mps": _float(positive=True), "climb_j_per_m": _float(0),
+        "descent_fraction": _float(0, 1), "wind_mps": _float(0),
+        "wind_from_deg": _float(-360, 360), "swap_s": _float(0),
+    }
+
+
+def _nested(cls: Any, what: str) -> Check:
+    """The check of a nested map that is the dataclass ``cls`` (its own ``CHECKS``)."""
+
+    def check(v: Any, source: str, name: str) -> Any:
+        if not isinstance(v, dict):
+            raise _fail(source, name, v, "is not a map")
+        checks = cls.CHECKS
+        unknown = sorted(str(k) for k in v if k not in checks)
+        if unknown:
+            raise SchemaError(source, f"{name}.{unknown[0]}", f"unknown field in {what}")
+        values = {}
+        for key, inner in checks.items():
+            if key not in v:
+                raise SchemaError(source, f"{name}.{key}", f"missing from {what}")
+            values[key] = inner(v[key], source, f"{name}.{key}")
+        return cls(**values)
+
+    return check
+
+
+_camera = _nested(AssignmentCamera, "a camera")
+_energy = _nested(AssignmentEnergy, "an energy model")
 
 
 @dataclass(frozen=True)
@@ -246,7 +293,8 @@ class Assignment(_Message):
     :class:`Command` (or ``hold_timeout_s`` vehicle seconds pass), so that landings are
     one at a time. The GA settings are the mission's ``[routing]``; ``seed`` its seed.
     ``camera``: the photo at each PoI of a camera mission (None, and left out of the
-    message, without a camera: :attr:`ADDED`).
+    message, without a camera: :attr:`ADDED`). ``energy``: the battery model and swap time
+    of a mission flown in sorties (None, left out: one flight within ``endurance_s``).
     """
 
     KIND: ClassVar[str] = "assignment"
@@ -275,8 +323,9 @@ class Assignment(_Message):
     clearance_m: float
     seed: int
     camera: AssignmentCamera | None = None
+    energy: AssignmentEnergy | None = None
 
-    ADDED: ClassVar[frozenset[str]] = frozenset({"camera"})
+    ADDED: ClassVar[frozenset[str]] = frozenset({"camera", "energy"})
     CHECKS: ClassVar[Mapping[str, Check]] = {
         "uav": _int(1), "mission": _str(), "mission_id": _str(max_len=100),
         "revision": _int(0),
@@ -290,6 +339,7 @@ class Assignment(_Message):
         "ga": _str(GA_KINDS), "population": _optional(_int(1)),
         "generations": _optional(_int(1)), "time_budget_s": _optional(_float(positive=True)),
         "clearance_m": _float(0), "seed": _int(0), "camera": _optional(_camera),
+        "energy": _optional(_energy),
     }
 
     def _validate(self, source: str) -> None:
@@ -309,7 +359,10 @@ class Tour(_Message):
     estimated duration (s; with a camera the stops and holds included, see
     :func:`~uavcov.common.planning.tour_time.estimated_flight_s`); ``solve_s``: GA wall
     time; ``history_m``: best length after each generation (the convergence curve, at
-    most a few hundred points).
+    most a few hundred points). With an energy model, ``sorties`` splits ``poi_order``
+    into the flights from the pad and back, in order (``path_enu_m`` is their paths one
+    after the other, through the pad), ``sortie_energy_wh`` the predicted energy of each
+    (climb and descent included); both None (left out) otherwise.
     """
 
     KIND: ClassVar[str] = "tour"
@@ -323,13 +376,26 @@ class Tour(_Message):
     solve_s: float
     generations: int
     history_m: tuple[float, ...]
+    sorties: tuple[tuple[int, ...], ...] | None = None
+    sortie_energy_wh: tuple[float, ...] | None = None
 
+    ADDED: ClassVar[frozenset[str]] = frozenset({"sorties", "sortie_energy_wh"})
     CHECKS: ClassVar[Mapping[str, Check]] = {
         "uav": _int(1), "mission_id": _str(max_len=100), "revision": _int(0),
         "poi_order": _IDS, "path_enu_m": _points(), "length_m": _float(0),
         "flight_time_s": _float(0), "solve_s": _float(0), "generations": _int(0),
-        "history_m": _seq(_float(0)),
+        "history_m": _seq(_float(0)), "sorties": _optional(_seq(_IDS, min_len=1)),
+        "sortie_energy_wh": _optional(_seq(_float(0))),
     }
+
+    def _validate(self, source: str) -> None:
+        if self.sorties is None:
+            return
+        flat = [i for s in self.sorties for i in s]
+        if flat != list(self.poi_order):
+            raise SchemaError(source, "sorties", "does not split poi_order in its order")
+        if self.sortie_energy_wh is None or len(self.sortie_energy_wh) != len(self.sorties):
+            raise SchemaError(source, "sortie_energy_wh", "does not give one energy per sortie")
 
 
 @dataclass(frozen=True)
@@ -479,6 +545,40 @@ class Track(_Message):
 
 
 @dataclass(frozen=True)
+class Sortie(_Message):
+    """One flight of a UAV's share from its pad and back (missions with an energy model),
+    sent when it starts (``state`` ``flying``) and when it ends (``done`` or ``cut``,
+    :data:`SORTIE_STATES`). ``index``: 1, 2, ... per UAV and mission, kept across agent
+    restarts; ``poi_ids``: the PoIs it flies, in flight order; ``visited``: those it
+    reached; ``predicted_wh``: the planned energy (climb and descent included);
+    ``used_wh``: what the battery gave (from its remaining percentage), None while flying
+    or when the vehicle does not say; ``start_t_s``/``end_t_s``: vehicle time (s), the
+    end None while flying; ``sent_unix_s``: the agent's wall clock when published. A copy
+    delivered again is the same message (``uav``, ``mission_id``, ``index``, ``state``)."""
+
+    KIND: ClassVar[str] = "sortie"
+    uav: int
+    mission_id: str
+    revision: int
+    index: int
+    state: str
+    poi_ids: tuple[int, ...]
+    visited: tuple[int, ...]
+    predicted_wh: float
+    used_wh: float | None
+    start_t_s: float
+    end_t_s: float | None
+    sent_unix_s: float
+
+    CHECKS: ClassVar[Mapping[str, Check]] = {
+        "uav": _int(1), "mission_id": _str(max_len=100), "revision": _int(0),
+        "index": _int(1), "state": _str(SORTIE_STATES), "poi_ids": _IDS, "visited": _IDS,
+        "predicted_wh": _float(0), "used_wh": _optional(_float(0)), "start_t_s": _float(0),
+        "end_t_s": _optional(_float(0)), "sent_unix_s": _float(0),
+    }
+
+
+@dataclass(frozen=True)
 class MissionSummary(_Message):
     """The ground station's mission: name, id, fleet, PoI count and state."""
 
@@ -538,14 +638,14 @@ class CommandAck(_Message):
     }
 
 
-Message = (Assignment | Tour | Telemetry | Progress | Capture | Track | MissionSummary
-           | Command | CommandAck)
+Message = (Assignment | Tour | Telemetry | Progress | Capture | Track | Sortie
+           | MissionSummary | Command | CommandAck)
 _KINDS: dict[str, type[_Message]] = {
     cls.KIND: cls for cls in (Assignment, Tour, Telemetry, Progress, MissionSummary, Command,
-                              CommandAck, Capture, Track)}
+                              CommandAck, Capture, Track, Sortie)}
 
-M = TypeVar("M", Assignment, Tour, Telemetry, Progress, Capture, Track, MissionSummary,
-            Command, CommandAck)
+M = TypeVar("M", Assignment, Tour, Telemetry, Progress, Capture, Track, Sortie,
+            MissionSummary, Command, CommandAck)
 
 
 # ---- encoding ---------------------------------------------------------------------------------

@@ -361,7 +361,7 @@ def uav_rules(keys: KeySpace, uav_id: int) -> list[dict[str, Any]]:
     """What agent ``uav_id`` may do through the ground's router, and nothing more:
 
     * put (and delete) its tour, telemetry, progress, captures, the track it flew out of
-      reach and its command acks; declare its liveliness token;
+      reach, its sorties and its command acks; declare its liveliness token;
     * subscribe to its assignment and command keys, and be sent puts on them;
     * query its assignment key (a late joiner, and the final flush) and be sent the reply.
     """
@@ -370,7 +370,8 @@ def uav_rules(keys: KeySpace, uav_id: int) -> list[dict[str, Any]]:
     return [
         _rule(f"{name}-publish", "ingress", ["put", "delete"],
               [keys.tour(uav_id), keys.telemetry(uav_id), keys.progress(uav_id),
-               keys.capture(uav_id), keys.track(uav_id), keys.ack(uav_id)]),
+               keys.capture(uav_id), keys.track(uav_id), keys.sortie(uav_id),
+               keys.ack(uav_id)]),
         _rule(f"{name}-alive", "ingress", ["liveliness_token"], [keys.alive_uav(uav_id)]),
         _rule(f"{name}-subscribe", "ingress", ["declare_subscriber"], own_in),
         _rule(f"{name}-receive", "egress", ["put"], own_in),

@@ -387,11 +387,13 @@ def test_pois_and_ids_must_match() -> None:
 def test_operator_states_and_commands_are_part_of_the_schema() -> None:
     from uavcov.common.schema import AGENT_STATES, COMMANDS
 
-    assert COMMANDS == ("land", "rtl", "pause", "resume")
+    assert COMMANDS == ("land", "rtl", "pause", "resume", "battery_swapped")
+    assert AGENT_STATES.index("landed") < AGENT_STATES.index("swapping") \
+        < AGENT_STATES.index("done")
     assert AGENT_STATES.index("paused") == AGENT_STATES.index("flying") + 1
     assert AGENT_STATES.index("done") < AGENT_STATES.index("recalled") \
         < AGENT_STATES.index("failed") == len(AGENT_STATES) - 1
-    for state in ("paused", "recalled"):
+    for state in ("paused", "recalled", "swapping"):
         p = dataclasses.replace(progress(), event="state", state=state)
         assert decode(encode(p), KEY) == p
 

@@ -209,7 +209,8 @@ def expected_rules(n: int) -> list[dict[str, Any]]:
     return [
         rule("publish", "ingress", ["put", "delete"],
              [f"{ns}/uav/{n}/tour", f"{ns}/uav/{n}/telemetry", f"{ns}/uav/{n}/progress",
-              f"{ns}/uav/{n}/capture", f"{ns}/uav/{n}/track", f"{ns}/uav/{n}/ack"]),
+              f"{ns}/uav/{n}/capture", f"{ns}/uav/{n}/track",
+              f"{ns}/uav/{n}/sortie", f"{ns}/uav/{n}/ack"]),
         rule("alive", "ingress", ["liveliness_token"], [f"{ns}/alive/uav/{n}"]),
         rule("subscribe", "ingress", ["declare_subscriber"],
              [f"{ns}/uav/{n}/assignment", f"{ns}/uav/{n}/command"]),
