@@ -52,6 +52,7 @@ from .geometry import EnuFrame
 from .mission import (
     AllocationMode,
     AllocationSettings,
+    EnergySettings,
     GaKind,
     MeshSettings,
     Mission,
@@ -60,6 +61,7 @@ from .mission import (
     RoutingSettings,
     UavSpec,
 )
+from .planning.energy import EnergyModel
 from .planning.lloyd import MeshMethod
 
 __all__ = ["GeoJsonGeometry", "load_mission", "mission_from_geojson", "read_geojson"]
@@ -100,6 +102,17 @@ _MAX_FOCAL_MM = 2000.0
 _MAX_IMAGE_PX = 100_000
 _MAX_GSD_CM = 1000.0
 _MAX_HOLD_S = 600.0
+#: [energy] ranges: battery (Wh), powers (W), climb cost (J/m), swap time (s).
+_MAX_BATTERY_WH = 100_000.0
+_MAX_POWER_W = 100_000.0
+_MAX_CLIMB_J_PER_M = 100_000.0
+_MAX_SWAP_S = 86_400.0
+#: Every UAV's cruise speed (m/s): 0 < speed <= this, in [[uav]], --speed-mps and
+#: energy.cruise_mps.
+MAX_SPEED_MPS = 50.0
+_MAX_ENDURANCE_S = 86_400.0
+_ENERGY_KEYS = ("battery_wh", "reserve_fraction", "p_hover_w", "p_cruise_w", "cruise_mps",
+                "climb_j_per_m", "descent_fraction", "wind_mps", "wind_from_deg", "swap_s")
 _LOCATION = re.compile(r"\[\s*([-+0-9.eE]+)\s+([-+0-9.eE]+)")
 _MISSING: Any = object()
 
@@ -867,7 +880,7 @@ def read_geojson(path: Path, frame: EnuFrame | None) -> GeoJsonGeometry:
 # --------------------------------------------------------------------------- TOML mission
 
 _TOP_KEYS = ("version", "name", "seed", "frame", "region", "no_fly", "base", "sensor",
-             "camera", "meshing", "allocation", "routing", "uav")
+             "camera", "meshing", "allocation", "routing", "energy", "uav")
 
 
 def load_mission(path: Path) -> Mission:
@@ -1046,6 +1059,9 @@ def load_mission(path: Path) -> Mission:
         clearance_m=route_t.number("clearance_m", 0.0, _MAX_CLEARANCE_M, default=10.0,
                                    unit="m"))
 
+    energy_t = top.optional_table("energy")
+    energy = None if energy_t is None else _energy_table(energy_t, allocation.reserve_fraction)
+
     uav_tables = top.tables("uav")
     if not uav_tables:
         raise InputError(source, "uav", "no UAV: add at least one [[uav]] table")
@@ -1059,8 +1075,12 @@ def load_mission(path: Path) -> Mission:
                              f"duplicate UAV id {uid} (already used by {seen[uid]}): ids must "
                              "be unique")
         seen[uid] = uav_t.prefix
-        speed = uav_t.number("speed_mps", 0.0, 50.0, lo_open=True, unit="m/s")
-        endurance = uav_t.number("endurance_s", 0.0, 86_400.0, lo_open=True, unit="s")
+        speed = uav_t.number("speed_mps", 0.0, MAX_SPEED_MPS, lo_open=True, unit="m/s")
+        if energy is None:
+            endurance = uav_t.number("endurance_s", 0.0, _MAX_ENDURANCE_S, lo_open=True,
+                                     unit="s")
+        else:
+            endurance = _energy_uav(uav_t, speed, energy.model)
         if camera is None:
             altitude = uav_t.number("altitude_m", 0.0, MAX_ALTITUDE_M, lo_open=True, unit="m")
         else:
@@ -1079,7 +1099,64 @@ def load_mission(path: Path) -> Mission:
     return Mission(name=name, source=source, frame=frame, area=area,
                    no_fly=tuple(z for z, _, _ in zones), base_m=base_m, footprint=footprint,
                    mesh=mesh, allocation=allocation, fleet=tuple(fleet), seed=seed,
-                   priority=tuple(priority), routing=routing, camera=camera)
+                   priority=tuple(priority), routing=routing, camera=camera, energy=energy)
+
+
+def _energy_table(table: _Table, default_reserve: float) -> EnergySettings:
+    """``[energy]``: the battery, the power draw, the climb cost, the wind and the swap time.
+
+    ``default_reserve`` (``[allocation] reserve_fraction``) is the reserve when the table
+    gives none. The wind must be slower than ``cruise_mps``.
+    """
+    source = table.source
+    table.check_keys(_ENERGY_KEYS)
+    hint = "see docs/energy.md for where to take it from"
+    for key in ("battery_wh", "p_hover_w", "p_cruise_w", "cruise_mps"):
+        table.get(key, hint=hint)
+    battery = table.number("battery_wh", 0.0, _MAX_BATTERY_WH, lo_open=True, unit="Wh")
+    reserve = table.number("reserve_fraction", 0.0, 0.9, default=default_reserve)
+    p_hover = table.number("p_hover_w", 0.0, _MAX_POWER_W, lo_open=True, unit="W")
+    p_cruise = table.number("p_cruise_w", 0.0, _MAX_POWER_W, lo_open=True, unit="W")
+    cruise = table.number("cruise_mps", 0.0, MAX_SPEED_MPS, lo_open=True, unit="m/s")
+    climb = table.number("climb_j_per_m", 0.0, _MAX_CLIMB_J_PER_M, default=0.0, unit="J/m")
+    descent = table.number("descent_fraction", 0.0, 1.0, default=0.0)
+    wind = table.number("wind_mps", 0.0, MAX_SPEED_MPS, default=0.0, unit="m/s")
+    if wind >= cruise:
+        raise InputError(source, table.field("wind_mps"),
+                         f"{wind:g} must be below {table.field('cruise_mps')} {cruise:g}: a UAV "
+                         "could not make headway into it")
+    wind_from = table.number("wind_from_deg", -360.0, 360.0, default=0.0,
+                             unit="deg (clockwise from north)")
+    swap = table.number("swap_s", 0.0, _MAX_SWAP_S, default=120.0, unit="s")
+    try:
+        model = EnergyModel(battery_wh=battery, p_hover_w=p_hover, p_cruise_w=p_cruise,
+                            cruise_mps=cruise, reserve_fraction=reserve, climb_j_per_m=climb,
+                            descent_fraction=descent, wind_mps=wind, wind_from_deg=wind_from)
+    except ValueError as exc:  # pragma: no cover - every field is checked above
+        raise InputError(source, table.prefix, str(exc)) from None
+    return EnergySettings(model=model, swap_s=swap)
+
+
+def _energy_uav(uav_t: _Table, speed_mps: float, model: EnergyModel) -> float:
+    """A ``[[uav]]``'s endurance (s) in a mission with ``[energy]``, its speed checked.
+
+    The speed must be at most ``energy.cruise_mps`` (the model does not extrapolate) and
+    above ``energy.wind_mps``. ``endurance_s`` is optional: absent, it is the time the
+    usable battery lasts at cruise power, ``usable_wh * 3600 / p_cruise_w``.
+    """
+    source = uav_t.source
+    if speed_mps > model.cruise_mps:
+        raise InputError(source, uav_t.field("speed_mps"),
+                         f"{speed_mps:g} m/s is above energy.cruise_mps {model.cruise_mps:g} "
+                         "m/s, where energy.p_cruise_w was measured: the energy model does not "
+                         "extrapolate; fly slower or give the power at this speed")
+    if speed_mps <= model.wind_mps:
+        raise InputError(source, uav_t.field("speed_mps"),
+                         f"{speed_mps:g} m/s must be above energy.wind_mps {model.wind_mps:g} "
+                         "m/s: the UAV could not make headway into the wind")
+    derived = model.usable_wh * 3600.0 / model.p_cruise_w
+    return uav_t.number("endurance_s", 0.0, _MAX_ENDURANCE_S, default=derived, lo_open=True,
+                        unit="s")
 
 
 def _camera_table(table: _Table) -> CameraPlan:
@@ -1208,8 +1285,9 @@ def mission_from_geojson(area_path: Path, *, uavs: int, footprint: str | None = 
         altitude = camera_plan_.altitude_m
     n_pois = _pois(COMMAND_LINE, "--pois", pois)
     seed = _integer(COMMAND_LINE, "--seed", seed, 0)
-    speed = _flag_number("--speed-mps", speed_mps, 0.0, 50.0, lo_open=True, unit="m/s")
-    endurance = _flag_number("--endurance-s", endurance_s, 0.0, 86_400.0, lo_open=True, unit="s")
+    speed = _flag_number("--speed-mps", speed_mps, 0.0, MAX_SPEED_MPS, lo_open=True, unit="m/s")
+    endurance = _flag_number("--endurance-s", endurance_s, 0.0, _MAX_ENDURANCE_S, lo_open=True,
+                             unit="s")
     mode = cast(AllocationMode, _choice(COMMAND_LINE, "--allocation", allocation, _MODES))
     mesh_method = cast(MeshMethod, _choice(COMMAND_LINE, "--method", method, _METHODS))
     iterations = _integer(COMMAND_LINE, "--max-iterations", max_iterations, 1, 100_000)
