@@ -65,7 +65,7 @@ from uavcov.common.planning.tour_time import (
 
 __all__ = ["EnergyModel", "check_reach", "fits_one_battery", "ground_speeds_mps",
            "leg_energy_j", "longest_out_and_back_m", "tour_energy_j", "tour_energy_wh",
-           "wind_enu_mps"]
+           "tour_flight_wind_s", "tour_leg_costs", "wind_enu_mps"]
 
 FloatArray = NDArray[np.float64]
 
@@ -330,3 +330,67 @@ def check_reach(farthest_m: float, *, speed_mps: float, model: EnergyModel,
             f"battery_wh {model.battery_wh!r} (usable {model.usable_wh:.1f} Wh) cannot fly "
             f"out to the farthest PoI, {farthest_m:.0f} m from the base, and back: its "
             f"reach is {reach_m:.0f} m at {speed_mps} m/s in this wind")
+
+
+def tour_leg_costs(path_m: FloatArray, stops: NDArray[np.bool_], *, speed_mps: float,
+                   model: EnergyModel, hold_s: float = 0.0,
+                   accel_mps2: float = WPNAV_ACCEL_MPS2, radius_m: float = WPNAV_RADIUS_M,
+                   ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The tour of :func:`tour_energy_j` broken down leg by leg, with its times in wind.
+
+    Returns ``(leg_j, leg_s, hold_j, hold_s)``: (m - 1,) energy (J) and flight time (s) of
+    each leg of ``path_m`` (m, 2), flown at airspeed ``speed_mps`` in the model's wind
+    (ground speed :func:`ground_speeds_mps`, the same speed profile), and (m,) the energy
+    (J) and time (s) of the hold at each vertex (0 where not held and at the two ends).
+    ``leg_j.sum() + hold_j.sum()`` plus the climb and descent is :func:`tour_energy_j`;
+    ``leg_s.sum() + hold_s.sum()`` is the tour's flight time in wind, which in still air
+    is :func:`uavcov.common.planning.tour_time.tour_flight_s`.
+    """
+    pts = np.asarray(path_m, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
+        raise ValueError(f"path_m must have shape (m >= 2, 2), got {pts.shape}")
+    held = np.asarray(stops, dtype=bool)
+    if held.shape != (pts.shape[0],):
+        raise ValueError(f"stops must have shape ({pts.shape[0]},), got {held.shape}")
+    _positive("accel_mps2", accel_mps2)
+    for name, value in (("hold_s", hold_s), ("radius_m", radius_m)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    legs = np.diff(pts, axis=0)
+    lengths = np.hypot(legs[:, 0], legs[:, 1])
+    g = ground_speeds_mps(legs, speed_mps=speed_mps, model=model)
+    a = accel_mps2
+    v = corner_speeds_mps(pts, held, speed_mps=float(g.max()), accel_mps2=a,
+                          radius_m=radius_m)
+    v[1:-1] = np.minimum(v[1:-1], np.minimum(g[:-1], g[1:]))
+    for i in range(v.shape[0] - 2, -1, -1):
+        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2.0 * a * lengths[i]))
+    n_legs = lengths.shape[0]
+    leg_j, leg_s = np.zeros(n_legs), np.zeros(n_legs)
+    hold_j, hold_t = np.zeros(n_legs + 1), np.zeros(n_legs + 1)
+    start_mps = 0.0
+    for i, length in enumerate(lengths.tolist()):
+        end_mps = min(float(v[i + 1]), math.sqrt(start_mps ** 2 + 2.0 * a * length))
+        tail_s = 0.0
+        if length > 0.0:
+            leg = _Leg(length, start_mps, end_mps, float(g[i]), a)
+            leg_j[i] = _leg_j(leg, float(g[i]), speed_mps, model)
+            leg_s[i] = leg.time_s
+            tail_s = leg_s[i] - leg.at_s(max(length - radius_m, 0.0))
+        start_mps = end_mps
+        if held[i + 1] and i + 1 < n_legs:
+            hold_t[i + 1] = max(hold_s - tail_s, 0.0)
+            hold_j[i + 1] = hold_t[i + 1] * model.p_hover_w
+    return leg_j, leg_s, hold_j, hold_t
+
+
+def tour_flight_wind_s(path_m: FloatArray, stops: NDArray[np.bool_], *, speed_mps: float,
+                       model: EnergyModel, hold_s: float = 0.0,
+                       accel_mps2: float = WPNAV_ACCEL_MPS2,
+                       radius_m: float = WPNAV_RADIUS_M) -> float:
+    """Flight time (s) of the closed tour ``path_m`` (m, 2) at airspeed ``speed_mps`` in
+    the model's wind, holds included, climb and descent not (:func:`tour_leg_costs`)."""
+    _, leg_s, _, hold_t = tour_leg_costs(path_m, stops, speed_mps=speed_mps, model=model,
+                                         hold_s=hold_s, accel_mps2=accel_mps2,
+                                         radius_m=radius_m)
+    return float(leg_s.sum() + hold_t.sum())
