@@ -342,9 +342,10 @@ def tour_leg_costs(path_m: FloatArray, stops: NDArray[np.bool_], *, speed_mps: f
     each leg of ``path_m`` (m, 2), flown at airspeed ``speed_mps`` in the model's wind
     (ground speed :func:`ground_speeds_mps`, the same speed profile), and (m,) the energy
     (J) and time (s) of the hold at each vertex (0 where not held and at the two ends).
-    ``leg_j.sum() + hold_j.sum()`` plus the climb and descent is :func:`tour_energy_j`;
-    ``leg_s.sum() + hold_s.sum()`` is the tour's flight time in wind, which in still air
-    is :func:`uavcov.common.planning.tour_time.tour_flight_s`.
+    ``leg_j.sum() + hold_j.sum()`` plus the climb and descent is :func:`tour_energy_j` (to
+    rounding: this one is vectorised, for long tours); ``leg_s.sum() + hold_s.sum()`` is
+    the tour's flight time in wind, which in still air is
+    :func:`uavcov.common.planning.tour_time.tour_flight_s`.
     """
     pts = np.asarray(path_m, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
@@ -357,31 +358,58 @@ def tour_leg_costs(path_m: FloatArray, stops: NDArray[np.bool_], *, speed_mps: f
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     legs = np.diff(pts, axis=0)
-    lengths = np.hypot(legs[:, 0], legs[:, 1])
+    length = np.hypot(legs[:, 0], legs[:, 1])
     g = ground_speeds_mps(legs, speed_mps=speed_mps, model=model)
     a = accel_mps2
-    v = corner_speeds_mps(pts, held, speed_mps=float(g.max()), accel_mps2=a,
-                          radius_m=radius_m)
-    v[1:-1] = np.minimum(v[1:-1], np.minimum(g[:-1], g[1:]))
-    for i in range(v.shape[0] - 2, -1, -1):
-        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2.0 * a * lengths[i]))
-    n_legs = lengths.shape[0]
-    leg_j, leg_s = np.zeros(n_legs), np.zeros(n_legs)
-    hold_j, hold_t = np.zeros(n_legs + 1), np.zeros(n_legs + 1)
-    start_mps = 0.0
-    for i, length in enumerate(lengths.tolist()):
-        end_mps = min(float(v[i + 1]), math.sqrt(start_mps ** 2 + 2.0 * a * length))
-        tail_s = 0.0
-        if length > 0.0:
-            leg = _Leg(length, start_mps, end_mps, float(g[i]), a)
-            leg_j[i] = _leg_j(leg, float(g[i]), speed_mps, model)
-            leg_s[i] = leg.time_s
-            tail_s = leg_s[i] - leg.at_s(max(length - radius_m, 0.0))
-        start_mps = end_mps
-        if held[i + 1] and i + 1 < n_legs:
-            hold_t[i + 1] = max(hold_s - tail_s, 0.0)
-            hold_j[i + 1] = hold_t[i + 1] * model.p_hover_w
-    return leg_j, leg_s, hold_j, hold_t
+    cap = corner_speeds_mps(pts, held, speed_mps=float(g.max()), accel_mps2=a,
+                            radius_m=radius_m)
+    cap[1:-1] = np.minimum(cap[1:-1], np.minimum(g[:-1], g[1:]))
+    # tour_energy_j's two passes over the vertices, on squared speeds: slow enough for
+    # what follows (a suffix minimum), no faster than speeding up allows (a prefix one)
+    along = 2.0 * a * np.concatenate([[0.0], np.cumsum(length)])
+    reach = np.minimum.accumulate((cap ** 2 + along)[::-1])[::-1] - along
+    ahead = reach - along
+    ahead[0] = 0.0
+    sq = np.minimum.accumulate(ahead) + along
+    sq[cap == 0.0] = 0.0
+    speed = np.sqrt(np.maximum(sq, 0.0))
+    v0, v1 = speed[:-1], speed[1:]
+    peak = np.maximum(np.minimum(g, np.sqrt(a * length + 0.5 * (v0 ** 2 + v1 ** 2))),
+                      np.maximum(v0, v1))
+    up_m = (peak ** 2 - v0 ** 2) / (2.0 * a)
+    down_m = (peak ** 2 - v1 ** 2) / (2.0 * a)
+    cruise_m = np.maximum(length - up_m - down_m, 0.0)
+    moving = (length > 0.0) & (peak > 0.0)
+    safe_peak = np.where(moving, peak, 1.0)
+
+    def at_s(x_m: FloatArray) -> FloatArray:  # _Leg.at_s, leg by leg
+        rising = (np.sqrt(v0 ** 2 + 2.0 * a * np.minimum(x_m, up_m)) - v0) / a
+        t_up = (peak - v0) / a
+        cruising = t_up + (x_m - up_m) / safe_peak
+        into = np.clip(x_m - up_m - cruise_m, 0.0, down_m)
+        falling = t_up + cruise_m / safe_peak + \
+            (peak - np.sqrt(np.maximum(peak ** 2 - 2.0 * a * into, 0.0))) / a
+        return np.where(x_m <= up_m, rising,
+                        np.where(x_m <= up_m + cruise_m, cruising, falling))
+
+    to_air = speed_mps / g
+    slope = (model.p_cruise_w - model.p_hover_w) / model.cruise_mps
+
+    def power_w(air_mps: FloatArray) -> FloatArray:  # EnergyModel.power_w
+        return model.p_hover_w + slope * np.clip(air_mps, 0.0, model.cruise_mps)
+
+    leg_j = np.abs(peak - v0) / a * power_w(0.5 * (v0 + peak) * to_air) + \
+        cruise_m / safe_peak * power_w(peak * to_air) + \
+        np.abs(v1 - peak) / a * power_w(0.5 * (peak + v1) * to_air)
+    leg_s = at_s(length)
+    tail_s = leg_s - at_s(np.maximum(length - radius_m, 0.0))
+    leg_j = np.where(moving, leg_j, 0.0)
+    leg_s = np.where(moving, leg_s, 0.0)
+    tail_s = np.where(moving, tail_s, 0.0)
+    hold_t = np.zeros(pts.shape[0])
+    inner = held[1:-1]
+    hold_t[1:-1] = np.where(inner, np.maximum(hold_s - tail_s[:-1], 0.0), 0.0)
+    return leg_j, leg_s, hold_t * model.p_hover_w, hold_t
 
 
 def tour_flight_wind_s(path_m: FloatArray, stops: NDArray[np.bool_], *, speed_mps: float,

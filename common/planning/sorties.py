@@ -30,6 +30,7 @@ ENU metres, seconds, joules inside, Wh in the plan.
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from collections.abc import Sequence
@@ -62,7 +63,7 @@ IntArray = NDArray[np.intp]
 _J_PER_WH = 3600.0
 _MAX_MARGIN_ROUNDS = 8  # re-splits with a smaller budget before halving what still exceeds
 _MAX_RESPLITS = 6  # rounds of step 4
-_TOL_J = 1e-6  # the exact energy may exceed the split's sum by rounding only
+_TOL_J = 0.5  # J: the vectorised sums may differ from tour_energy_j by rounding (~1e-4 J)
 
 
 @dataclass(frozen=True)
@@ -288,24 +289,26 @@ def _split(share: _Share, t: _Tables, budget_j: float) -> tuple[list[IntArray], 
     swap each is least, each estimated within ``budget_j`` (a one-PoI run is always
     allowed: it was checked exactly); and that estimate (s, swaps between sorties only)."""
     seq, n = t.seq, t.seq.shape[0]
-    out_j, out_s = t.out_j[seq], t.out_s[seq]
-    back_j, back_s = t.back_j[seq], t.back_s[seq]
+    cum_j = t.cum_j
+    start_j = t.out_j[seq] - cum_j  # a run i..j needs start_j[i] + end_j[j]
+    end_j = cum_j + t.back_j[seq]
+    start_s = t.out_s[seq] - t.cum_s + share.swap_s
+    end_s = t.cum_s + t.back_s[seq]
     best = np.full(n + 1, np.inf)
     best[0] = 0.0
     pred = np.zeros(n + 1, dtype=np.intp)
     room = budget_j - share.climb_j
+    cum_list = cum_j.tolist()
     for i in range(n):
-        # the inner links grow with the run: past this, no run from i fits
-        end = int(np.searchsorted(t.cum_j, room - out_j[i] + t.cum_j[i], side="right"))
-        end = max(end, i + 1)
-        j = np.arange(i, end)
-        energy = out_j[i] + t.cum_j[j] - t.cum_j[i] + back_j[j]
-        ok = energy <= room
+        # the inner links only grow along the run: past this, no run from i fits
+        end = max(bisect.bisect_right(cum_list, room - start_j[i]), i + 1)
+        ok = end_j[i:end] <= room - start_j[i]
         ok[0] = True
-        cand = best[i] + share.swap_s + out_s[i] + t.cum_s[j] - t.cum_s[i] + back_s[j]
-        better = ok & (cand < best[j + 1])
-        best[j[better] + 1] = cand[better]
-        pred[j[better] + 1] = i
+        cand = end_s[i:end] + (best[i] + start_s[i])
+        here = best[i + 1:end + 1]  # a view: written through
+        better = ok & (cand < here)
+        here[better] = cand[better]
+        pred[i + 1:end + 1][better] = i
     runs: list[IntArray] = []
     k = n
     while k > 0:
