@@ -24,8 +24,10 @@ from uavcov.common.schema import Command, CommandAck
 __all__ = ["OPERATOR_COMMANDS", "CommandRequest", "CommandResult", "CommandTracker", "Queued",
            "UavAnswer", "parse_request"]
 
-#: What an operator may ask (``land`` is the ground's own landing clearance).
-OPERATOR_COMMANDS = ("rtl", "pause", "resume")
+#: What an operator may ask (``land`` is the ground's own landing clearance);
+#: ``battery_swapped`` tells a UAV waiting on its pad between two sorties that its
+#: battery was changed.
+OPERATOR_COMMANDS = ("rtl", "pause", "resume", "battery_swapped")
 
 
 @dataclass(frozen=True)

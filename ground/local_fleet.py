@@ -17,8 +17,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from uavcov.common.argv import option
+from uavcov.common.mission import EnergySettings
 
-__all__ = ["LocalFleet", "free_loopback_port"]
+__all__ = ["LocalFleet", "free_loopback_port", "simulator_args"]
 
 
 def free_loopback_port() -> int:
@@ -26,6 +27,28 @@ def free_loopback_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def simulator_args(energy: EnergySettings | None, swap_after_s: float | None) -> list[str]:
+    """The agents' ``--sim-arg`` flags that make their built-in simulators drain their
+    batteries by the mission's energy model, in its wind (docs/energy.md, "The
+    simulator's battery"), and swap a landed UAV's battery after ``swap_after_s``
+    simulated seconds (None: never; the operator's ``battery-swapped`` then)."""
+    out: list[str] = []
+    if energy is not None:
+        from uavcov.common.planning.energy import wind_enu_mps
+
+        m = energy.model
+        east, north = (float(v) for v in wind_enu_mps(m))
+        for flag, value in (("battery-wh", m.battery_wh), ("p-hover-w", m.p_hover_w),
+                            ("p-cruise-w", m.p_cruise_w), ("cruise-mps", m.cruise_mps),
+                            ("climb-j-per-m", m.climb_j_per_m),
+                            ("descent-fraction", m.descent_fraction)):
+            out.append(option("sim-arg", option(flag, f"{value:.9g}")))
+        out.append(option("sim-arg", option("wind", f"{east:.6g},{north:.6g}")))
+    if swap_after_s is not None:
+        out.append(option("sim-arg", option("swap-after-s", f"{swap_after_s:g}")))
+    return out
 
 
 @dataclass

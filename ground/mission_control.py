@@ -17,6 +17,13 @@ contact*: it keeps its PoIs until it is presumed lost after the grace period of
 Back after that, it is the same UAV: once it reports what it did while away, its
 unvisited PoIs are re-split with the UAVs that took them, and any PoI one UAV visited is
 cancelled from every other's assignment (a new revision), so no PoI is flown again.
+
+Sorties (an energy mission, ``Assignment.energy``): a UAV flies its share in sorties and
+is ``swapping`` on its pad between two; each sortie's start and end (a ``sortie``
+message, kept once per index and state) are in its status and the report. The
+operator's rtl in the air cuts a sortie short (the UAV keeps its PoIs and flies them
+after a battery swap); only an rtl while it is swapping recalls it for good (its agent
+then says ``recalled``) and sends its unvisited PoIs to the others.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from uavcov.common.schema import (
     Assignment,
     Capture,
     Progress,
+    Sortie,
     Telemetry,
     Tour,
     Track,
@@ -51,7 +59,7 @@ TERMINAL_STATES = frozenset({"done", "recalled", "failed", "lost"})
 
 #: States in which a UAV can take over PoIs of a lost one.
 _CAN_TAKE_WORK = frozenset({"waiting", "solving", "uploading", "ready", "flying", "paused",
-                            "returning", "holding"})
+                            "returning", "holding", "swapping"})
 
 #: States in which a UAV is in the air and must be sending telemetry.
 _AIRBORNE = frozenset({"flying", "paused", "returning", "holding", "landing"})
@@ -118,6 +126,7 @@ class UavStatus:
     failing: bool = False       # its last report was a fault
     clock_ref: tuple[float, float] | None = None  # (wall s, vehicle s): the clock rate
     clock_rate: float | None = None  # vehicle s per wall s, measured from its telemetry
+    sorties: dict[int, Sortie] = field(default_factory=dict)  # index -> its latest message
 
     @property
     def uav(self) -> int:
@@ -320,6 +329,8 @@ class MissionControl:
                                 {"from": old, "to": p.state}))
             if p.state == "holding" and p.uav not in self.landing_queue:
                 self.landing_queue.append(p.uav)
+            if p.state == "recalled" and st.assignment.energy is not None:
+                events += self.recall(p.uav, now_s)  # recalled for good, from its pad
         if st.reconcile:
             events += self._reconcile(st, now_s)
         return events
@@ -335,6 +346,32 @@ class MissionControl:
         return [Event(now_s, "poi_captured", c.uav,
                       f"UAV {c.uav} photographed PoI {poi} (image {c.image_index})",
                       {"poi": poi, "image_index": c.image_index})]
+
+    def on_sortie(self, s: Sortie, now_s: float) -> list[Event]:
+        """A sortie started or ended: kept (a copy again, or a start after its end, is
+        dropped); its PoIs visited count as visited."""
+        st = self._mine(s.uav, s.mission_id)
+        if st is None:
+            return self._stale("sortie", s.uav, s.mission_id, now_s)
+        had = st.sorties.get(s.index)
+        if had is not None and (had.state != "flying" or s.state == "flying"):
+            return []
+        st.sorties[s.index] = s
+        events = self._merge_visited(st, s.visited, now_s) if s.visited else []
+        if s.state == "flying":
+            events.append(Event(now_s, "sortie_started", s.uav,
+                                f"UAV {s.uav} sortie {s.index}: {len(s.poi_ids)} PoIs, "
+                                f"{s.predicted_wh:.1f} Wh predicted",
+                                {"sortie": s.index, "pois": len(s.poi_ids)}))
+            return events
+        used = "energy not measured" if s.used_wh is None else \
+            f"{s.used_wh:.1f} Wh used of {s.predicted_wh:.1f} predicted"
+        events.append(Event(now_s, "sortie_ended", s.uav,
+                            f"UAV {s.uav} sortie {s.index} {s.state}: {len(s.visited)}/"
+                            f"{len(s.poi_ids)} PoIs, {used}",
+                            {"sortie": s.index, "state": s.state,
+                             "used_wh": s.used_wh, "predicted_wh": s.predicted_wh}))
+        return events
 
     def on_track(self, t: Track, now_s: float) -> list[Event]:
         """Positions a UAV flew while out of the ground's reach (its telemetry of that time
@@ -447,8 +484,13 @@ class MissionControl:
         """The operator's RTL of ``uav`` was accepted: it flies home, and its unvisited
         PoIs go to the UAVs still flying (its assignment keeps only what it visited)."""
         st = self.uavs[uav]
-        if st.recalled or st.terminal:
+        if st.recalled or (st.terminal and st.state != "recalled"):
             return []
+        if st.assignment.energy is not None and st.state not in ("swapping", "recalled"):
+            return [Event(now_s, "sortie_cut", uav,
+                          f"UAV {uav} returning to launch on the operator's command: it flies "
+                          f"its {len(self.unvisited(uav))} PoIs left after a battery swap "
+                          "(rtl again while it swaps to stop it)")]
         st.recalled = True
         orphans = self.unvisited(uav)
         left = set(orphans)
@@ -639,6 +681,7 @@ class MissionControl:
                 "recalled": st.recalled,
                 "progress_seqs": self._seq_ranges(st.progress_seqs),
                 "progress_sent_s": st.progress_sent_s,
+                "sorties": [m.to_map() for _, m in sorted(st.sorties.items())],
             }
             if whole:
                 d["last"] = None if st.last is None else st.last.to_map()
@@ -697,6 +740,7 @@ class MissionControl:
                                 for q in range(int(lo), int(hi) + 1)}
             st.progress_sent_s = float(d.get("progress_sent_s", 0.0))
             st.tour = msg(Tour, d["tour"])
+            st.sorties = {m.index: m for m in (msg(Sortie, x) for x in d.get("sorties", ()))}
             st.last = msg(Telemetry, d.get("last"))
             st.track = list(tracks.get(int(u), []))
             if not st.terminal:

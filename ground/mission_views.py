@@ -12,7 +12,8 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from .mission_control import MissionControl, UavStatus
 
-__all__ = ["report", "shown_state", "status_rows", "status_text"]
+__all__ = ["report", "shown_state", "sortie_rows", "sortie_text", "status_rows",
+           "status_text"]
 
 
 def shown_state(st: UavStatus, now_s: float | None) -> str:
@@ -39,7 +40,39 @@ def status_rows(mc: MissionControl, now_s: float | None = None) -> list[dict[str
             "alt_m": None if last is None else last.alt_m,
             "mode": "" if last is None else last.mode,
             "captures": len(mc.photos.of_uav(st.uav)),
+            "sortie": sortie_text(st),
         })
+    return rows
+
+
+def sortie_text(st: UavStatus) -> str:
+    """``sortie 2/4`` (flying or last flown / planned), ``""`` without sorties."""
+    tour = st.tour
+    planned = 0 if tour is None or tour.sorties is None else len(tour.sorties)
+    if not st.sorties and not planned:
+        return ""
+    flying = max(st.sorties, default=0)
+    return f"sortie {flying}/{max(planned, flying)}"
+
+
+def sortie_rows(mc: MissionControl) -> list[dict[str, Any]]:
+    """report.json's ``sorties``: every sortie of every UAV, in UAV and sortie order,
+    with the energy used against the predicted (``used_over_predicted``)."""
+    rows: list[dict[str, Any]] = []
+    for st in mc.uavs.values():
+        for index, s in sorted(st.sorties.items()):
+            used = s.used_wh
+            rows.append({
+                "uav": st.uav, "index": index, "state": s.state,
+                "start_t_s": round(s.start_t_s, 3),
+                "end_t_s": None if s.end_t_s is None else round(s.end_t_s, 3),
+                "pois": len(s.poi_ids), "poi_ids": list(s.poi_ids),
+                "visited": list(s.visited),
+                "predicted_wh": round(s.predicted_wh, 3),
+                "used_wh": None if used is None else round(used, 3),
+                "used_over_predicted": None if used is None or s.predicted_wh <= 0 else
+                round(used / s.predicted_wh, 4),
+            })
     return rows
 
 
@@ -50,9 +83,10 @@ def status_text(mc: MissionControl, now_s: float) -> str:
         batt = "  -  " if r["battery_pct"] is None else f"{r['battery_pct']:4.0f}%"
         alt = "   -  " if r["alt_m"] is None else f"{r['alt_m']:5.1f}m"
         photos = f"  photos {r['captures']:>4}" if mc.camera else ""
+        sortie = f"  {r['sortie']}" if r["sortie"] else ""
         lines.append(f"  UAV {r['uav']:>3}  {r['state']:<18} {r['mode']:<7} "
                      f"PoIs {r['visited']:>4}/{r['assigned']:<4} "
-                     f"{r['flown_km']:6.2f} km  batt {batt}  alt {alt}{photos}")
+                     f"{r['flown_km']:6.2f} km  batt {batt}  alt {alt}{photos}{sortie}")
     what = "photographed" if mc.camera else "PoIs"
     lines.append(f"  fleet: coverage {100 * mc.coverage_fraction:5.1f} % "
                  f"({len(mc.covered)}/{len(mc.poi_ids)} {what}), "
@@ -79,6 +113,7 @@ def report(mc: MissionControl, now_s: float) -> dict[str, Any]:
             "message": st.message,
             "captures": len(mc.photos.of_uav(st.uav)),
             "pois_captured": len(mc.photos.confirmed_by(st.uav)),
+            "sorties": len(st.sorties),
         })
     return {
         "kind": "uavcov.report", "version": 1, "mission": mc.mission,
@@ -92,4 +127,5 @@ def report(mc: MissionControl, now_s: float) -> dict[str, Any]:
         "camera": mc.camera, "captures": len(mc.photos.photos),
         "pois_captured": len(frozenset(mc.photos.confirmed) & mc.poi_ids),
         "uncaptured": mc.photos.missing(mc.poi_ids) if mc.camera else [],
+        "sorties": sortie_rows(mc),
     }

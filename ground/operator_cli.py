@@ -1,10 +1,14 @@
-"""``ground-station rtl | pause | resume | replay``: the operator's commands (the shell).
+"""``ground-station rtl | pause | resume | battery-swapped | replay``: the operator's
+commands (the shell).
 
-``rtl --uav 2`` (or ``--all``), ``pause`` and ``resume`` (every UAV, or ``--uav N``) ask a
-running ground station, through its dashboard's HTTP API (``start --http``), to command
-the fleet; the ground sends the Zenoh commands and waits for the agents' acks, and this
-prints each UAV's answer. Exit 0 when every UAV accepted, 1 when one refused or did not
-answer, 2 on bad input or no ground station at the URL.
+``rtl --uav 2`` (or ``--all``), ``pause`` and ``resume`` (every UAV, or ``--uav N``) and
+``battery-swapped --uav 2`` (a UAV waiting on its pad between two sorties has a fresh
+battery: it flies its next sortie; refused, with the reason, by a UAV that is not
+waiting for one) ask a running ground station, through its dashboard's HTTP API
+(``start --http``), to command the fleet; the ground sends the Zenoh commands and waits
+for the agents' acks, and this prints each UAV's answer. Exit 0 when every UAV
+accepted, 1 when one refused or did not answer, 2 on bad input or no ground station at
+the URL.
 
 ``replay STATE_DIR`` serves the dashboard over a recorded mission, with a time slider,
 until Ctrl-C.
@@ -30,19 +34,33 @@ TOKEN_ENV = "UAVCOV_DASHBOARD_TOKEN"
 DEFAULT_URL = "http://127.0.0.1:8080/"
 
 
+#: The command line's name of each operator command that differs from the wire's.
+CLI_NAMES = {"battery-swapped": "battery_swapped"}
+
+
 def add_operator_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """The ``rtl``, ``pause``, ``resume`` and ``replay`` subcommands."""
-    for name, what in (("rtl", "return to launch (their PoIs left go to the other UAVs)"),
+    """The ``rtl``, ``pause``, ``resume``, ``battery-swapped`` and ``replay`` subcommands."""
+    for name, what in (("rtl", "return to launch (their PoIs left go to the other UAVs; "
+                               "in a mission flown in sorties, the UAV flies them after a "
+                               "battery swap, and rtl while it swaps stops it for good)"),
                        ("pause", "pause: stop and hold position (BRAKE) until resumed"),
-                       ("resume", "resume the mission where it stopped")):
-        p = sub.add_parser(name, help=f"{what.split(' (')[0].split(':')[0]}: one UAV or all",
+                       ("resume", "resume the mission where it stopped"),
+                       ("battery-swapped", "fly their next sortie: the battery of a UAV "
+                                           "waiting on its pad was changed")):
+        p = sub.add_parser(name, help=f"{what.split(' (')[0].split(':')[0]}: one UAV or all"
+                           if name != "battery-swapped" else
+                           "a UAV waiting between two sorties has a fresh battery",
                            description=f"Ask the running ground station to command UAVs to "
                            f"{what}, and print each UAV's acknowledgement.")
-        who = p.add_mutually_exclusive_group(required=name == "rtl")
-        who.add_argument("--uav", type=int, action="append", metavar="N",
-                         help="this UAV (repeatable)")
-        who.add_argument("--all", action="store_true", help="every UAV of the mission"
-                         + ("" if name == "rtl" else " (the default)"))
+        if name == "battery-swapped":
+            p.add_argument("--uav", type=int, action="append", metavar="N", required=True,
+                           help="this UAV (repeatable)")
+        else:
+            who = p.add_mutually_exclusive_group(required=name == "rtl")
+            who.add_argument("--uav", type=int, action="append", metavar="N",
+                             help="this UAV (repeatable)")
+            who.add_argument("--all", action="store_true", help="every UAV of the mission"
+                             + ("" if name == "rtl" else " (the default)"))
         p.add_argument("--url", default=DEFAULT_URL,
                        help=f"the ground station's dashboard (start --http); {DEFAULT_URL}")
         p.add_argument("--token", help=f"the dashboard's token (or ${TOKEN_ENV})")
@@ -56,13 +74,13 @@ def add_operator_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser
 
 
 def run_operator(args: argparse.Namespace, out: TextIO) -> int:
-    """Run ``rtl``/``pause``/``resume``/``replay``; the exit status."""
+    """Run ``rtl``/``pause``/``resume``/``battery-swapped``/``replay``; the exit status."""
     if args.command == "replay":
         return _replay(args.state_dir, args.http, args.token, out)
     uavs = sorted(set(args.uav)) if args.uav else None
     if uavs is not None and any(u < 1 for u in uavs):
         raise InputError("command line", "--uav", f"{min(uavs)} is not a UAV id (>= 1)")
-    body: dict[str, Any] = {"command": args.command}
+    body: dict[str, Any] = {"command": CLI_NAMES.get(args.command, args.command)}
     if uavs is None:
         body["all"] = True
     else:

@@ -38,6 +38,7 @@ from uavcov.common.schema import (
     MissionSummary,
     Progress,
     SchemaError,
+    Sortie,
     Telemetry,
     Tour,
     Track,
@@ -198,7 +199,7 @@ class _Station:
     def declare(self, stack: contextlib.ExitStack) -> None:
         k = self.keys
         topics: tuple[UavTopic, ...] = ("tour", "telemetry", "progress", "capture", "track",
-                                        "ack")
+                                        "sortie", "ack")
         for topic in topics:
             ent = self.bus.subscribe(k.every_uav(topic),
                                      lambda key, payload: self.inbox.put(
@@ -422,6 +423,9 @@ class _Station:
         if isinstance(msg, Capture) and topic == "capture" and msg.uav == uav:
             self.recorder.write("captures", {"rx_unix_s": rx_unix_s, **msg.to_map()})
             return self.core.on_capture(msg, now)
+        if isinstance(msg, Sortie) and topic == "sortie" and msg.uav == uav:
+            self.recorder.write("sorties", {"rx_unix_s": rx_unix_s, **msg.to_map()})
+            return self.core.on_sortie(msg, now)
         if isinstance(msg, Track) and topic == "track" and msg.uav == uav:
             # the points taken into the flown track (not those it had) go where telemetry
             # goes: the store's track and telemetry.jsonl, each a "track" row marked backfill

@@ -217,7 +217,8 @@ RESUME_TOLERANCE_M = 1.0
 
 
 def mission_from_vehicle(a: Assignment, stored: StoredMission,
-                         tolerance_m: float = RESUME_TOLERANCE_M) -> FlightMission:
+                         tolerance_m: float = RESUME_TOLERANCE_M, *,
+                         sortie: bool = False) -> FlightMission:
     """The mission the vehicle already flies (read back by an agent restarted mid-flight)
     as this assignment's :class:`~uavcov.onboard.flight.FlightMission`: each WAYPOINT
     within ``tolerance_m`` of one of the assignment's PoIs measures that PoI, any other is
@@ -225,7 +226,8 @@ def mission_from_vehicle(a: Assignment, stored: StoredMission,
     it is not this assignment's mission: a PoI twice, a mission with a TAKEOFF (the tour
     as first uploaded) that misses some of the PoIs, an amended one (no TAKEOFF) with
     none of them, or an end that is not the assignment's (RETURN_TO_LAUNCH, or with
-    ``land_on_clearance`` the hold waypoint over the pad)."""
+    ``land_on_clearance`` the hold waypoint over the pad). A ``sortie`` (an energy
+    assignment's flight) holds some of the PoIs only: none missing is asked of it."""
     frame = EnuFrame(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_m)
     pois = np.asarray(a.pois_enu_m, dtype=float).reshape(-1, 2)
     pad = np.asarray(a.pad_enu_m, dtype=float)
@@ -251,7 +253,7 @@ def mission_from_vehicle(a: Assignment, stored: StoredMission,
         items[i] = MissionItem(ItemKind.WAYPOINT, items[i].lat_deg, items[i].lon_deg,
                                items[i].alt_m, poi)
     missing = sorted(set(a.poi_ids) - set(matched))
-    if items[0].kind is ItemKind.TAKEOFF and missing:
+    if items[0].kind is ItemKind.TAKEOFF and missing and not sortie:
         raise ValueError(f"{len(missing)} of the assignment's {len(a.poi_ids)} PoIs are not "
                          f"on it (e.g. PoI {missing[0]})")
     if not matched:
@@ -442,6 +444,15 @@ class FlightReporter:
                 (sample.landed if sample.landed is not None else sample.rel_alt_m < 1.0):
             self.set_state("landed", "landed and disarmed")
 
+    def sortie_landed(self, outcome: Outcome, next_index: int, pois_left: int) -> None:
+        """A sortie ended, landed and disarmed, with ``pois_left`` PoIs still to fly:
+        ``landed``, then ``swapping`` (waiting for the battery of sortie ``next_index``)."""
+        self.merge_visited(outcome.visited_poi_ids)
+        self.set_state("landed", "landed and disarmed" if outcome.ok else outcome.message)
+        self.set_state("swapping", f"waiting for a battery swap: sortie {next_index} next, "
+                                   f"{pois_left} PoIs left")
+        self._seen_armed = False
+
     def finish(self, outcome: Outcome) -> None:
         """The flight's outcome: ``landed`` then ``done``, ``recalled`` (the operator's rtl:
         its message says how many PoIs were visited), or ``failed`` with its message."""
@@ -508,7 +519,7 @@ class ReportingAutopilot:
                 break
 
     def upload_mission(self, items: Sequence[MissionItem]) -> None:
-        if self.reporter.state in ("waiting", "solving"):  # not a re-plan in flight
+        if self.reporter.state in ("waiting", "solving", "swapping"):  # not a re-plan
             self.reporter.set_state("uploading")
         self.inner.upload_mission(items)
 

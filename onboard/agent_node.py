@@ -33,9 +33,18 @@ until the ground's router answers), then :func:`run_agent` does the work over an
    command for this UAV and mission with one CommandAck on ``<ns>/uav/N/ack`` (again,
    with the same answer, for a resend of the same ``seq`` and command; applied once):
    ``land`` (the landing clearance), the operator's ``rtl``, ``pause`` and ``resume``
-   (:class:`_CommandDesk`, :meth:`~uavcov.onboard.flight.FlightCore.command`). Before the
-   flight's core exists they are answered at once as a UAV on the ground would be, and
-   replayed into the core when it starts; an ``rtl`` then means no flight at all;
+   (:class:`~uavcov.onboard.command_desk.CommandDesk`,
+   :meth:`~uavcov.onboard.flight.FlightCore.command`). Before the flight's core exists
+   they are answered at once as a UAV on the ground would be, and replayed into the core
+   when it starts; an ``rtl`` then means no flight at all;
+5b. with an energy model (``Assignment.energy``) the PoIs are split into sorties
+   (:mod:`~uavcov.onboard.sortie_run`) and flown one after the other on the same
+   vehicle link: each sortie is announced on ``<ns>/uav/N/sortie`` when it starts and
+   when it ends (with the energy the battery gave), and between two the UAV is
+   ``swapping`` on its pad until the battery is swapped (the operator's
+   ``battery_swapped``, or a fresh battery seen: :class:`~uavcov.onboard.sortie_book.SwapWait`);
+   an earlier run's visited PoIs and sorties, read back from the outbox, are not flown
+   again;
 6. after the last Progress (``done``, ``recalled`` or ``failed``) it queries the ground's assignment
    queryable once more before returning, and :func:`main_agent` then closes the session.
    What that relies on: the query leaves on the same client -> router link and at the
@@ -62,7 +71,7 @@ import queue
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
@@ -73,13 +82,15 @@ import numpy as np
 from uavcov.common.bus import Bus
 from uavcov.common.errors import InputError, UavcovError
 from uavcov.common.keys import DEFAULT_NAMESPACE, KeySpace
+from uavcov.common.planning.progress import ProgressFn
 from uavcov.common.planning.routing import solve_open_route
+from uavcov.common.planning.sorties import SortiePlan
 from uavcov.common.schema import (
     Assignment,
-    Command,
-    CommandAck,
     Progress,
     SchemaError,
+    Sortie,
+    Tour,
     decode_as,
     encode,
 )
@@ -99,13 +110,17 @@ from .agent import (
     telemetry_message,
     tour_message,
 )
-from .autopilot.base import Autopilot, AutopilotError, ItemKind, MissionItem
+from .autopilot.base import Autopilot, AutopilotError
 from .autopilot.readiness import READY_TIMEOUT_S
 from .captures import CapturePublisher
-from .flight import Action, CommandAnswer, FlightCore, FlightLimits, FlightMission, Outcome
+from .command_desk import CommandDesk
+from .flight import Action, FlightCore, FlightLimits, FlightMission, Outcome
 from .outbox import DEFAULT_MAX_RECORDS, Courier, Outbox, store_path
+from .sortie_book import SortieBook, SwapWait, restored
+from .sortie_run import SortieRun
 
 if TYPE_CHECKING:
+    from .fly import DeferredTracker
     from .telemetry import TelemetryRecord
 
 __all__ = ["DEFAULT_CONNECT", "AgentOptions", "AutopilotFactory", "check_options", "main_agent",
@@ -318,7 +333,7 @@ def _run(bus: Bus, opts: AgentOptions, keys: KeySpace, outbox: Outbox,
         "uav": uav, "mission": a.mission, "mission_id": a.mission_id, "revision": a.revision,
         "pois": len(a.poi_ids), "takeoff_delay_s": a.takeoff_delay_s, "seed": a.seed})
 
-    desk = _CommandDesk(a, lambda ack: bus.put(keys.ack(uav), encode(ack)), wall)
+    desk = CommandDesk(a, lambda ack: bus.put(keys.ack(uav), encode(ack)), wall)
     ground = _GroundWatch(on_back=desk.forget)
     courier = Courier(outbox, uav, a.mission_id, keys, bus.put, ground_gone=ground.gone,
                       ground_back=ground.take_back, wall=wall)
@@ -400,124 +415,14 @@ class _GroundWatch:
         return True
 
 
-class _CommandDesk:
-    """This UAV's commands: each valid one for its mission gets exactly one CommandAck
-    through ``ack``, and a resend (the same ``seq`` and command) the same answer again
-    without being applied twice (a restarted ground numbers from 1 again:
-    :meth:`forget`). Until :meth:`attach` gives it the flight's core, a command is
-    answered at once, on the bus thread, by a stand-in core on the ground (a UAV that has
-    not taken off) and kept, to be replayed into the real core; from then on it is queued
-    and applied on the main thread by :meth:`handle`. After :meth:`close` an ended
-    flight answers for itself."""
-
-    def __init__(self, a: Assignment, ack: Callable[[CommandAck], None],
-                 wall: Callable[[], float]) -> None:
-        self.uav, self.mission_id = a.uav, a.mission_id
-        self._ack, self._wall = ack, wall
-        self._lock = threading.Lock()
-        self._answers: dict[tuple[int, str], CommandAnswer] = {}
-        self._queue: list[Command] = []
-        self._applied_early: list[str] = []  # to replay into the real core
-        stand_in = FlightMission(a.uav, 0.0, 0.0, 1.0, 1.0, tuple(
-            MissionItem(ItemKind.WAYPOINT, poi_id=p) for p in a.poi_ids))
-        self.early = FlightCore(stand_in)  # answers before the flight starts
-        self._core: FlightCore | None = None
-        self._closed = False
-
-    def offer(self, key: str, payload: bytes) -> None:
-        """A payload on the command key (a bus thread): decoded, checked, answered or
-        queued. An invalid one, or one for another UAV or mission, is logged and dropped
-        without an ack."""
-        try:
-            command = decode_as(payload, Command, key)
-        except SchemaError as exc:
-            log.warning("invalid command dropped: %s", exc, extra={
-                "uav": self.uav, "key": exc.source, "field": exc.field,
-                "problem": exc.problem})
-            return
-        if command.uav != self.uav or command.mission_id != self.mission_id:
-            log.warning("command dropped: not for this UAV's mission", extra={
-                "uav": self.uav, "key": key, "command_uav": command.uav,
-                "mission_id": command.mission_id, "seq": command.seq})
-            return
-        with self._lock:
-            if self._closed:  # an ended flight's answers no longer change
-                ended = self._core or self.early
-                self._answer(command, ended.command if ended.outcome is not None else
-                             lambda name, now_s: CommandAnswer(False, "the flight is over"),
-                             early=False)
-            elif self._core is not None:
-                self._queue.append(command)
-            else:
-                self._answer(command, self.early.command, early=True)
-
-    def attach(self, core: FlightCore, now_s: float) -> list[str]:
-        """The flight's core from now on (main thread): the commands applied so far are
-        replayed into it; its progress lines."""
-        with self._lock:
-            self._core = core
-            replay, self._applied_early = self._applied_early, []
-        lines: list[str] = []
-        for name in replay:
-            lines += core.command(name, now_s).lines
-        return lines
-
-    def handle(self, now_s: float) -> list[str]:
-        """Apply and answer the commands queued since the last call (main thread, with a
-        core attached); their progress lines."""
-        with self._lock:
-            queued, self._queue = self._queue, []
-            core = self._core
-        lines: list[str] = []
-        for command in queued:
-            assert core is not None
-            with self._lock:
-                lines += self._answer(command, core.command, early=False, now_s=now_s)
-        return lines
-
-    def close(self, now_s: float) -> list[str]:
-        """The flight is over: the last queued commands are answered; later ones are
-        answered at once (an ended flight's answers no longer change)."""
-        lines = self.handle(now_s) if self._core is not None else []
-        with self._lock:
-            self._closed = True
-        return lines
-
-    def forget(self) -> None:
-        """Forget the answered sequence numbers (the ground restarted)."""
-        with self._lock:
-            self._answers.clear()
-
-    def _answer(self, command: Command, respond: Callable[[str, float], CommandAnswer], *,
-                early: bool, now_s: float = 0.0) -> list[str]:
-        """Apply ``command`` with ``respond`` (a core's :meth:`FlightCore.command`) unless
-        it is a resend, and acknowledge it (under the lock); the progress lines of a first
-        application."""
-        key = (command.seq, command.command)
-        answer = self._answers.get(key)
-        repeat = answer is not None
-        if answer is None:
-            answer = respond(command.command, now_s)
-            self._answers[key] = answer
-            if early:
-                self._applied_early.append(command.command)
-        log.info("command %s (seq %d)%s: %s", command.command, command.seq,
-                 " again" if repeat else "", answer.message, extra={
-                     "uav": self.uav, "seq": command.seq, "command": command.command,
-                     "accepted": answer.accepted, "repeat": repeat})
-        self._ack(CommandAck(uav=self.uav, mission_id=self.mission_id, seq=command.seq,
-                             command=command.command, accepted=answer.accepted,
-                             message=answer.message[:500], sent_unix_s=max(0.0, self._wall())))
-        return [] if repeat or early else list(answer.lines)
-
-
 def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter: FlightReporter,
           connect_autopilot: AutopilotFactory, clock: Callable[[], float],
           expired: Callable[[], bool], wall: Callable[[], float],
           limits: FlightLimits | None, courier: Courier, inbox: _Inbox,
-          desk: _CommandDesk, on_flight_start: Callable[[], None]) -> int:
+          desk: CommandDesk, on_flight_start: Callable[[], None]) -> int:
     """Solve, publish the tour, fly (amending the mission in flight on a re-plan, taking
-    the commands ``desk`` collects, reporting through ``courier``); the exit status: 0
+    the commands ``desk`` collects, reporting through ``courier``); with an energy model,
+    sortie after sortie with a battery swap on the pad between two; the exit status: 0
     also when recalled."""
     uav = opts.uav_id
     reporter.set_state("waiting", f"assignment revision {a.revision} received: "
@@ -532,24 +437,36 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
         warm_up()  # runs them once, so solve_s measures the solve only
     from uavcov.common.progress_view import ProgressView
 
+    run: SortieRun | None = None
+    book: SortieBook | None = None
     # a long solve shows a bar on a terminal, else a log line every 2 s
     with ProgressView(f"route UAV {uav}", "generation", unit="gen", logger=log) as progress:
-        route = solve_assignment(a, route_rng(a), keys.assignment(uav), progress)
-    tour = tour_message(a, route)
+        if a.energy is None:
+            route = solve_assignment(a, route_rng(a), keys.assignment(uav), progress)
+            tour = tour_message(a, route)
+            order = route.poi_order
+        else:
+            run, book = _sorties_from(a, courier.outbox, reporter, keys.assignment(uav),
+                                      progress)
+            tour = run.tour()
+            order = run.plan.poi_order
     log.info("tour solved", extra={"uav": uav, "pois": len(tour.poi_order),
                                    "length_m": round(tour.length_m, 1),
                                    "solve_s": round(tour.solve_s, 4),
-                                   "generations": tour.generations})
-    reporter.poi_ids = route.poi_order
+                                   "generations": tour.generations,
+                                   "sorties": None if run is None else run.plan.count})
+    reporter.poi_ids = tuple(reporter.visited) + order
     bus.put(keys.tour(uav), encode(tour))  # at once: the ground waits for every tour
-    if not route.poi_order:
-        reporter.set_state("done", "no PoI assigned: nothing to fly")
+    if not order:
+        reporter.set_state("done", "no PoI assigned: nothing to fly" if run is None else
+                           "every PoI visited by an earlier run: nothing to fly")
         return 0
     if desk.early.outcome is not None:  # the operator's rtl came first: no flight at all
         reporter.finish(desk.early.outcome)
         desk.close(clock())
         return 0
-    mission = mission_from_assignment(a, route.path_m, route.path_poi)
+    mission = mission_from_assignment(a, route.path_m, route.path_poi) if run is None \
+        else run.mission()
 
     from uavcov.common.geometry import EnuFrame
 
@@ -577,23 +494,27 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
         for c in cores:
             photos.send_new(c.capture_matches)
         last_fix[:] = [record]
+        if book is not None:
+            book.note_battery(record.battery_pct)
         reporter.on_record(record)
 
     def emit(line: str) -> None:
         log.info(line, extra={"uav": uav})
         reporter.on_line(line)
 
-    emit(f"flying {len(mission.poi_ids)} PoIs ({len(mission.items)} mission items) from "
-         f"{mission.home_lat_deg:.6f}, {mission.home_lon_deg:.6f}, take-off delay "
-         f"{a.takeoff_delay_s:g} s")
     def take_commands() -> list[str]:
         return desk.handle(clock())
 
     def amend() -> FlightMission | None:
         """A re-plan received: the mission from here through its PoIs not yet visited to
-        the pad (its Tour published), or None."""
+        the pad (its Tour published), or None; a sortie flies on as it is (the re-plan is
+        taken on the pad)."""
         newer = inbox.take_newer()
         if newer is None:
+            return None
+        if run is not None:
+            run.newer = newer
+            emit(f"re-plan revision {newer.revision} received: taken after this sortie")
             return None
         todo = [(i, p) for i, p in zip(newer.poi_ids, newer.pois_enu_m, strict=True)
                 if i not in reporter.visited]
@@ -616,38 +537,99 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
                                           "length_m": round(route.length_m, 1)})
         return mission_from_assignment(newer, route.path_m, route.path_poi, takeoff=False)
 
+    def battery() -> float | None:
+        return last_fix[0].battery_pct if last_fix else None
+
+    emit(f"flying {len(mission.poi_ids)} PoIs ({len(mission.items)} mission items) from "
+         f"{mission.home_lat_deg:.6f}, {mission.home_lon_deg:.6f}, take-off delay "
+         f"{a.takeoff_delay_s:g} s" + ("" if run is None else
+                                       f", sortie {book.last_index + 1 if book else 1} "
+                                       f"({run.plan.count} planned)"))
     flown = mission
+    outcome = Outcome(False, "no flight", ())
     try:
         with connect_autopilot(mission) as vehicle:
             on_flight_start()
-            core = _start_or_resume(vehicle, a, mission, limits, clock(), emit)
-            cores.append(core)
-            flown = core.mission
-            if core.outcome is None and core.next_action() is not Action.UPLOAD_MISSION:
-                if flown.poi_ids != tour.poi_order:  # the vehicle's order, not the GA's
-                    bus.put(keys.tour(uav), encode(resumed_tour_message(a, flown)))
-                reporter.poi_ids = flown.poi_ids
-                reporter.set_state("flying", f"resumed in flight: {len(core.visited_poi_ids)}"
-                                             f"/{len(flown.poi_ids)} PoIs already visited")
-                reporter.merge_visited(core.visited_poi_ids)
-            for line in desk.attach(core, clock()):  # what came before the flight
-                emit(line)
-            flying = core
-
-            def gate() -> Gate:
-                """Between the polls of the take-off stagger: the commands answered."""
-                for line in take_commands():
+            first = True
+            while True:
+                if first:
+                    core = _start_or_resume(vehicle, a, mission, limits, clock(), emit,
+                                            sortie=run is not None)
+                else:
+                    core = FlightCore(mission, limits)
+                cores.append(core)
+                flown = core.mission
+                resumed = core.outcome is None and \
+                    core.next_action() is not Action.UPLOAD_MISSION
+                if resumed:
+                    if run is None and flown.poi_ids != tour.poi_order:  # the vehicle's order
+                        bus.put(keys.tour(uav), encode(resumed_tour_message(a, flown)))
+                    reporter.poi_ids = tuple(reporter.visited) + tuple(
+                        p for p in flown.poi_ids if p not in reporter.visited)
+                    reporter.set_state("flying", "resumed in flight: "
+                                       f"{len(core.visited_poi_ids)}/{len(flown.poi_ids)} "
+                                       "PoIs already visited")
+                    reporter.merge_visited(core.visited_poi_ids)
+                if run is not None and book is not None:
+                    _sortie_starts(book, run, core, resumed, reporter, courier, clock, wall,
+                                   battery())
+                for line in desk.attach(core, clock()):  # what came before the flight
                     emit(line)
-                return "stop" if flying.outcome is not None else \
-                    "hold" if flying.paused else "go"
+                def gate(flying: FlightCore = core) -> Gate:
+                    """Between the polls of the take-off stagger: the commands answered."""
+                    for line in take_commands():
+                        emit(line)
+                    return "stop" if flying.outcome is not None else \
+                        "hold" if flying.paused else "go"
 
-            proxy = ReportingAutopilot(vehicle, reporter, clock,
-                                       takeoff_delay_s=a.takeoff_delay_s,
-                                       speedup=opts.speedup, deadline=expired, gate=gate)
-            outcome = fly(core, proxy, clock, emit,
-                          ready_timeout_s=opts.ready_timeout_s, deadline=expired,
-                          tracker=tracker, publish=publish, amend=amend,
-                          commands=take_commands)
+                proxy = ReportingAutopilot(vehicle, reporter, clock,
+                                           takeoff_delay_s=a.takeoff_delay_s if first else 0.0,
+                                           speedup=opts.speedup, deadline=expired, gate=gate)
+                outcome = fly(core, proxy, clock, emit,
+                              ready_timeout_s=opts.ready_timeout_s, deadline=expired,
+                              tracker=tracker, publish=publish, amend=amend,
+                              commands=take_commands)
+                first = False
+                if run is None or book is None:
+                    break
+                photos.send_new(core.capture_matches)
+                reporter.merge_visited(outcome.visited_poi_ids)
+                ended = book.end(visited=reporter.visited, t_s=clock(),
+                                 battery_pct=battery(), sent_unix_s=wall())
+                if ended is not None:
+                    courier.send(ended)
+                    emit(f"sortie {ended.index} {ended.state}: {len(ended.visited)}/"
+                         f"{len(ended.poi_ids)} PoIs, "
+                         + ("energy not measured" if ended.used_wh is None else
+                            f"{ended.used_wh:.1f} Wh used of {ended.predicted_wh:.1f} "
+                            "predicted"))
+                if not outcome.landed:
+                    break  # a failure on the ground or in the air: the run ends
+                new_tour = run.ended(outcome, () if ended is None else ended.visited,
+                                     0.0 if ended is None else ended.predicted_wh,
+                                     set(reporter.visited))
+                if not run.left:
+                    outcome = Outcome(True, "every PoI visited; landed and disarmed",
+                                      tuple(reporter.visited), landed=True)
+                    break
+                if new_tour is not None:
+                    _publish_split(bus, keys, run, new_tour, reporter, emit)
+                reporter.sortie_landed(outcome, book.last_index + 1,
+                                       len(run.todo(set(reporter.visited))))
+                wait = SwapWait(next_index=book.last_index + 1,
+                                pois_left=len(run.todo(set(reporter.visited))),
+                                need_pct=run.need_pct, landed_pct=battery())
+                for line in desk.attach(wait, clock()):
+                    emit(line)
+                outcome = _wait_for_swap(vehicle, wait, run, inbox, tracker, publish,
+                                         take_commands, emit, expired, reporter, bus, keys)
+                if outcome is not None:
+                    break
+                mission = run.mission()
+                reporter.poi_ids = tuple(reporter.visited) + run.pois
+                emit(f"sortie {book.last_index + 1}: {len(run.pois)} PoIs "
+                     f"({len(mission.items)} mission items), "
+                     f"{run.predicted_wh:.1f} Wh predicted")
     except AutopilotError as exc:
         emit(f"flight failed: {exc}")
         outcome = Outcome(False, str(exc), ())
@@ -660,16 +642,113 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
         log.info("recalled: %s", outcome.message, extra={"uav": uav})
         return 0
     if outcome.ok:
-        emit(f"done: {len(outcome.visited_poi_ids)}/{len(flown.poi_ids)} PoIs visited, "
-             "landed and disarmed")
+        total = len(reporter.poi_ids) if run is not None else len(flown.poi_ids)
+        emit(f"done: {len(reporter.visited) if run else len(outcome.visited_poi_ids)}/"
+             f"{total} PoIs visited, landed and disarmed")
         return 0
     log.error("flight failed: %s", outcome.message, extra={"uav": uav})
     return 1
 
 
+def _sorties_from(a: Assignment, outbox: Outbox, reporter: FlightReporter, source: str,
+                  progress: ProgressFn) -> tuple[SortieRun, SortieBook]:
+    """The sorties of energy assignment ``a``: what an earlier run of this agent flew
+    (its outbox: PoIs visited, sorties ended, one left open) and the split of the rest."""
+    from .sortie_missions import solve_onboard_sorties
+
+    kept = outbox.records(a.mission_id, ("progress", "sortie"))
+    prior = restored([decode_as(r.payload, Progress, "outbox") for r in kept
+                      if r.kind == "progress"],
+                     [decode_as(r.payload, Sortie, "outbox") for r in kept
+                      if r.kind == "sortie"])
+    mine = set(a.poi_ids)
+    reporter.visited = [p for p in prior.visited if p in mine]
+    book = SortieBook(a.uav, a.mission_id, None if a.energy is None else a.energy.battery_wh,
+                      last_index=prior.last_index, open_sortie=prior.open_sortie)
+
+    def split(asg: Assignment, todo: Sequence[int]) -> SortiePlan:
+        return solve_onboard_sorties(asg, todo, route_rng(asg), source, progress)
+
+    run = SortieRun(a, split(a, [p for p in a.poi_ids if p not in set(reporter.visited)]),
+                    split, prior.flown)
+    if prior.last_index:
+        log.info("sorties go on from an earlier run of this agent", extra={
+            "uav": a.uav, "last_sortie": prior.last_index, "visited": len(reporter.visited),
+            "open": prior.open_sortie is not None})
+    return run, book
+
+
+def _sortie_starts(book: SortieBook, run: SortieRun, core: FlightCore, resumed: bool,
+                   reporter: FlightReporter, courier: Courier, clock: Callable[[], float],
+                   wall: Callable[[], float], battery_pct: float | None) -> None:
+    """A sortie's flight begins: its ``flying`` record (none for a sortie an earlier run
+    started and this one resumes in the air); a sortie an earlier run left open while
+    the vehicle is back on the ground is ended first."""
+    if resumed and book.open is not None:
+        return
+    if book.open is not None:  # the earlier run's sortie ended while no agent ran
+        ended = book.end(visited=reporter.visited, t_s=clock(), battery_pct=None,
+                         sent_unix_s=wall())
+        if ended is not None:
+            courier.send(ended)
+            run.flown.append((ended.visited, ended.predicted_wh))
+    pois = core.mission.poi_ids if resumed else run.pois
+    predicted = run.predicted_wh if not resumed else 0.0
+    courier.send(book.start(revision=run.a.revision, poi_ids=pois, predicted_wh=predicted,
+                            t_s=clock(), battery_pct=battery_pct, sent_unix_s=wall()))
+
+
+def _publish_split(bus: Bus, keys: KeySpace, run: SortieRun, tour: Tour,
+                   reporter: FlightReporter, emit: Callable[[str], None]) -> None:
+    """The rest split again: its Tour published, the reports on its revision."""
+    reporter.log.revision = run.a.revision
+    bus.put(keys.tour(run.a.uav), encode(tour))
+    emit(f"the PoIs left split again: {len(run.plan.poi_order)} PoIs in "
+         f"{run.plan.count} sorties (revision {run.a.revision})")
+
+
+def _wait_for_swap(vehicle: Autopilot, wait: SwapWait, run: SortieRun, inbox: _Inbox,
+                   tracker: DeferredTracker, publish: Callable[[TelemetryRecord], None],
+                   take_commands: Callable[[], list[str]], emit: Callable[[str], None],
+                   expired: Callable[[], bool], reporter: FlightReporter, bus: Bus,
+                   keys: KeySpace) -> Outcome | None:
+    """On the pad until the battery is swapped (None: fly the next sortie), the operator
+    recalls the UAV or the run's time is up (the Outcome that ends the run). Telemetry
+    goes on; a re-plan is taken at once."""
+    from .autopilot.base import TelemetrySample
+
+    emit(f"swapping: waiting for a battery swap before sortie {wait.next_index}"
+         + ("" if wait.need_pct is None else f" (it needs {wait.need_pct:.0f} %)"))
+    while not wait.over:
+        if expired():
+            return Outcome(False, "timeout: waiting for a battery swap", tuple(reporter.visited))
+        for line in take_commands():
+            emit(line)
+        newer = inbox.take_newer()
+        if newer is not None:
+            run.newer = newer
+            tour = run.resplit(set(reporter.visited))
+            if tour is None:
+                return Outcome(True, "every PoI of re-plan revision "
+                                     f"{run.a.revision} visited", tuple(reporter.visited),
+                               landed=True)
+            _publish_split(bus, keys, run, tour, reporter, emit)
+            wait.need_pct, wait.pois_left = run.need_pct, len(run.todo(set(reporter.visited)))
+        for ev in vehicle.poll(0.2):
+            for record in tracker.observe(ev, tuple(reporter.visited)):
+                publish(record)
+            if isinstance(ev, TelemetrySample):
+                for line in wait.observe(armed=ev.armed, battery_pct=ev.battery_pct):
+                    emit(line)
+    if wait.recalled:
+        return Outcome(False, f"recalled while swapping: {wait.pois_left} PoIs left unflown",
+                       tuple(reporter.visited), recalled=True, landed=True)
+    return None
+
+
 def _start_or_resume(vehicle: Autopilot, a: Assignment, mission: FlightMission,
                      limits: FlightLimits | None, now_s: float,
-                     emit: Callable[[str], None]) -> FlightCore:
+                     emit: Callable[[str], None], *, sortie: bool = False) -> FlightCore:
     """The flight's core: a normal start (upload, arm, take off) for a disarmed vehicle;
     for an armed one (this agent restarted mid-flight), the mission read back from the
     vehicle, resumed at its current item without re-uploading. AutopilotError
@@ -680,7 +759,7 @@ def _start_or_resume(vehicle: Autopilot, a: Assignment, mission: FlightMission,
     emit(f"the vehicle is already armed ({status.mode}): reading its mission back")
     stored = vehicle.download_mission()
     try:
-        onboard = mission_from_vehicle(a, stored)
+        onboard = mission_from_vehicle(a, stored, sortie=sortie)
     except ValueError as exc:
         raise AutopilotError("resume", f"the vehicle (armed, {status.mode}) flies a mission "
                                        f"that is not this assignment's: {exc}; not touching "

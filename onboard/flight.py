@@ -138,12 +138,15 @@ class Outcome:
     """How the flight ended. ``ok`` only if every PoI was reached and the vehicle is landed
     and disarmed; otherwise ``message`` names the step and the vehicle's answer, or, with
     ``recalled``, says that the operator's ``rtl`` ended it (landed and disarmed, or never
-    flown): not a failure, but not every PoI visited."""
+    flown): not a failure, but not every PoI visited. ``landed``: it ended back home,
+    landed and disarmed (also after a fault or the operator's rtl: a sortie then cut
+    short)."""
 
     ok: bool
     message: str
     visited_poi_ids: tuple[int, ...]
     recalled: bool = False
+    landed: bool = False
 
 
 @dataclass(frozen=True)
@@ -333,7 +336,8 @@ class FlightCore:
 
     def command(self, name: str, now_s: float) -> CommandAnswer:
         """The ground's ``land`` or the operator's ``rtl``, ``pause`` or ``resume``, at
-        ``now_s``: answered at once; what it takes (BRAKE, AUTO, RTL) comes as the next
+        ``now_s`` (``battery_swapped`` is refused: a flight waits for no swap): answered at
+        once; what it takes (BRAKE, AUTO, RTL) comes as the next
         actions. ValueError for any other name."""
         if name == "land":
             return self._land_command(now_s)
@@ -343,6 +347,10 @@ class FlightCore:
             return self._resume()
         if name == "rtl":
             return self._recall()
+        if name == "battery_swapped":
+            doing = self._homebound() or ("on the ground, starting" if self._on_ground()
+                                          else "flying")
+            return CommandAnswer(False, f"not waiting for a battery swap: {doing}")
         raise ValueError(f"unknown command {name!r}")
 
     def _homebound(self) -> str | None:
@@ -663,14 +671,14 @@ class FlightCore:
             if self._recalled and self._failure is None:
                 self.outcome = Outcome(False, "returned on the operator's command: "
                                        f"{self._visited_count()}", self.visited_poi_ids,
-                                       recalled=True)
+                                       recalled=True, landed=True)
                 return ["landed and disarmed", *self._photo_summary()]
             if self._failure is None and phase is _Phase.HOMING:
                 self.outcome = Outcome(True, "every PoI visited; landed and disarmed",
-                                       self.visited_poi_ids)
+                                       self.visited_poi_ids, landed=True)
                 return ["landed and disarmed", *self._photo_summary()]
             self.outcome = Outcome(False, self._failure or "returned early",
-                                   self.visited_poi_ids)
+                                   self.visited_poi_ids, landed=True)
             return ["landed and disarmed", *self._photo_summary(),
                     f"flight failed: {self.outcome.message}"]
         if phase is _Phase.HOLD:

@@ -7,7 +7,8 @@ agent sends, and a decimated track of where it flew, goes through this store fir
 
 * :class:`Outbox` is the store: SQLite in WAL mode, one file per UAV
   (``<store-dir>/uav-<id>.db``, :func:`store_path`). A record is (``id``: the order,
-  ``kind``: ``progress``, ``capture`` or ``track``, ``mission_id``, ``seq``, ``payload``:
+  ``kind``: ``progress``, ``capture``, ``sortie`` or ``track``, ``mission_id``, ``seq``,
+  ``payload``:
   the message's msgpack bytes, or a track point's ``[t_s, lat_deg, lon_deg, alt_m]``,
   ``wall_s``: the agent's wall clock when kept). Each append is committed before the
   message is put on the bus, so an agent killed at any moment has it on disk (committed
@@ -61,6 +62,7 @@ from uavcov.common.schema import (
     MAX_TRACK_POINTS,
     Capture,
     Progress,
+    Sortie,
     Track,
     encode,
 )
@@ -70,8 +72,10 @@ __all__ = ["DEFAULT_MAX_RECORDS", "DEFAULT_STORE_DIR", "TRACK_PERIOD_S", "Courie
 
 log = logging.getLogger("uavcov.onboard.outbox")
 
-RecordKind = Literal["progress", "capture", "track"]
+RecordKind = Literal["progress", "capture", "sortie", "track"]
 KINDS: tuple[RecordKind, ...] = get_args(RecordKind)
+#: The kinds delivered again on a catch-up, in the order kept (the track goes after them).
+REPORT_KINDS: tuple[RecordKind, ...] = ("progress", "capture", "sortie")
 #: ``uav-agent --store-dir``'s default (relative to the agent's working folder).
 DEFAULT_STORE_DIR = Path("uavcov-agent-store")
 #: ``uav-agent --store-max-records``'s default: about 30 MB at most on disk, 55 hours of
@@ -81,13 +85,14 @@ DEFAULT_MAX_RECORDS = 100_000
 TRACK_PERIOD_S = 2.0
 #: Progress and Capture records put again per :meth:`Courier.step`.
 DEFAULT_BATCH = 100
-_SCHEMA_VERSION = "1"
+#: Layout 2 added the ``sortie`` kind; a layout-1 file is moved to it when opened.
+_SCHEMA_VERSION = "2"
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS record (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
-    kind TEXT NOT NULL CHECK (kind IN ('progress', 'capture', 'track')),
+    kind TEXT NOT NULL CHECK (kind IN ('progress', 'capture', 'sortie', 'track')),
     mission_id TEXT NOT NULL,
     seq INTEGER NOT NULL,
     payload BLOB NOT NULL,
@@ -156,6 +161,8 @@ class Outbox:
             row = db.execute("SELECT value FROM meta WHERE key = 'version'").fetchone()
             if row is None:
                 db.execute("INSERT INTO meta VALUES ('version', ?)", (_SCHEMA_VERSION,))
+            elif row[0] == "1":
+                _migrate_from_1(db)
             elif row[0] != _SCHEMA_VERSION:
                 db.close()
                 raise InputError(where, "--store-dir", f"an outbox of layout version {row[0]}"
@@ -263,7 +270,7 @@ class Outbox:
                                    f"kind IN ({marks})", (mission_id, *kinds)).fetchone()
         return int(row[0])
 
-    def records(self, mission_id: str, kinds: Sequence[RecordKind] = ("progress", "capture"),
+    def records(self, mission_id: str, kinds: Sequence[RecordKind] = REPORT_KINDS,
                 *, after_id: int = 0, limit: int | None = None) -> list[Record]:
         """The mission's records of ``kinds`` after ``after_id``, in the order kept (at
         most ``limit``)."""
@@ -285,6 +292,23 @@ class Outbox:
     def close(self) -> None:
         with contextlib.suppress(sqlite3.Error):
             self._db.close()
+
+
+def _migrate_from_1(db: sqlite3.Connection) -> None:
+    """Move a layout-1 outbox (no ``sortie`` kind in its CHECK) to layout 2, keeping every
+    record and its id, in one transaction."""
+    db.executescript("""
+BEGIN;
+ALTER TABLE record RENAME TO record_v1;
+DROP INDEX IF EXISTS record_mission;
+DROP INDEX IF EXISTS record_kind;
+""" + _SCHEMA.split(";", 1)[1] + """;
+INSERT INTO record (id, kind, mission_id, seq, payload, wall_s)
+    SELECT id, kind, mission_id, seq, payload, wall_s FROM record_v1;
+DROP TABLE record_v1;
+UPDATE meta SET value = '2' WHERE key = 'version';
+COMMIT;
+""")
 
 
 def pack_point(t_s: float, lat_deg: float, lon_deg: float, alt_m: float) -> bytes:
@@ -351,10 +375,11 @@ class Courier:
 
     # ---- what the agent hands over ------------------------------------------------------
 
-    def send(self, message: Progress | Capture) -> None:
+    def send(self, message: Progress | Capture | Sortie) -> None:
         """Keep ``message``, then put it if the ground is reachable (else it waits)."""
         self._follow()
-        kind: RecordKind = "progress" if isinstance(message, Progress) else "capture"
+        kind: RecordKind = ("progress" if isinstance(message, Progress) else
+                            "sortie" if isinstance(message, Sortie) else "capture")
         payload = encode(message)
         self.outbox.append(kind, self.mission_id, payload,
                            message.seq if isinstance(message, Progress) else None)
@@ -401,7 +426,7 @@ class Courier:
         the log)."""
         log.info("%s: delivering what was kept", why, extra={
             "uav": self.uav, "mission_id": self.mission_id,
-            "records": self.outbox.count(self.mission_id, ("progress", "capture"))})
+            "records": self.outbox.count(self.mission_id, REPORT_KINDS)})
         self.mode, self._cursor, self._redelivered = "catching_up", 0, 0
 
     def step(self, limit: int | None = None) -> int:
@@ -464,5 +489,6 @@ class Courier:
         self._last_kept_t, self._latest_kept = self._latest[0], True
 
     def _key(self, kind: RecordKind) -> str:
-        return self.keys.progress(self.uav) if kind == "progress" else \
-            self.keys.capture(self.uav)
+        if kind == "progress":
+            return self.keys.progress(self.uav)
+        return self.keys.sortie(self.uav) if kind == "sortie" else self.keys.capture(self.uav)

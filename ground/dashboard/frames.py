@@ -33,6 +33,7 @@ from uavcov.common.camera import CameraPlan
 from uavcov.common.schema import Capture
 
 from ..mission_control import MissionControl, UavStatus
+from ..mission_views import sortie_text
 from ..plan_model import Plan
 
 __all__ = ["PHOTO_FIELDS", "PHOTO_STATUS", "Cursor", "DashboardModel", "FrameBuilder",
@@ -334,7 +335,8 @@ class FrameBuilder:
                 "poi_order": list(t.poi_order),
                 "history_m": [round(h, 1) for h in t.history_m],
                 "length_m": round(t.length_m, 1), "solve_s": round(t.solve_s, 4),
-                "generations": t.generations}
+                "generations": t.generations,
+                "sorties": None if t.sorties is None else [list(x) for x in t.sorties]}
 
     def _uav(self, st: UavStatus, seen: _Seen, now_s: float) -> tuple[dict[str, Any],
                                                                        float | None]:
@@ -346,7 +348,7 @@ class FrameBuilder:
             round(now_s - (st.contact_lost_s or now_s), 1),
             "visited": len(set(st.visited) & st.assigned_ever),
             "assigned": len(st.assigned_ever), "flown_km": round(st.flown_m / 1000, 3),
-            "message": st.message,
+            "message": st.message, "sortie": sortie_text(st),
         }
         if self.core.camera:
             row.update(photos=seen.photos, photographed=seen.photographed)

@@ -884,11 +884,11 @@ def test_a_restarted_agent_leaves_a_vehicle_flying_another_mission_alone() -> No
 
 def test_the_command_desk_answers_early_replays_into_the_flight_and_forgets_on_request(
         ) -> None:
-    from uavcov.onboard.agent_node import _CommandDesk
+    from uavcov.onboard.command_desk import CommandDesk
     from uavcov.onboard.flight import FlightCore
 
     acks: list[CommandAck] = []
-    desk = _CommandDesk(assignment(), acks.append, lambda: 5.0)
+    desk = CommandDesk(assignment(), acks.append, lambda: 5.0)
     desk.offer("k", command(1, "pause"))  # before the flight: answered at once
     desk.offer("k", command(1, "pause"))  # a resend: the same answer, applied once
     assert [(a.seq, a.accepted, a.message, a.sent_unix_s) for a in acks] == [

@@ -764,7 +764,7 @@ def test_rtl_in_flight_sends_the_vehicle_home_and_ends_recalled_once_landed() ->
     assert core.observe([sample(80.0, mode="RTL", alt_m=0.0, armed=False, landed=True)],
                         80.0) == ["landed and disarmed"]
     assert core.outcome == Outcome(False, "returned on the operator's command: 1/4 PoIs "
-                                          "visited", (3,), recalled=True)
+                                          "visited", (3,), recalled=True, landed=True)
     assert core.next_action() is Action.FINISH
     assert core.command("rtl", 81.0) == CommandAnswer(True, "already home: no change")
 

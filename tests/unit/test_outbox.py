@@ -179,6 +179,34 @@ def test_a_file_that_is_not_an_outbox_is_bad_input_naming_the_flag(tmp_path: Pat
         Outbox(store_path(blocker / "sub", 2), uav=2)
 
 
+def test_an_outbox_of_the_first_layout_keeps_its_records_and_takes_sorties(
+        tmp_path: Path) -> None:
+    old = store_path(tmp_path, 3)
+    with sqlite3.connect(old) as db:  # layout 1, as written before sorties existed
+        db.executescript("""
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE record (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    kind TEXT NOT NULL CHECK (kind IN ('progress', 'capture', 'track')),
+    mission_id TEXT NOT NULL, seq INTEGER NOT NULL, payload BLOB NOT NULL,
+    wall_s REAL NOT NULL);
+CREATE INDEX record_mission ON record (mission_id, kind, id);
+INSERT INTO meta VALUES ('version', '1');
+INSERT INTO record (kind, mission_id, seq, payload, wall_s) VALUES
+    ('progress', 'm', 1, x'01', 1.0), ('track', 'm', 1, x'02', 2.0),
+    ('progress', 'm', 2, x'03', 3.0);
+""")
+    box = Outbox(old, uav=3)
+    assert [(r.kind, r.seq, r.payload) for r in box.records("m", ("progress", "track"))] == \
+        [("progress", 1, b"\x01"), ("track", 1, b"\x02"), ("progress", 2, b"\x03")]
+    assert box.last_seq("progress", "m") == 2
+    box.append("sortie", "m", b"\x04")
+    box.close()
+    again = Outbox(old, uav=3)
+    assert [r.kind for r in again.records("m")] == ["progress", "progress", "sortie"]
+    again.close()
+
+
 class FailingWrites:
     """A connection whose writes fail (a full disk) and whose reads work."""
 

@@ -323,11 +323,15 @@
       tr.innerHTML = `<td class="swatch"><i style="background:${colourOf(u.id)}"></i></td>` +
         `<td>${u.id}</td><td class="state"></td><td class="mode"></td><td class="batt"></td>` +
         `<td class="pois"></td><td class="photos camera-only"></td><td class="km"></td><td class="eta"></td>` +
-        `<td><button type="button" class="rtl danger" data-uav="${u.id}">RTL</button></td>`;
+        `<td><button type="button" class="rtl danger" data-uav="${u.id}">RTL</button>` +
+        `<button type="button" class="swap" data-uav="${u.id}" hidden>Battery swapped</button></td>`;
       const button = tr.querySelector("button.rtl");
       button.addEventListener("click", () => send({ command: "rtl", uavs: [u.id] }, `RTL UAV ${u.id}`));
+      const swap = tr.querySelector("button.swap");
+      swap.addEventListener("click", () => send({ command: "battery_swapped", uavs: [u.id] },
+                                                `Battery swapped UAV ${u.id}`));
       $("fleet").tBodies[0].appendChild(tr);
-      row = rows[u.id] = { tr, button, offline: null, disabled: null, cells: {} };
+      row = rows[u.id] = { tr, button, swap, swapping: null, offline: null, disabled: null, cells: {} };
       for (const k of ["state", "mode", "batt", "pois", "photos", "km", "eta"]) {
         row.cells[k] = { el: tr.querySelector(`.${k}`), text: null };
       }
@@ -348,7 +352,9 @@
       const row = fleetRow(u);
       const label = u.contact_s != null ? `${u.state}, out of contact ${Math.round(u.contact_s)} s`
         : u.alive || ended.includes(u.state) ? u.state : `${u.state} (offline)`;
-      setCell(row, "state", label, `state ${u.state}`);
+      setCell(row, "state", u.sortie ? `${label} · ${u.sortie}` : label, `state ${u.state}`);
+      const swapping = u.state === "swapping" && !!state.commands && u.alive;
+      if (row.swapping !== swapping) { row.swapping = swapping; row.swap.hidden = !swapping; }
       if (row.offline !== !u.alive) { row.offline = !u.alive; row.tr.classList.toggle("offline", row.offline); }
       setCell(row, "mode", u.mode || "");
       setCell(row, "batt", u.battery_pct == null ? "–" : `${Math.round(u.battery_pct)}%`);
