@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 from shapely.geometry import Polygon
 
 from uavcov.common.mission import RoutingSettings
@@ -62,7 +63,9 @@ IntArray = NDArray[np.intp]
 
 _J_PER_WH = 3600.0
 _MAX_MARGIN_ROUNDS = 8  # re-splits with a smaller budget before halving what still exceeds
-_MAX_RESPLITS = 6  # rounds of step 4
+_MAX_RESPLITS = 3  # rounds of step 4
+_LANE_WIDTHS = (1.0, 1.5)  # lane giant orders: sector widths, in PoI spacings
+_IMPROVED = 2  # the best splits improved (steps 3 and 4)
 _TOL_J = 0.5  # J: the vectorised sums may differ from tour_energy_j by rounding (~1e-4 J)
 
 
@@ -423,7 +426,7 @@ def _improve(share: _Share, flown: list[_Flown],
         giant = _bearing_order(share, flown)
         half = sum(len(f.run) for f in flown[: len(flown) // 2])
         found: list[_Flown] | None = None
-        for seq in (giant, giant[::-1], np.roll(giant, -half), np.roll(giant, -half)[::-1]):
+        for seq in (giant, np.roll(giant, -half)):
             cand, _ = _feasible_split(share, _tables(share, np.ascontiguousarray(seq), star))
             cand = [_reorder(share, f) for f in cand]
             cand_s = _mission_s(share, cand)
@@ -433,6 +436,53 @@ def _improve(share: _Share, flown: list[_Flown],
             break
         flown = found
     return flown
+
+
+def _spacing_m(share: _Share) -> float:
+    """The PoIs' typical spacing (m): the median distance to the nearest other PoI."""
+    if share.n < 2:
+        return 1.0
+    tree = cKDTree(share.pois)
+    d, _ = tree.query(share.pois, k=2)
+    return max(float(np.median(d[:, 1])), 1e-3)
+
+
+def _directions_rad(share: _Share) -> list[float]:
+    """Lane directions worth trying: from the pad to the PoIs' centroid, and across."""
+    rel = share.pois - share.pad
+    centre = rel.mean(axis=0)
+    toward = math.atan2(float(centre[1]), float(centre[0]))
+    found = [toward, toward + math.pi / 2]
+    return found
+
+
+def _lane_orders(share: _Share, widths: Sequence[float]) -> list[IntArray]:
+    """Giant orders made of parallel lanes flown out from the pad and back in turn.
+
+    For each direction of :func:`_directions_rad` and each lane width (in PoI spacings),
+    the PoIs ahead of the pad (along the direction) are cut into lanes, flown outward and
+    inward in turn from one side to the other, and then those behind it the same way back:
+    the order comes back near the pad's line every second lane, so that the split cuts
+    sorties shaped as fingers from the pad, which fly over PoIs all the way instead of
+    flying out to a far part of the tour and back. Both pairings of the lanes.
+    """
+    rel = share.pois - share.pad
+    spacing = _spacing_m(share)
+    orders = []
+    for phi in _directions_rad(share):
+        along = rel @ np.array([math.cos(phi), math.sin(phi)])
+        across = rel @ np.array([-math.sin(phi), math.cos(phi)])
+        ahead = along >= 0
+        for width in widths:
+            lane = np.floor(across / (width * spacing)).astype(np.intp)
+            # ahead: lanes by ascending ``across``; behind: descending, after them
+            rank = np.where(ahead, lane - lane.min(), 2 * (lane.max() - lane.min() + 1) - lane)
+            _, rank = np.unique(rank, return_inverse=True)
+            dist = np.abs(along)
+            for parity in (0, 1):
+                out = (rank % 2) == parity
+                orders.append(np.lexsort((np.where(out, dist, -dist), rank)).astype(np.intp))
+    return orders
 
 
 # --------------------------------------------------------------------------- the API
@@ -558,13 +608,18 @@ def solve_sorties(pad_m: ArrayLike, pois_m: ArrayLike, poi_ids: Sequence[int],
     whole = share.fly(seq.tolist())
     if share.fits(whole):  # one battery: the tour itself (re-ordered when faster)
         return _plan(share, [_reorder(share, whole)], t0, generations, history)
-    best: list[_Flown] | None = None
-    for order in (seq, seq[::-1]):
-        flown, _ = _feasible_split(share, _tables(share, np.ascontiguousarray(order), star))
-        if best is None or _mission_s(share, flown) < _mission_s(share, best):
-            best = flown
-    assert best is not None
-    return _plan(share, _improve(share, best, star), t0, generations, history)
+    # step 2 on every giant order, by its estimate; steps 3 and 4 on the best few
+    both_ways = share.model.wind_mps > 0  # in still air a split reads the same backwards
+    estimates = []
+    for giant in (seq, *_lane_orders(share, _LANE_WIDTHS)):
+        for order in (giant, giant[::-1]) if both_ways or giant is seq else (giant,):
+            tables = _tables(share, np.ascontiguousarray(order), star)
+            estimates.append((_split(share, tables, share.budget_j)[1], len(estimates), tables))
+    estimates.sort(key=lambda item: item[:2])
+    best = [_improve(share, _feasible_split(share, tables)[0], star)
+            for _, _, tables in estimates[:_IMPROVED]]
+    return _plan(share, min(best, key=lambda f: _mission_s(share, f)), t0, generations,
+                 history)
 
 
 def naive_sorties(pad_m: ArrayLike, pois_m: ArrayLike, poi_ids: Sequence[int],
