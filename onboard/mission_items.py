@@ -17,12 +17,17 @@ completes, so the shot is taken after the hold, and reports MISSION_CURRENT /
 MISSION_ITEM_REACHED with the navigation items' seq only: the DO items' seqs are
 skipped (:meth:`FlightMission.next_nav_seq`). A vehicle without a mount ignores the
 MOUNT_PITCH item.
+
+In wind each leg is flown at its own ground speed (the energy model's: the cruise
+airspeed held against the wind, :func:`uavcov.common.planning.energy.ground_speeds_mps`):
+:func:`with_leg_speeds` puts a CHANGE_SPEED (MAV_CMD_DO_CHANGE_SPEED, ground speed) after
+the navigation item that starts each leg whose speed differs from the one in effect.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,8 +36,8 @@ from uavcov.common.flight_plan import CameraSettings
 
 from .autopilot.base import ItemKind, MissionItem
 
-__all__ = ["CameraSettings", "FlightMission", "camera_items", "distance_m", "mission_from_plan",
-           "with_camera"]
+__all__ = ["SPEED_CHANGE_MIN_MPS", "CameraSettings", "FlightMission", "camera_items",
+           "distance_m", "mission_from_plan", "with_camera", "with_leg_speeds"]
 
 _EARTH_RADIUS_M = 6_371_008.8
 
@@ -158,6 +163,81 @@ def with_camera(legs: list[MissionItem], camera: CameraSettings | None) -> list[
         return legs
     return [MissionItem(ItemKind.MOUNT_PITCH, pitch_deg=camera.pitch_deg),
             *camera_items(legs, camera)]
+
+
+#: A leg's ground speed differing from the one in effect by no more than this (m/s) gets
+#: no CHANGE_SPEED item (still air: none at all).
+SPEED_CHANGE_MIN_MPS = 0.05
+
+
+def with_leg_speeds(items: list[MissionItem], leg_speeds_mps: Sequence[float],
+                    cruise_mps: float) -> list[MissionItem]:
+    """``items`` with a CHANGE_SPEED for each leg whose ground speed is not the one in effect.
+
+    ``items``: a mission as :func:`~uavcov.onboard.agent.mission_from_assignment` (or
+    :func:`mission_from_plan`) builds it from an (m, 2) tour path base -> vertices -> base:
+    an optional TAKEOFF, one WAYPOINT per inner path vertex in path order (PoIs and detour
+    points; DO items such as the camera's may follow each), then either RETURN_TO_LAUNCH,
+    or a last WAYPOINT over the pad (``land_on_clearance``: the hold point, the path's last
+    vertex). ``leg_speeds_mps``: the (m - 1,) ground speeds (m/s, > 0) of the path's legs,
+    ``leg_speeds_mps[i]`` from path vertex i to i + 1 (as
+    :func:`uavcov.common.planning.energy.ground_speeds_mps` gives them for
+    ``np.diff(path, axis=0)``), so there are as many legs as WAYPOINTs + 1 before a
+    RETURN_TO_LAUNCH, and as many as WAYPOINTs when the hold WAYPOINT ends the mission.
+    ``cruise_mps``: the ground speed in effect when the mission starts (ArduCopter's
+    ``WPNAV_SPEED``, or what was last commanded).
+
+    Leg 0 is started by the TAKEOFF (the vehicle leaves over the base once the climb
+    completes), leg i >= 1 by the i-th WAYPOINT (when it completes: after its hold). A
+    CHANGE_SPEED to ``leg_speeds_mps[i]`` goes after that navigation item and the DO items
+    already after it (all run as it completes, the speed for the leg that starts there)
+    when it differs from the speed in effect by more than :data:`SPEED_CHANGE_MIN_MPS`
+    (still air: the mission is returned unchanged). A mission without a TAKEOFF (amended
+    in flight) has no item before leg 0: that leg is flown at ``cruise_mps`` and the
+    first CHANGE_SPEED compares with it. The CHANGE_SPEED before a RETURN_TO_LAUNCH is
+    put in too, but ArduCopter flies RTL at ``RTL_SPEED`` (0: ``WPNAV_SPEED``), not at the
+    speed last commanded; to fly the way home at its wind speed, end the mission with a
+    WAYPOINT over the pad before the RTL. CHANGE_SPEED items already in ``items`` are
+    dropped first. ValueError if the leg count does not match or a speed is not > 0.
+    """
+    if not (math.isfinite(cruise_mps) and cruise_mps > 0):
+        raise ValueError(f"cruise_mps must be a finite number > 0, got {cruise_mps!r}")
+    speeds = [float(v) for v in leg_speeds_mps]
+    bad = [v for v in speeds if not (math.isfinite(v) and v > 0)]
+    if bad:
+        raise ValueError(f"leg speeds must be finite numbers > 0, got {bad[0]!r}")
+    base = [it for it in items if it.kind is not ItemKind.CHANGE_SPEED]
+    n_wp = sum(it.kind is ItemKind.WAYPOINT for it in base)
+    ends_at_hold = bool(base) and base[-1].kind is ItemKind.WAYPOINT
+    legs = n_wp if ends_at_hold else n_wp + 1
+    if len(speeds) != legs:
+        end = "a hold WAYPOINT" if ends_at_hold else "RETURN_TO_LAUNCH"
+        raise ValueError(f"{len(speeds)} leg speeds for a mission of {n_wp} WAYPOINTs "
+                         f"ending with {end}: it has {legs} legs")
+    # the index of the leg each navigation item starts
+    starts: dict[int, int] = {}
+    k = 0
+    for idx, it in enumerate(base):
+        if it.kind is ItemKind.TAKEOFF:
+            starts[idx] = 0
+        elif it.kind is ItemKind.WAYPOINT:
+            k += 1
+            if k < legs:
+                starts[idx] = k
+    out: list[MissionItem] = []
+    in_effect = float(cruise_mps)
+    pending: float | None = None  # the CHANGE_SPEED due before the next navigation item
+    for idx, it in enumerate(base):
+        if it.kind.navigates and pending is not None:
+            out.append(MissionItem(ItemKind.CHANGE_SPEED, speed_mps=pending))
+            pending = None
+        out.append(it)
+        leg = starts.get(idx)
+        if leg is not None and abs(speeds[leg] - in_effect) > SPEED_CHANGE_MIN_MPS:
+            pending = in_effect = speeds[leg]
+    if pending is not None:  # nothing navigates after it (no RTL): harmless, kept
+        out.append(MissionItem(ItemKind.CHANGE_SPEED, speed_mps=pending))
+    return out
 
 
 def mission_from_plan(doc: Any, uav_id: int, source: str) -> FlightMission:

@@ -49,15 +49,16 @@ class AutopilotError(UavcovError):
 
 class ItemKind(enum.Enum):
     """What a mission item does: the navigation items (MAV_CMD_NAV_TAKEOFF / _WAYPOINT /
-    _RETURN_TO_LAUNCH) and the camera's DO items, which the vehicle runs when the
-    navigation item before them completes (MAV_CMD_DO_DIGICAM_CONTROL shoot,
-    MAV_CMD_DO_MOUNT_CONTROL pitch)."""
+    _RETURN_TO_LAUNCH) and the DO items, which the vehicle runs when the navigation item
+    before them completes: the camera's (MAV_CMD_DO_DIGICAM_CONTROL shoot,
+    MAV_CMD_DO_MOUNT_CONTROL pitch) and a leg's ground speed (MAV_CMD_DO_CHANGE_SPEED)."""
 
     TAKEOFF = "takeoff"
     WAYPOINT = "waypoint"
     RETURN_TO_LAUNCH = "return_to_launch"
     CAMERA_TRIGGER = "camera_trigger"
     MOUNT_PITCH = "mount_pitch"
+    CHANGE_SPEED = "change_speed"
 
     @property
     def navigates(self) -> bool:
@@ -73,7 +74,9 @@ class MissionItem:
     ``poi_id`` is the PoI a WAYPOINT measures, None for a detour point. A WAYPOINT holds
     ``hold_s`` there (param1) and, unless ``yaw_deg`` is None, faces ``yaw_deg`` (param4,
     degrees from north); MOUNT_PITCH points the mount ``pitch_deg`` (-90: straight
-    down). The DO items have no position and no PoI."""
+    down); CHANGE_SPEED sets the horizontal ground speed ``speed_mps`` (m/s) from there on
+    (ArduCopter: until the next CHANGE_SPEED, a mode change or an RTL). The DO items have
+    no position and no PoI."""
 
     kind: ItemKind
     lat_deg: float = 0.0
@@ -83,6 +86,7 @@ class MissionItem:
     hold_s: float = 0.0
     yaw_deg: float | None = None
     pitch_deg: float = 0.0
+    speed_mps: float = 0.0
 
 
 #: An exclusion zone: its ring of (lat_deg, lon_deg) vertices, not closed.

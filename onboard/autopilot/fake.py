@@ -6,7 +6,9 @@ where it is and AUTO then goes on at the current item) but jumps from
 item to item: every :meth:`FakeAutopilot.poll` advances the vehicle clock by ``step_s``
 and completes at most one navigation item, then runs the DO items after it at once (a
 CAMERA_TRIGGER confirms its photo with a :class:`~.base.Capture` there, as ArduPilot's
-CAMERA_FEEDBACK does; MOUNT_PITCH points :attr:`FakeAutopilot.mount_pitch_deg`).
+CAMERA_FEEDBACK does; MOUNT_PITCH points :attr:`FakeAutopilot.mount_pitch_deg`;
+CHANGE_SPEED sets :attr:`FakeAutopilot.speed_mps` and is logged in
+:attr:`FakeAutopilot.speeds_mps`; the fake has no speeds to fly).
 Faults are constructor arguments, named like the simulator's ``--fault-*`` flags. No
 clock, thread or socket is involved.
 """
@@ -73,6 +75,8 @@ class FakeAutopilot:
         self.fence_enabled = False
         self.current_seq = 0
         self.mount_pitch_deg = 0.0
+        self.speed_mps: float | None = None  # the last CHANGE_SPEED's (None: none ran)
+        self.speeds_mps: list[float] = []    # every CHANGE_SPEED run, in order
         self.heading_deg = 0.0
         self.triggers = 0  # camera triggers run
         self.images = 0    # photos taken (confirmed)
@@ -112,7 +116,7 @@ class FakeAutopilot:
                                       it.alt_m if it.kind in (ItemKind.TAKEOFF,
                                                               ItemKind.WAYPOINT) else 0.0,
                                       hold_s=it.hold_s, yaw_deg=it.yaw_deg,
-                                      pitch_deg=it.pitch_deg))
+                                      pitch_deg=it.pitch_deg, speed_mps=it.speed_mps))
         return StoredMission(tuple(stored), self.current_seq)
 
     def upload_fence(self, polygons: Sequence[FencePolygon]) -> None:
@@ -237,6 +241,9 @@ class FakeAutopilot:
     def _run_do_item(self, item: MissionItem) -> None:
         if item.kind is ItemKind.MOUNT_PITCH:
             self.mount_pitch_deg = item.pitch_deg
+        elif item.kind is ItemKind.CHANGE_SPEED:
+            self.speed_mps = item.speed_mps
+            self.speeds_mps.append(item.speed_mps)
         elif item.kind is ItemKind.CAMERA_TRIGGER:
             self.triggers += 1
             if self.triggers in self.faults.drop_shots:

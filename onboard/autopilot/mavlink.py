@@ -610,6 +610,9 @@ class MavlinkAutopilot:
                 raise AutopilotError(step, f"item {seq} reads back as command {got.command} "
                                            f"at ({got.x}, {got.y}, {got.z:.2f}), sent "
                                            f"{command} at ({x}, {y}, {z:.2f}){hold}")
+            if command == _ml.MAV_CMD_DO_CHANGE_SPEED and abs(got.param2 - sent.param2) > 0.01:
+                raise AutopilotError(step, f"item {seq} (DO_CHANGE_SPEED) reads back with "
+                                           f"speed {got.param2:g} m/s, sent {sent.param2:g}")
         self._conn.mav.mission_ack_send(*self._target, _ml.MAV_MISSION_ACCEPTED, mission_type)
 
     def _fresh_current(self, step: str, since: float) -> int:

@@ -34,9 +34,14 @@ from .base import AutopilotError, Capture, ItemKind, MissionItem
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
-__all__ = ["WireItem", "capture", "domain_item", "home_item", "wire_item"]
+__all__ = ["SPEED_TYPE_GROUND", "WireItem", "capture", "domain_item", "home_item",
+           "wire_item"]
 
 _ml: Any = mavutil.mavlink
+
+#: MAV_CMD_DO_CHANGE_SPEED param1: the speed is a ground speed (0 airspeed, 2 climb,
+#: 3 descent)
+SPEED_TYPE_GROUND = 1
 
 #: CAMERA_FEEDBACK flags that are a photo (not a video frame, not a bad exposure).
 _PHOTO_FLAGS = frozenset({_ml.CAMERA_FEEDBACK_PHOTO, _ml.CAMERA_FEEDBACK_CLOSEDLOOP,
@@ -62,7 +67,8 @@ class WireItem(NamedTuple):
         """A position the vehicle keeps as sent (TAKEOFF / RTL positions are its own)."""
         return self.command not in (_ml.MAV_CMD_NAV_TAKEOFF, _ml.MAV_CMD_NAV_RETURN_TO_LAUNCH,
                                     _ml.MAV_CMD_DO_DIGICAM_CONTROL,
-                                    _ml.MAV_CMD_DO_MOUNT_CONTROL) and (self.x != 0 or self.y != 0)
+                                    _ml.MAV_CMD_DO_MOUNT_CONTROL,
+                                    _ml.MAV_CMD_DO_CHANGE_SPEED) and (self.x != 0 or self.y != 0)
 
 
 def home_item(lat_deg: float, lon_deg: float) -> WireItem:
@@ -85,6 +91,9 @@ def wire_item(item: MissionItem) -> WireItem:
         return WireItem(_ml.MAV_FRAME_MISSION, _ml.MAV_CMD_DO_MOUNT_CONTROL,
                         param1=item.pitch_deg,
                         z=float(_ml.MAV_MOUNT_MODE_MAVLINK_TARGETING))
+    if kind is ItemKind.CHANGE_SPEED:
+        return WireItem(_ml.MAV_FRAME_MISSION, _ml.MAV_CMD_DO_CHANGE_SPEED,
+                        param1=float(SPEED_TYPE_GROUND), param2=item.speed_mps, param3=-1.0)
     return WireItem(rel, _ml.MAV_CMD_NAV_WAYPOINT, param1=item.hold_s,
                     param4=0.0 if item.yaw_deg is None else item.yaw_deg,
                     x=round(item.lat_deg * 1e7), y=round(item.lon_deg * 1e7), z=item.alt_m)
@@ -106,11 +115,13 @@ def domain_item(step: str, msg: Any) -> MissionItem:
         return MissionItem(ItemKind.CAMERA_TRIGGER)
     if command == _ml.MAV_CMD_DO_MOUNT_CONTROL:
         return MissionItem(ItemKind.MOUNT_PITCH, pitch_deg=float(msg.param1))
+    if command == _ml.MAV_CMD_DO_CHANGE_SPEED and round(msg.param1) in (0, SPEED_TYPE_GROUND):
+        return MissionItem(ItemKind.CHANGE_SPEED, speed_mps=float(msg.param2))
     name = _ml.enums["MAV_CMD"].get(command)
     raise AutopilotError(step, f"item {msg.seq} is "
                                f"{name.name if name is not None else f'MAV_CMD {command}'}, "
-                               "not a TAKEOFF, WAYPOINT, RETURN_TO_LAUNCH or camera item this "
-                               "agent flies")
+                               "not a TAKEOFF, WAYPOINT, RETURN_TO_LAUNCH, camera or "
+                               "horizontal CHANGE_SPEED item this agent flies")
 
 
 def _euler_deg(q: Any) -> tuple[float, float, float]:

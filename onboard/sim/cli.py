@@ -21,6 +21,7 @@ import contextlib
 import gc
 import json
 import logging
+import math
 import signal
 import socket
 import sys
@@ -33,6 +34,7 @@ import numpy as np
 
 from uavcov.common.errors import InputError, UavcovError
 from uavcov.common.logs import configure_logging
+from uavcov.common.planning.energy import EnergyModel
 from uavcov.onboard.sim.mavlink_server import ServerOptions, SimServer, open_link
 from uavcov.onboard.sim.model import Faults, Mode, SimConfig, Vehicle
 
@@ -50,6 +52,13 @@ _KEYS: dict[str, Any] = {
     "gps_noise_m": _DEFAULTS.gps_noise_m,
     "wind": "0,0",
     "battery_s": _DEFAULTS.battery_s,
+    "battery_wh": None,
+    "p_hover_w": None,
+    "p_cruise_w": None,
+    "cruise_mps": None,
+    "climb_j_per_m": None,
+    "descent_fraction": None,
+    "swap_after_s": None,
     "boot_s": _DEFAULTS.boot_s,
     "boot_state": "BOOT",
     "ready_after_s": _DEFAULTS.ready_after_s,
@@ -89,7 +98,24 @@ def _parser() -> argparse.ArgumentParser:
     a("--speed-mps", type=float, help="horizontal speed limit, m/s (10)")
     a("--gps-noise-m", type=float, help="GPS position noise, 1 sigma, m (0.5)")
     a("--wind", metavar="E,N", help="constant wind in m/s (0,0), as one word: --wind=-3,1")
-    a("--battery-s", type=float, help="flight time on a full battery, simulated s (1500)")
+    a("--battery-s", type=float, help="flight time on a full battery, simulated s (1500), "
+      "without the energy model")
+    a("--battery-wh", type=float, metavar="WH",
+      help="the energy model's battery (Wh): with --p-hover-w, --p-cruise-w and "
+      "--cruise-mps the battery drains by the energy model (docs/energy.md) instead of "
+      "--battery-s")
+    a("--p-hover-w", type=float, metavar="W", help="energy model: power at hover (W)")
+    a("--p-cruise-w", type=float, metavar="W",
+      help="energy model: power at the airspeed --cruise-mps (W)")
+    a("--cruise-mps", type=float, metavar="M/S",
+      help="energy model: the airspeed at which --p-cruise-w was measured (m/s)")
+    a("--climb-j-per-m", type=float, metavar="J/M",
+      help="energy model: energy per metre climbed, hover included (J/m, 0)")
+    a("--descent-fraction", type=float, metavar="F",
+      help="energy model: a metre descended costs this part of a metre climbed (0..1, 0)")
+    a("--swap-after-s", type=float, metavar="S",
+      help="swap the battery for a full one S simulated s after the vehicle landed and "
+      "disarmed, saying 'Battery swapped (simulated)' (default: never)")
     a("--boot-s", type=float, metavar="S",
       help="boot phase, simulated s (0): heartbeats at once, but a MISSION_COUNT is "
       "answered MAV_MISSION_NO_SPACE 'Only 0 items are supported', no GPS fix, EKF not "
@@ -247,12 +273,18 @@ def _build(settings: dict[str, Any], source: str) -> tuple[Vehicle, SimServer]:
         drop_shots=frozenset() if s["fault_drop_shots"] is None
         else _trigger_numbers(source, s["fault_drop_shots"]),
     )
+    energy = _energy(s, source)
+    swap = _opt_float(s["swap_after_s"], source, "swap_after_s")
+    if swap is not None and not (math.isfinite(swap) and swap >= 0):
+        raise InputError(source, "swap_after_s",
+                         f"{swap} must not be negative (--swap-after-s: simulated s)")
     config = SimConfig(home_lat_deg=lat, home_lon_deg=lon, home_alt_m=alt,
                        speed_mps=float(s["speed_mps"]), gps_noise_m=float(s["gps_noise_m"]),
                        wind_en_mps=(wind_e, wind_n), battery_s=float(s["battery_s"]),
                        boot_s=float(s["boot_s"]), ready_after_s=float(s["ready_after_s"]),
                        max_mission_items=int(s["max_mission_items"]),
-                       rtl_alt_m=float(s["rtl_alt_m"]), faults=faults)
+                       rtl_alt_m=float(s["rtl_alt_m"]), energy=energy,
+                       swap_after_s=swap, faults=faults)
     vehicle = Vehicle(config, np.random.default_rng(int(s["seed"])))
     return vehicle, _server(vehicle, s, source, faults)
 
@@ -285,8 +317,41 @@ def _boot_state(source: str, name: Any) -> int:
     return state
 
 
-def _opt_float(value: Any) -> float | None:
-    return None if value is None else float(value)
+def _opt_float(value: Any, source: str = "command line",
+               name: str = "") -> float | None:
+    if value is None:
+        return None
+    try:
+        return float(value)
+    except ValueError:
+        raise InputError(source, name or "config", f"{value!r} is not a number") from None
+
+
+#: the energy model's settings: the four that turn it on, then the two with defaults
+_ENERGY_NEEDED = ("battery_wh", "p_hover_w", "p_cruise_w", "cruise_mps")
+_ENERGY_OPTIONAL = ("climb_j_per_m", "descent_fraction")
+
+
+def _energy(s: dict[str, Any], source: str) -> EnergyModel | None:
+    """The energy model from ``battery_wh`` and the others (None if none is given)."""
+    given = {n: _opt_float(s[n], source, n) for n in (*_ENERGY_NEEDED, *_ENERGY_OPTIONAL)}
+    if all(v is None for v in given.values()):
+        return None
+    missing = [n for n in _ENERGY_NEEDED if given[n] is None]
+    if missing:
+        flags = ", ".join("--" + n.replace("_", "-") for n in missing)
+        raise InputError(source, missing[0], f"the energy model also needs {flags}")
+    values = {n: (0.0 if v is None else v) for n, v in given.items()}
+    for n in _ENERGY_NEEDED:
+        if not (math.isfinite(values[n]) and values[n] > 0):
+            raise InputError(source, n, f"{values[n]} must be positive")
+    if not (math.isfinite(values["climb_j_per_m"]) and values["climb_j_per_m"] >= 0):
+        raise InputError(source, "climb_j_per_m", f"{values['climb_j_per_m']} must not be "
+                                                  "negative")
+    if not 0.0 <= values["descent_fraction"] <= 1.0:
+        raise InputError(source, "descent_fraction",
+                         f"{values['descent_fraction']} is not a fraction 0..1")
+    return EnergyModel(reserve_fraction=0.0, **values)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -104,6 +104,8 @@ MODEL_TICK_US = 100_000
 MAX_DATAGRAM_BYTES = 1400
 #: With a parent to watch, how often (wall s) the loop checks it is still alive.
 PARENT_CHECK_S = 0.25
+#: BATTERY_STATUS's charge used (mAh) is the energy used over this voltage (4S LiPo)
+NOMINAL_VOLTAGE_V = 14.8
 FORCE_ARM_MAGIC = 2989  # ArduPilot's param2 values that skip the checks
 FORCE_DISARM_MAGIC = 21196
 
@@ -120,6 +122,7 @@ DEFAULT_INTERVALS_S: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
 }
 POSITION_STREAMS = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
                     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -541,6 +544,34 @@ class SimServer:
             self._last_landed_state = v.landed_state
             self._send(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
 
+    def _current_ca(self) -> int:
+        """The battery current (cA): the energy model's power over the voltage, else
+        15 A flying and 0.5 A on the ground."""
+        v = self.vehicle
+        if v.config.energy is None:
+            return 1500 if v.armed and not v.landed else 50
+        return round(v.power_w / v.battery_voltage_v * 100.0)
+
+    def _battery_status(self) -> None:
+        """BATTERY_STATUS, as ArduPilot sends it (1 Hz): the voltage in cell 0 (cells
+        unknown), current, charge (mAh at the nominal 14.8 V) and energy (hJ) used since
+        the last full battery (-1 without the energy model), and the remaining %."""
+        v = self.vehicle
+        if v.config.energy is None:
+            consumed_mah, consumed_hj = -1, -1
+        else:
+            consumed_hj = round(v.energy_used_j / 100.0)
+            consumed_mah = round(v.energy_used_j / NOMINAL_VOLTAGE_V / 3.6)
+        pct = v.battery_pct
+        state = (mavlink.MAV_BATTERY_CHARGE_STATE_OK if pct >= v.config.low_battery_pct else
+                 mavlink.MAV_BATTERY_CHARGE_STATE_LOW if pct >= 10.0 else
+                 mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL)
+        cells = [int(v.battery_voltage_v * 1000)] + [0xFFFF] * 9
+        self.mav.battery_status_send(0, mavlink.MAV_BATTERY_FUNCTION_ALL,
+                                     mavlink.MAV_BATTERY_TYPE_LIPO, 0x7FFF, cells,
+                                     self._current_ca(), consumed_mah, consumed_hj,
+                                     round(pct), 0, state)
+
     def _camera_feedback(self, shot: Shot) -> None:
         """ArduPilot's CAMERA_FEEDBACK for a photo (flags 0: a photo; focal length
         unknown: 0)."""
@@ -590,9 +621,10 @@ class SimServer:
             health = _SENSORS if v.ready else _SENSORS & ~(mavlink.MAV_SYS_STATUS_PREARM_CHECK
                                                            | mavlink.MAV_SYS_STATUS_SENSOR_GPS)
             self.mav.sys_status_send(_SENSORS, _SENSORS, health, 150,
-                                     int(v.battery_voltage_v * 1000),
-                                     1500 if v.armed and not v.landed else 50,
+                                     int(v.battery_voltage_v * 1000), self._current_ca(),
                                      round(v.battery_pct), 0, 0, 0, 0, 0, 0)
+        elif msg_id == mavlink.MAVLINK_MSG_ID_BATTERY_STATUS:
+            self._battery_status()
         elif msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             t = self._telemetry()
             self.mav.global_position_int_send(
@@ -745,6 +777,8 @@ class SimServer:
                 result = mavlink.MAV_RESULT_DENIED
         elif command == mavlink.MAV_CMD_DO_MOUNT_CONTROL:
             v.mount_pitch_deg = float(p[0])
+        elif command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            refusal = v.change_speed(float(p[0]), float(p[1]))
         elif command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._message_interval(int(p[0]), p[1])
         elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:

@@ -28,6 +28,17 @@ What the vehicle does mirrors ArduCopter (V4.x) where a ground station can see i
   param4 (degrees from north; at :data:`YAW_RATE_DPS`) while it hovers; it is *reached*
   (MISSION_ITEM_REACHED, "Reached command #N") once it completes, after the hold, as
   ArduCopter's ``verify_command_callback`` says it; DO items run then and are never current;
+* ``MAV_CMD_DO_CHANGE_SPEED`` (speed type 0 or 1, param2 m/s > 0; in a mission it runs
+  as the navigation item before it completes, as a command at once) sets the horizontal
+  speed AUTO flies from then on, as ArduCopter's waypoint speed: it applies to the leg
+  that starts there, caps the speed at which the waypoints after it are passed, and lasts
+  until the next change or mode change (entering AUTO, BRAKE, RTL or GUIDED flies at
+  ``speed_mps``, WPNAV_SPEED, again; so does RTL, at ArduCopter's ``RTL_SPEED`` 0);
+* the battery: with ``SimConfig.energy`` it drains by the energy model (see
+  :meth:`Vehicle._drain_energy` and docs/energy.md, "The simulator's battery"), else
+  flat, a full battery lasting ``battery_s`` of flight (a tenth of that rate armed on the
+  ground); with ``swap_after_s`` the battery is swapped for a full one that long after
+  the vehicle landed and disarmed (``Battery swapped (simulated)``);
 * a servo camera, like ArduCopter with ``CAM1_TYPE`` 1: ``MAV_CMD_DO_DIGICAM_CONTROL``
   with param5 1 (in a mission or as a command) takes a photo there and then, confirmed by
   a :class:`Shot` (the shell's CAMERA_FEEDBACK, ``img_idx`` counting photos from 1);
@@ -54,8 +65,10 @@ from enum import IntEnum
 import numpy as np
 
 from uavcov.common.geometry import EnuFrame
+from uavcov.common.planning.energy import EnergyModel
 
 __all__ = [
+    "CMD_DO_CHANGE_SPEED",
     "CMD_DO_DIGICAM_CONTROL",
     "CMD_DO_MOUNT_CONTROL",
     "CMD_IMAGE_START_CAPTURE",
@@ -85,6 +98,7 @@ CMD_NAV_WAYPOINT = 16
 CMD_NAV_RETURN_TO_LAUNCH = 20
 CMD_NAV_LAND = 21
 CMD_NAV_TAKEOFF = 22
+CMD_DO_CHANGE_SPEED = 178
 CMD_DO_DIGICAM_CONTROL = 203
 CMD_DO_MOUNT_CONTROL = 205
 CMD_IMAGE_START_CAPTURE = 2000
@@ -104,6 +118,12 @@ _NAV_COMMANDS = frozenset({CMD_NAV_WAYPOINT, CMD_NAV_TAKEOFF, CMD_NAV_LAND,
                            CMD_NAV_RETURN_TO_LAUNCH})
 _LANDED_ALT_M = 0.05
 _TAKEOFF_TOLERANCE_M = 0.5
+#: ArduCopter's lowest waypoint speed (WPNAV_WP_SPEED_MIN, 20 cm/s)
+_MIN_WP_SPEED_MPS = 0.2
+#: Armed on the ground the motors idle (ArduCopter's MOT_SPIN_ARM): this part of the
+#: hover power, with the energy model (the flat battery drains at the same tenth)
+IDLE_POWER_FRACTION = 0.1
+_J_PER_WH = 3600.0
 
 
 class Mode(IntEnum):
@@ -172,6 +192,12 @@ class SimConfig:
     rtl_alt_m: float = 15.0
     acceptance_radius_m: float = 2.0
     low_battery_pct: float = 20.0
+    #: the battery and power draw (None: the flat ``battery_s`` drain); its wind fields
+    #: are not used (the wind is ``wind_en_mps``), nor its reserve (the autopilot's
+    #: failsafe is ``low_battery_pct``)
+    energy: EnergyModel | None = None
+    #: a battery swap this long (simulated s) after landing and disarming (None: never)
+    swap_after_s: float | None = None
     faults: Faults = field(default_factory=Faults)
 
 
@@ -287,6 +313,11 @@ class Vehicle:
         self.climb_rate_mps = 0.0
         self.heading_deg = 0.0
         self.battery_frac = 1.0
+        self.energy_used_j = 0.0  # since the last full battery (the energy model's)
+        self.power_w = 0.0  # drawn over the last step (the energy model's; 0 without)
+        self.swaps = 0  # batteries swapped
+        self._down_since_s: float | None = 0.0  # landed and disarmed since (None: armed)
+        self._wp_speed_mps: float | None = None  # DO_CHANGE_SPEED's, None: speed_mps
         self.mission: list[MissionItem] = [self._home_item()]
         self.fence: list[MissionItem] = []
         self.fence_enabled = False
@@ -333,6 +364,12 @@ class Vehicle:
     @property
     def battery_pct(self) -> float:
         return 100.0 * self.battery_frac
+
+    @property
+    def wp_speed_mps(self) -> float:
+        """The horizontal speed AUTO flies now (m/s): the last DO_CHANGE_SPEED's since
+        the last mode change, else ``speed_mps``."""
+        return self.config.speed_mps if self._wp_speed_mps is None else self._wp_speed_mps
 
     @property
     def battery_voltage_v(self) -> float:
@@ -449,6 +486,32 @@ class Vehicle:
             self.trigger_camera()
         elif item.command == CMD_DO_MOUNT_CONTROL:
             self.mount_pitch_deg = item.param1
+        elif item.command == CMD_DO_CHANGE_SPEED:
+            self.change_speed(item.param1, item.param2)
+
+    def change_speed(self, speed_type: float, speed_mps: float) -> Refusal | None:
+        """MAV_CMD_DO_CHANGE_SPEED: horizontal ``speed_mps`` (speed type 0 airspeed or 1
+        ground speed, alike on a copter, as ArduCopter) from now on; a climb or descent
+        speed (2, 3) is not simulated and a speed not > 0 leaves the speed as it is
+        (ArduCopter ignores them in a mission too)."""
+        if round(speed_type) not in (0, 1):
+            return Refusal(MAV_RESULT_UNSUPPORTED, f"Change speed: speed type {speed_type:g} "
+                                                   "not simulated")
+        if not (math.isfinite(speed_mps) and speed_mps > 0):
+            return Refusal(MAV_RESULT_DENIED, f"Change speed: bad speed {speed_mps:g}")
+        self._wp_speed_mps = max(float(speed_mps), _MIN_WP_SPEED_MPS)
+        return None
+
+    def _speed_after(self, seq: int) -> float:
+        """The speed in effect once the DO items after mission item ``seq`` have run."""
+        speed = self.wp_speed_mps
+        for item in self.mission[seq + 1:]:
+            if item.command in _NAV_COMMANDS:
+                break
+            if item.command == CMD_DO_CHANGE_SPEED and round(item.param1) in (0, 1) and \
+                    math.isfinite(item.param2) and item.param2 > 0:
+                speed = max(item.param2, _MIN_WP_SPEED_MPS)
+        return speed
 
     def _starts_with_takeoff(self) -> bool:
         return len(self.mission) > 1 and self.mission[1].command == CMD_NAV_TAKEOFF
@@ -474,6 +537,7 @@ class Vehicle:
         if self.mode not in (Mode.STABILIZE, Mode.GUIDED) and not force:
             return self._refuse(MAV_RESULT_FAILED, f"Arm: Mode not armable ({self.mode.name})")
         self.armed = True
+        self._down_since_s = None
         self._armed_at_s = self.time_s
         self._took_off = not self.landed
         self._say("Arming motors")
@@ -490,6 +554,7 @@ class Vehicle:
 
     def _disarm(self, text: str) -> None:
         self.armed = False
+        self._down_since_s = self.time_s
         self._say(text)
         if not self.landed:  # forced disarm in the air: it falls; keep it simple and land it
             self.pos_m[2] = 0.0
@@ -548,6 +613,7 @@ class Vehicle:
         refusal = self.set_mode(Mode.AUTO)
         if refusal is not None:
             return refusal
+        self._wp_speed_mps = None
         self._start_mission_item(1)
         return None
 
@@ -555,6 +621,7 @@ class Vehicle:
 
     def _enter_mode(self) -> None:
         self._say(f"Mode {self.mode.name}")
+        self._wp_speed_mps = None  # every mode starts at WPNAV_SPEED (ArduCopter)
         self._phase = ""
         self._hold_until_s = None
         here = self.pos_m.copy()
@@ -629,13 +696,15 @@ class Vehicle:
         theta))`` for a turn of theta (full speed for a gentle turn, 1.6 m/s at a right
         angle), so a turn swings out at most about a metre more than stopping does and the
         planner's no-fly clearance holds. Otherwise (a hold, the last waypoint, a stuck-waypoint
-        fault) it stops there, as before."""
+        fault) it stops there, as before. DO items between the two waypoints do not stop
+        it (ArduCopter looks for the next navigation command past them); nor is the
+        corner passed faster than the speed in effect before it or after its
+        DO_CHANGE_SPEED."""
         item = self.mission[seq]
-        if item.param1 > 0 or seq + 1 >= len(self.mission) or \
-                self.config.faults.stuck_waypoint_seq == seq:
+        if item.param1 > 0 or self.config.faults.stuck_waypoint_seq == seq:
             return 0.0
-        nxt = self.mission[seq + 1]
-        if nxt.command != CMD_NAV_WAYPOINT:
+        nxt = next((it for it in self.mission[seq + 1:] if it.command in _NAV_COMMANDS), None)
+        if nxt is None or nxt.command != CMD_NAV_WAYPOINT:
             return 0.0
         leg_in = goal[:2] - self.pos_m[:2]
         leg_out = self._item_target(nxt)[:2] - goal[:2]
@@ -644,10 +713,11 @@ class Vehicle:
             return 0.0
         cos_turn = float(np.dot(leg_in, leg_out)) / (n_in * n_out)
         c = self.config
+        # no faster than the legs on either side (a DO_CHANGE_SPEED after it sets the next)
+        cap = min(self.wp_speed_mps, self._speed_after(seq))
         if cos_turn >= 1.0 - 1e-9:
-            return c.speed_mps
-        return min(c.speed_mps,
-                   math.sqrt(c.accel_mps2 * self._radius(item) / 2.0 / (1.0 - cos_turn)))
+            return cap
+        return min(cap, math.sqrt(c.accel_mps2 * self._radius(item) / 2.0 / (1.0 - cos_turn)))
 
     def _item_alt_m(self, item: MissionItem) -> float:
         if item.frame in FRAMES_ABSOLUTE:
@@ -702,6 +772,17 @@ class Vehicle:
             self._say("EKF3 IMU0 is using GPS")
             self._say("GPS 1: detected u-blox, 3D fix")
         self._battery(dt)
+        if c.energy is None:
+            self._act(dt)
+            return
+        before_up_m, was_armed = float(self.pos_m[2]), self.armed
+        self._act(dt)
+        self._drain_energy(c.energy, dt, before_up_m, was_armed)
+        self._check_low_battery()
+
+    def _act(self, dt: float) -> None:
+        """What the vehicle does in one sub-step once the clock and the battery moved on."""
+        c = self.config
         if not self.armed:
             return
         if self.landed and not self._took_off:
@@ -735,14 +816,65 @@ class Vehicle:
 
     def _battery(self, dt: float) -> None:
         c = self.config
-        if self.armed:
-            rate = 1.0 / c.battery_s if not self.landed else 0.1 / c.battery_s
+        self._maybe_swap()
+        if self.armed and c.energy is None:
+            rate = 1.0 / c.battery_s if not self.landed else IDLE_POWER_FRACTION / c.battery_s
             self.battery_frac = max(0.0, self.battery_frac - rate * dt)
         at = c.faults.low_battery_at_s
         if at is not None and self.time_s >= at and not self._low_battery_fault_done:
             self._low_battery_fault_done = True
             self.battery_frac = min(self.battery_frac, 0.10)
+            if c.energy is not None:
+                self.energy_used_j = max(self.energy_used_j, 0.9 * self._capacity_j(c.energy))
             self._low_battery_warned = False
+        self._check_low_battery()
+
+    @staticmethod
+    def _capacity_j(energy: EnergyModel) -> float:
+        return energy.battery_wh * _J_PER_WH
+
+    def _maybe_swap(self) -> None:
+        """``swap_after_s`` after landing and disarming: a full battery (once per landing)."""
+        after = self.config.swap_after_s
+        since = self._down_since_s
+        if after is None or since is None or self.armed or self.time_s - since < after:
+            return
+        if self.battery_frac >= 1.0 and self.energy_used_j <= 0.0:
+            return  # nothing used since the last full battery: nothing to swap
+        self._down_since_s = None
+        self.battery_frac = 1.0
+        self.energy_used_j = 0.0
+        self.swaps += 1
+        self._low_battery_warned = False
+        self._say("Battery swapped (simulated)")
+
+    def _drain_energy(self, energy: EnergyModel, dt: float, before_up_m: float,
+                      was_armed: bool) -> None:
+        """One sub-step's drain by the energy model (docs/energy.md, "The simulator's
+        battery"): a climb costs ``climb_j_per_m`` per metre climbed and a descent
+        ``descent_fraction`` of that per metre (the hover meanwhile included, whatever the
+        horizontal motion), as :func:`~uavcov.common.planning.energy.tour_energy_j`
+        counts them; level flight and hover draw ``power_w`` of the airspeed, the ground
+        velocity less the wind; armed on the ground the idling motors draw
+        :data:`IDLE_POWER_FRACTION` of the hover power; disarmed, nothing."""
+        dz = float(self.pos_m[2]) - before_up_m if was_armed else 0.0
+        if dz > 1e-9:
+            joules = energy.climb_j_per_m * dz
+        elif dz < -1e-9:
+            joules = energy.descent_fraction * energy.climb_j_per_m * -dz
+        elif not (was_armed and self.armed):
+            joules = 0.0
+        elif self.landed:
+            joules = IDLE_POWER_FRACTION * energy.p_hover_w * dt
+        else:
+            air = self.vel_h_mps - np.asarray(self.config.wind_en_mps, dtype=float)
+            joules = energy.power_w(float(np.hypot(*air))) * dt
+        self.power_w = joules / dt
+        self.energy_used_j += joules
+        self.battery_frac = max(0.0, 1.0 - self.energy_used_j / self._capacity_j(energy))
+
+    def _check_low_battery(self) -> None:
+        c = self.config
         if self.battery_pct < c.low_battery_pct and not self._low_battery_warned:
             self._low_battery_warned = True
             self._say(f"Battery 1 is low {self.battery_voltage_v:.2f}V "
@@ -761,19 +893,21 @@ class Vehicle:
         else:  # GUIDED / STABILIZE: go to the target (takeoff altitude or hold)
             if self._target is None:
                 self._target = self.pos_m.copy()
-            self._move_towards(self._target, dt)
+            self._move_towards(self._target, dt, speed_mps=self.wp_speed_mps)
             if self._phase == "takeoff" and self._target[2] - self.pos_m[2] < _TAKEOFF_TOLERANCE_M:
                 self._phase = ""
                 self.landed_state = LandedState.IN_AIR
 
     def _auto(self, dt: float) -> None:
         seq = self.mission_current
+        speed = self.wp_speed_mps
         if self._phase == "done" or self._target is None or seq >= len(self.mission):
-            self._move_towards(self.pos_m.copy() if self._target is None else self._target, dt)
+            self._move_towards(self.pos_m.copy() if self._target is None else self._target, dt,
+                               speed_mps=speed)
             return
         item = self.mission[seq]
         if self._phase == "land_goto":
-            self._move_towards(self._target, dt)
+            self._move_towards(self._target, dt, speed_mps=speed)
             if float(np.hypot(*(self._target[:2] - self.pos_m[:2]))) < self._radius(item):
                 self._phase = "land_descend"
             return
@@ -782,7 +916,7 @@ class Vehicle:
                 self._reached(seq)
             return
         self._move_towards(self._target, dt,
-                           self._corner_mps if self._phase == "goto" else 0.0)
+                           self._corner_mps if self._phase == "goto" else 0.0, speed)
         if self._phase == "takeoff":
             if self._target[2] - self.pos_m[2] < _TAKEOFF_TOLERANCE_M:
                 self.landed_state = LandedState.IN_AIR
@@ -868,10 +1002,13 @@ class Vehicle:
             self.vel_h_mps *= new / speed
             self.pos_m[:2] += self.vel_h_mps * dt
 
-    def _move_towards(self, target: np.ndarray, dt: float, pass_mps: float = 0.0) -> None:
+    def _move_towards(self, target: np.ndarray, dt: float, pass_mps: float = 0.0,
+                      speed_mps: float | None = None) -> None:
         """Limited-acceleration horizontal approach and limited-rate climb towards ``target``,
-        arriving there at ``pass_mps`` (0: stopping at it)."""
+        at ``speed_mps`` at most (None: ``speed_mps`` of the config, WPNAV_SPEED), arriving
+        there at ``pass_mps`` (0: stopping at it)."""
         c = self.config
+        speed = c.speed_mps if speed_mps is None else speed_mps
         delta = target[:2] - self.pos_m[:2]
         dist = float(np.hypot(*delta))
         wind = np.asarray(c.wind_en_mps, dtype=float)
@@ -879,7 +1016,7 @@ class Vehicle:
             desired = np.zeros(2)
         else:
             # Fast as allowed, slowing down to pass_mps at the target.
-            v_max = min(c.speed_mps, math.sqrt(pass_mps ** 2 + 2.0 * c.accel_mps2 * dist))
+            v_max = min(speed, math.sqrt(pass_mps ** 2 + 2.0 * c.accel_mps2 * dist))
             if pass_mps == 0.0:
                 v_max = min(v_max, dist / dt)
             desired = delta / dist * v_max
@@ -891,7 +1028,7 @@ class Vehicle:
         # The airframe holds the ground velocity against the wind while it has the airspeed.
         air = ground - wind
         air_norm = float(np.hypot(*air))
-        limit = c.speed_mps * 1.2
+        limit = max(c.speed_mps, speed) * 1.2
         if air_norm > limit:
             ground = air * (limit / air_norm) + wind
         step = ground * dt

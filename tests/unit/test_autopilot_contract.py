@@ -440,3 +440,39 @@ def test_the_camera_items_download_as_stored(make_autopilot: Factory) -> None:
     assert [it.kind for it in stored] == [it.kind for it in CAMERA_MISSION]
     assert [it.hold_s for it in stored] == [it.hold_s for it in CAMERA_MISSION]
     assert stored[1].pitch_deg == -90.0
+
+
+#: the tour with each leg's ground speed: 4 m/s out to PoI 5, 6 m/s on (the way home is
+#: RTL's, at the vehicle's own speed)
+SPEED_MISSION = (
+    MISSION[0],
+    MissionItem(ItemKind.CHANGE_SPEED, speed_mps=4.0),
+    MISSION[1],
+    MissionItem(ItemKind.CHANGE_SPEED, speed_mps=6.0),
+    MISSION[2],
+    MISSION[3],
+    MISSION[4],
+)
+
+
+def test_the_leg_speeds_download_as_stored_and_are_flown(make_autopilot: Factory) -> None:
+    ap = make_autopilot("none")
+    seen: list[VehicleEvent] = []
+    ap.wait_ready(10.0)
+    ap.upload_mission(SPEED_MISSION)  # verified by read-back, speeds included
+    stored = ap.download_mission().items
+    assert [it.kind for it in stored] == [it.kind for it in SPEED_MISSION]
+    assert [it.speed_mps for it in stored] == [it.speed_mps for it in SPEED_MISSION]
+    ap.arm_and_takeoff(ALT_M)
+    poll_until(ap, lambda t: t.armed and t.rel_alt_m >= 0.9 * ALT_M, seen)
+    ap.start_mission()
+    start = len(seen)
+    poll_until(ap, lambda t: t.time_s > 0 and landed(t) and any(
+        isinstance(e, ItemReached) and e.seq == 6 for e in seen), seen)
+    reached = list(dict.fromkeys(e.seq for e in seen if isinstance(e, ItemReached)))
+    assert reached[:4] == [1, 3, 5, 6]  # DO items are never reached themselves
+    first_leg = seen[start:next(k for k, e in enumerate(seen)
+                                if isinstance(e, ItemReached) and e.seq == 3)]
+    speeds = [math.hypot(e.vel_north_mps, e.vel_east_mps) for e in first_leg
+              if isinstance(e, TelemetrySample)]
+    assert max(speeds) <= 4.0 + 0.3  # the first leg at its 4 m/s, not 10
