@@ -157,7 +157,8 @@ def test_a_share_longer_than_one_battery_is_flown_in_sorties_with_a_swap_between
     assert run(net, vehicle) == 0
 
     (tour,) = ground.of(Tour)
-    assert tour.sorties is not None and len(tour.sorties) >= 2
+    assert tour.sorties is not None
+    assert len(tour.sorties) >= 2
     assert sorted(p for s in tour.sorties for p in s) == sorted(a.poi_ids)
     sorties = ground.of(Sortie)
     starts = [s for s in sorties if s.state == "flying"]
@@ -168,7 +169,8 @@ def test_a_share_longer_than_one_battery_is_flown_in_sorties_with_a_swap_between
     assert all(s.state == "done" and s.visited == s.poi_ids for s in ends)
     for s, predicted in zip(ends, tour.sortie_energy_wh or (), strict=True):
         assert s.predicted_wh == pytest.approx(predicted)
-        assert s.used_wh is not None and s.used_wh > 0
+        assert s.used_wh is not None
+        assert s.used_wh > 0
     # each sortie its own upload, each PoI in exactly one
     assert vehicle.fake is not None
     assert [tuple(u) for u in vehicle.fake.uploads] == list(tour.sorties)
@@ -193,7 +195,8 @@ def test_the_operators_swap_is_refused_while_the_battery_reads_low_and_rtl_there
 
     acks = {a.seq: a for a in ground.of(CommandAck)}
     assert not acks[1].accepted
-    assert "needs" in acks[1].message and "%" in acks[1].message
+    assert "needs" in acks[1].message
+    assert "%" in acks[1].message
     assert acks[2].accepted
     assert ground.states()[-1] == "recalled"
     ends = [s for s in ground.of(Sortie) if s.state != "flying"]
@@ -206,10 +209,9 @@ def test_battery_swapped_during_a_flight_is_refused_naming_what_it_does() -> Non
     assert not wait.command("battery_swapped", 0.0).accepted
     assert wait.observe(armed=False, battery_pct=62.0)  # +32 points: a fresh battery
     assert wait.swapped is not None
-    from uavcov.onboard.flight import FlightCore
-    from uavcov.onboard.sortie_missions import solve_onboard_sorties
     from uavcov.onboard.agent import route_rng
-    from uavcov.onboard.sortie_missions import mission_from_sortie
+    from uavcov.onboard.flight import FlightCore
+    from uavcov.onboard.sortie_missions import mission_from_sortie, solve_onboard_sorties
 
     plan = solve_onboard_sorties(a, a.poi_ids, route_rng(a), "test")
     core = FlightCore(mission_from_sortie(a, plan, 0))
@@ -228,7 +230,8 @@ def test_an_agent_restarted_between_sorties_flies_only_what_is_left(tmp_path: Pa
     assert status == 1
     assert "swapping" in first.states()
     flown = {p for s in first.of(Sortie) if s.state != "flying" for p in s.visited}
-    assert flown and flown < set(a.poi_ids)
+    assert flown
+    assert flown < set(a.poi_ids)
     fake = vehicle.fake
     assert fake is not None
     fake.battery_pct = 100.0  # swapped while no agent ran
@@ -257,14 +260,17 @@ def test_the_sortie_book_numbers_on_and_measures_the_energy_used() -> None:
     book = SortieBook(1, "m-1", 50.0, last_index=2)
     s = book.start(revision=0, poi_ids=(5, 6, 7), predicted_wh=20.0, t_s=10.0,
                    battery_pct=100.0, sent_unix_s=1.0)
-    assert s.index == 3 and s.state == "flying"
+    assert s.index == 3
+    assert s.state == "flying"
     end = book.end(visited=(1, 5, 7), t_s=200.0, battery_pct=60.0, sent_unix_s=2.0)
     assert end is not None
-    assert end.state == "cut" and end.visited == (5, 7)
+    assert end.state == "cut"
+    assert end.visited == (5, 7)
     assert end.used_wh == pytest.approx(20.0)
     assert book.end(visited=(), t_s=0.0, battery_pct=None, sent_unix_s=0.0) is None
     back = restored([], [s, end])
-    assert back.last_index == 3 and back.open_sortie is None
+    assert back.last_index == 3
+    assert back.open_sortie is None
     assert back.flown == (((5, 7), 20.0),)
     assert restored([], [s]).open_sortie == s
 

@@ -70,7 +70,9 @@ def test_each_sortie_is_kept_once_and_its_pois_count_as_visited() -> None:
     assert mc.on_sortie(start, 5.0) == []          # its start after its end
     assert {0, 1} <= set(mc.visited)
     (row,) = sortie_rows(mc)
-    assert row["uav"] == 1 and row["index"] == 1 and row["state"] == "done"
+    assert row["uav"] == 1
+    assert row["index"] == 1
+    assert row["state"] == "done"
     assert row["used_over_predicted"] == pytest.approx(28.5 / 30.0, abs=1e-4)
     assert mc.report(6.0)["sorties"] == [row]
     assert "sortie 1/1" in status_text(mc, 6.0)
