@@ -64,7 +64,7 @@ IntArray = NDArray[np.intp]
 _J_PER_WH = 3600.0
 _MAX_MARGIN_ROUNDS = 8  # re-splits with a smaller budget before halving what still exceeds
 _MAX_RESPLITS = 3  # rounds of step 4
-_LANE_WIDTHS = (1.0, 1.5)  # lane giant orders: sector widths, in PoI spacings
+_LANE_WIDTHS = (1.0, 1.5)
 _IMPROVED = 2  # the best splits improved (steps 3 and 4)
 _TOL_J = 0.5  # J: the vectorised sums may differ from tour_energy_j by rounding (~1e-4 J)
 
@@ -140,6 +140,28 @@ class SortiePlan:
         return np.concatenate(parts).astype(np.intp)
 
 
+def _meets_box(pts: FloatArray, diff: FloatArray, box: FloatArray) -> NDArray[np.bool_]:
+    """(k, k) whether the segment ``pts[j] -> pts[i]`` (``diff[i, j]`` = ``pts[i] -
+    pts[j]``) meets the closed rectangle ``box`` (x0, y0, x1, y1): Liang-Barsky clipping."""
+    enter = np.zeros(diff.shape[:2])
+    leave = np.ones(diff.shape[:2])
+    ok = np.ones(diff.shape[:2], dtype=bool)
+    for axis in (0, 1):
+        start = pts[None, :, axis]  # from pts[j]
+        d = diff[..., axis]
+        lo, hi = float(box[axis]), float(box[axis + 2])
+        still = d == 0.0
+        ok &= ~still | ((start >= lo) & (start <= hi))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t0 = (lo - start) / d
+            t1 = (hi - start) / d
+        near = np.where(still, -np.inf, np.minimum(t0, t1))
+        far = np.where(still, np.inf, np.maximum(t0, t1))
+        enter = np.maximum(enter, near)
+        leave = np.minimum(leave, far)
+    return ok & (enter <= leave)
+
+
 @dataclass(frozen=True)
 class _Flown:
     """One sortie verified on its flyable path: ``run`` (PoI indices, flight order)."""
@@ -182,7 +204,9 @@ class _Share:
         self.budget_j = model.usable_wh * _J_PER_WH
         self.climb_j = alt_m * model.climb_j_per_m * (1.0 + model.descent_fraction)
         self.dist: FloatArray | None = None  # all flyable distances, when computed
+        self.zone_boxes = np.array([z.bounds for z in zones], dtype=np.float64).reshape(-1, 4)
         self._flown: dict[tuple[int, ...], _Flown] = {}
+        self.reordered: dict[tuple[int, ...], _Flown] = {}
 
     @property
     def n(self) -> int:
@@ -248,12 +272,25 @@ class _Share:
         return flown.energy_j <= self.budget_j - _TOL_J
 
     def distances(self, sub: IntArray) -> FloatArray:
-        """(k + 1, k + 1) flyable distances between the pad and the PoIs ``sub``."""
+        """(k + 1, k + 1) flyable distances between the pad and the PoIs ``sub``: straight
+        where a leg misses every zone's bounding box, else the flyable space's."""
         idx = np.concatenate([[0], sub + 1])
         if self.dist is not None:
             return np.ascontiguousarray(self.dist[np.ix_(idx, idx)])
-        names = [self.names[i] for i in idx.tolist()]
-        return np.asarray(self.space.distances(self.nodes[idx], names), dtype=np.float64)
+        pts = self.nodes[idx]
+        diff = pts[:, None, :] - pts[None, :, :]
+        out: FloatArray = np.hypot(diff[..., 0], diff[..., 1])
+        maybe = np.zeros(out.shape, dtype=bool)
+        for box in self.zone_boxes:
+            maybe |= _meets_box(pts, diff, box)
+        np.fill_diagonal(maybe, False)
+        near = np.flatnonzero(maybe.any(axis=1))
+        if near.size:
+            names = [self.names[i] for i in idx[near].tolist()]
+            flyable = np.asarray(self.space.distances(pts[near], names), dtype=np.float64)
+            block = np.ix_(near, near)
+            out[block] = np.where(maybe[block], flyable, out[block])
+        return out
 
 
 # ---------------------------------------------------------------------------- the split
@@ -370,32 +407,41 @@ def _proxy(share: _Share, dist: FloatArray) -> FloatArray:
                       dtype=np.float64)
 
 
-def _reorder(share: _Share, flown: _Flown) -> _Flown:
-    """The sortie re-ordered as its own closed tour from the pad by 2-opt and Or-opt, in
-    the better of its two directions: kept when no slower and within the budget."""
+def _local_tour(share: _Share, run: Sequence[int]) -> tuple[int, ...]:
+    """``run`` (PoI indices) improved as a closed tour from the pad by 2-opt and Or-opt on
+    :func:`_proxy`, starting from its own order."""
     from . import tsp_kernels as kernels
 
-    k = len(flown.run)
-    candidates = [flown.run[::-1]]
-    if k >= 4:
-        sub = np.asarray(flown.run, dtype=np.intp)
-        cost = np.ascontiguousarray(_proxy(share, share.distances(sub)))
-        nbr = neighbour_lists(cost, 10)
-        tour = np.arange(k + 1, dtype=np.int64)
-        pos = tour.copy()
-        active = np.ones(k + 1, dtype=np.bool_)
-        queue = np.zeros(4 * (k + 1) + 16, dtype=np.int64)
-        queue[:k + 1] = tour
-        kernels.local_search(cost, nbr, tour, pos, active, queue, k + 1)
-        start = int(np.flatnonzero(tour == 0)[0])
-        ring = np.roll(tour, -start)[1:] - 1
-        order = tuple(int(i) for i in sub[ring])
-        candidates += [order, order[::-1]]
+    k = len(run)
+    if k < 4:
+        return tuple(int(i) for i in run)
+    sub = np.asarray(run, dtype=np.intp)
+    cost = np.ascontiguousarray(_proxy(share, share.distances(sub)))
+    nbr = neighbour_lists(cost, 10)
+    tour = np.arange(k + 1, dtype=np.int64)
+    pos = tour.copy()
+    active = np.ones(k + 1, dtype=np.bool_)
+    queue = np.zeros(4 * (k + 1) + 16, dtype=np.int64)
+    queue[:k + 1] = tour
+    kernels.local_search(cost, nbr, tour, pos, active, queue, k + 1)
+    start = int(np.flatnonzero(tour == 0)[0])
+    ring = np.roll(tour, -start)[1:] - 1
+    return tuple(int(i) for i in sub[ring])
+
+
+def _reorder(share: _Share, flown: _Flown) -> _Flown:
+    """The sortie re-ordered as its own closed tour from the pad (:func:`_local_tour`), in
+    the better of its two directions: kept when no slower and within the budget."""
+    done = share.reordered.get(flown.run)
+    if done is not None:
+        return done
+    order = _local_tour(share, flown.run)
     best = flown
-    for order in candidates:
-        f = share.fly(order)
+    for candidate in (flown.run[::-1], order, order[::-1]):
+        f = share.fly(candidate)
         if share.fits(f) and f.flight_s < best.flight_s - 1e-9:
             best = f
+    share.reordered[flown.run] = best
     return best
 
 
@@ -483,6 +529,44 @@ def _lane_orders(share: _Share, widths: Sequence[float]) -> list[IntArray]:
                 out = (rank % 2) == parity
                 orders.append(np.lexsort((np.where(out, dist, -dist), rank)).astype(np.intp))
     return orders
+
+
+def _petal_orders(share: _Share, counts: Sequence[int]) -> list[IntArray]:
+    """Giant orders made of petals about the pad, each already a good tour of its own.
+
+    For each count ``k``, the PoIs are cut at their bearings from the pad (counted from
+    the widest empty bearing) into ``k`` sectors of as many PoIs each; a petal is flown
+    out along one half of its sector and back along the other, then improved by
+    :func:`_local_tour`; the giant order is the petals in turn. The split then moves the
+    petals' boundaries where the battery asks.
+    """
+    rel = share.pois - share.pad
+    r = np.hypot(rel[:, 0], rel[:, 1])
+    theta = np.arctan2(rel[:, 1], rel[:, 0])
+    ordered = np.sort(theta)
+    gaps = np.diff(np.concatenate([ordered, [ordered[0] + 2 * np.pi]]))
+    origin = ordered[(int(np.argmax(gaps)) + 1) % ordered.shape[0]]
+    by_angle = np.argsort(np.mod(theta - origin, 2 * np.pi), kind="stable")
+    orders = []
+    for k in counts:
+        if not 1 < k <= share.n:
+            continue
+        parts = []
+        for petal in np.array_split(by_angle, k):
+            half = petal.shape[0] // 2
+            out, back = petal[:half], petal[half:]
+            first = np.concatenate([out[np.argsort(r[out], kind="stable")],
+                                    back[np.argsort(-r[back], kind="stable")]])
+            parts.append(np.asarray(_local_tour(share, first.tolist()), dtype=np.intp))
+        orders.append(np.concatenate(parts))
+    return orders
+
+
+def _petal_counts(share: _Share, t: _Tables) -> tuple[int, ...]:
+    """How many petals to try: what the giant tour's own energy needs, and one or two more."""
+    need = float(t.cum_j[-1] + t.out_j[t.seq[0]] + t.back_j[t.seq[-1]])
+    fewest = max(math.ceil(need / max(share.budget_j - share.climb_j, 1e-9)), 2)
+    return (fewest, fewest + 1, fewest + 2)
 
 
 # --------------------------------------------------------------------------- the API
@@ -611,9 +695,12 @@ def solve_sorties(pad_m: ArrayLike, pois_m: ArrayLike, poi_ids: Sequence[int],
     # step 2 on every giant order, by its estimate; steps 3 and 4 on the best few
     both_ways = share.model.wind_mps > 0  # in still air a split reads the same backwards
     estimates = []
-    for giant in (seq, *_lane_orders(share, _LANE_WIDTHS)):
+    first = _tables(share, seq, star)
+    petals = _petal_orders(share, _petal_counts(share, first))
+    for giant in (seq, *_lane_orders(share, _LANE_WIDTHS), *petals):
         for order in (giant, giant[::-1]) if both_ways or giant is seq else (giant,):
-            tables = _tables(share, np.ascontiguousarray(order), star)
+            tables = first if order is seq else _tables(share, np.ascontiguousarray(order),
+                                                        star)
             estimates.append((_split(share, tables, share.budget_j)[1], len(estimates), tables))
     estimates.sort(key=lambda item: item[:2])
     best = [_improve(share, _feasible_split(share, tables)[0], star)
