@@ -176,14 +176,16 @@ def with_leg_speeds(items: list[MissionItem], leg_speeds_mps: Sequence[float],
 
     ``items``: a mission as :func:`~uavcov.onboard.agent.mission_from_assignment` (or
     :func:`mission_from_plan`) builds it from an (m, 2) tour path base -> vertices -> base:
-    an optional TAKEOFF, one WAYPOINT per inner path vertex in path order (PoIs and detour
-    points; DO items such as the camera's may follow each), then either RETURN_TO_LAUNCH,
-    or a last WAYPOINT over the pad (``land_on_clearance``: the hold point, the path's last
-    vertex). ``leg_speeds_mps``: the (m - 1,) ground speeds (m/s, > 0) of the path's legs,
-    ``leg_speeds_mps[i]`` from path vertex i to i + 1 (as
+    an optional TAKEOFF, then one WAYPOINT per path vertex after the first, in path order
+    (PoIs and detour points; DO items such as the camera's may follow each), the path's
+    last vertex (the base) either flown by a RETURN_TO_LAUNCH at the end or a WAYPOINT
+    over the pad (``land_on_clearance``'s hold point, or one put before the
+    RETURN_TO_LAUNCH, see below). ``leg_speeds_mps``: the (m - 1,) ground speeds (m/s,
+    > 0) of the path's legs, ``leg_speeds_mps[i]`` from path vertex i to i + 1, as
     :func:`uavcov.common.planning.energy.ground_speeds_mps` gives them for
-    ``np.diff(path, axis=0)``), so there are as many legs as WAYPOINTs + 1 before a
-    RETURN_TO_LAUNCH, and as many as WAYPOINTs when the hold WAYPOINT ends the mission.
+    ``np.diff(path, axis=0)``. Their count says where the last leg ends: as many as the
+    WAYPOINTs, at the last WAYPOINT (over the pad; a RETURN_TO_LAUNCH may follow it, to
+    land); one more than the WAYPOINTs, at the RETURN_TO_LAUNCH that ends the mission.
     ``cruise_mps``: the ground speed in effect when the mission starts (ArduCopter's
     ``WPNAV_SPEED``, or what was last commanded).
 
@@ -194,11 +196,15 @@ def with_leg_speeds(items: list[MissionItem], leg_speeds_mps: Sequence[float],
     when it differs from the speed in effect by more than :data:`SPEED_CHANGE_MIN_MPS`
     (still air: the mission is returned unchanged). A mission without a TAKEOFF (amended
     in flight) has no item before leg 0: that leg is flown at ``cruise_mps`` and the
-    first CHANGE_SPEED compares with it. The CHANGE_SPEED before a RETURN_TO_LAUNCH is
-    put in too, but ArduCopter flies RTL at ``RTL_SPEED`` (0: ``WPNAV_SPEED``), not at the
-    speed last commanded; to fly the way home at its wind speed, end the mission with a
-    WAYPOINT over the pad before the RTL. CHANGE_SPEED items already in ``items`` are
-    dropped first. ValueError if the leg count does not match or a speed is not > 0.
+    first CHANGE_SPEED compares with it. CHANGE_SPEED items already in ``items`` are
+    dropped first. ValueError if the leg count fits neither ending or a speed is not > 0.
+
+    ArduCopter flies RTL at ``RTL_SPEED`` (0: ``WPNAV_SPEED``), not at the speed last
+    commanded: a way home flown by the RETURN_TO_LAUNCH gets the CHANGE_SPEED before it
+    but ignores it (the simulator's drain then misses the energy model's prediction: by
+    -32 % and +9 % on a 400 m out-and-back at 6.94 m/s in a 5 m/s wind, docs/energy.md).
+    To fly it at its wind speed, end the tour with a WAYPOINT over the pad, then the
+    RETURN_TO_LAUNCH (it only lands there), and pass one speed per WAYPOINT.
     """
     if not (math.isfinite(cruise_mps) and cruise_mps > 0):
         raise ValueError(f"cruise_mps must be a finite number > 0, got {cruise_mps!r}")
@@ -208,13 +214,14 @@ def with_leg_speeds(items: list[MissionItem], leg_speeds_mps: Sequence[float],
         raise ValueError(f"leg speeds must be finite numbers > 0, got {bad[0]!r}")
     base = [it for it in items if it.kind is not ItemKind.CHANGE_SPEED]
     n_wp = sum(it.kind is ItemKind.WAYPOINT for it in base)
-    ends_at_hold = bool(base) and base[-1].kind is ItemKind.WAYPOINT
-    legs = n_wp if ends_at_hold else n_wp + 1
-    if len(speeds) != legs:
-        end = "a hold WAYPOINT" if ends_at_hold else "RETURN_TO_LAUNCH"
-        raise ValueError(f"{len(speeds)} leg speeds for a mission of {n_wp} WAYPOINTs "
-                         f"ending with {end}: it has {legs} legs")
-    # the index of the leg each navigation item starts
+    ends_with_rtl = bool(base) and base[-1].kind is ItemKind.RETURN_TO_LAUNCH
+    legs = len(speeds)
+    if legs != n_wp and not (ends_with_rtl and legs == n_wp + 1):
+        fits = f"{n_wp} or {n_wp + 1}" if ends_with_rtl else f"{n_wp}"
+        end = "RETURN_TO_LAUNCH" if ends_with_rtl else "a WAYPOINT"
+        raise ValueError(f"{legs} leg speeds for a mission of {n_wp} WAYPOINTs ending with "
+                         f"{end}: it has {fits} legs")
+    # the leg each navigation item starts, by its index
     starts: dict[int, int] = {}
     k = 0
     for idx, it in enumerate(base):

@@ -837,7 +837,7 @@ class Vehicle:
         """``swap_after_s`` after landing and disarming: a full battery (once per landing)."""
         after = self.config.swap_after_s
         since = self._down_since_s
-        if after is None or since is None or self.armed or self.time_s - since < after:
+        if after is None or since is None or self.armed or self.time_s - since < after - 1e-9:
             return
         if self.battery_frac >= 1.0 and self.energy_used_j <= 0.0:
             return  # nothing used since the last full battery: nothing to swap

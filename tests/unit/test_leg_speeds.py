@@ -103,8 +103,21 @@ def test_the_hold_waypoint_ends_the_last_leg_and_starts_none() -> None:
     assert kinds(out) == [T, S, W, S, W, S, W]
     assert speeds_in(out) == [8.0, 9.0, 11.0]
     with pytest.raises(ValueError, match="4 leg speeds for a mission of 3 WAYPOINTs ending "
-                                         "with a hold WAYPOINT: it has 3 legs"):
+                                         "with a WAYPOINT: it has 3 legs"):
         with_leg_speeds(items, [8.0, 9.0, 11.0, 12.0], 10.0)
+
+
+def test_a_waypoint_over_the_pad_before_the_rtl_ends_the_last_leg() -> None:
+    """The way home flown at its own speed: RTL flies at WPNAV_SPEED, so the tour ends at
+    a WAYPOINT over the pad and the RETURN_TO_LAUNCH only lands; one speed per WAYPOINT."""
+    items = [MissionItem(T, *HOME, 40.0), MissionItem(W, 45.001, 7.601, 40.0, 5),
+             MissionItem(W, 45.002, 7.601, 40.0, 6), MissionItem(W, *HOME, 40.0),
+             MissionItem(R)]
+    out = with_leg_speeds(items, [8.0, 9.0, 11.0], 10.0)
+    assert kinds(out) == [T, S, W, S, W, S, W, R]
+    assert speeds_in(out) == [8.0, 9.0, 11.0]
+    out = with_leg_speeds(items, [8.0, 9.0, 11.0, 12.0], 10.0)  # RTL flies the 4th leg
+    assert kinds(out) == [T, S, W, S, W, S, W, S, R]
 
 
 def test_an_amended_mission_flies_its_first_leg_at_the_speed_in_effect() -> None:
@@ -119,9 +132,9 @@ def test_an_amended_mission_flies_its_first_leg_at_the_speed_in_effect() -> None
 
 def test_bad_leg_speeds_are_refused_and_old_changes_replaced() -> None:
     items = list(tour().items)
-    with pytest.raises(ValueError, match="5 leg speeds for a mission of 5 WAYPOINTs ending "
-                                         "with RETURN_TO_LAUNCH: it has 6 legs"):
-        with_leg_speeds(items, SPEEDS[:5], 10.0)
+    with pytest.raises(ValueError, match="4 leg speeds for a mission of 5 WAYPOINTs ending "
+                                         "with RETURN_TO_LAUNCH: it has 5 or 6 legs"):
+        with_leg_speeds(items, SPEEDS[:4], 10.0)
     with pytest.raises(ValueError, match="leg speeds must be finite numbers > 0"):
         with_leg_speeds(items, (7.0, 0.0, 1.0, 1.0, 1.0, 1.0), 10.0)
     with pytest.raises(ValueError, match="cruise_mps"):
