@@ -265,7 +265,7 @@ def test_the_drain_agrees_with_the_planners_prediction_within_5_percent(
     ratio = drained_wh(LAWNMOWER, stops, hold_s, speed_mps, model) / \
         predicted_wh(LAWNMOWER, stops, hold_s, speed_mps, model)
     assert ratio == pytest.approx(1.0, abs=0.05)
-    assert ratio == pytest.approx(1.0, abs=0.01)  # measured: within 0.5 %
+    assert ratio == pytest.approx(1.0, abs=0.01)  # measured: 0.994 to 0.998
 
 
 @settings(max_examples=3, deadline=None, derandomize=True)
