@@ -112,6 +112,19 @@ class FlightMission:
             nxt += 1
         return nxt
 
+    def leg_speed_mps(self, seq: int) -> float:
+        """The ground speed (m/s) the leg that ends at mission seq ``seq`` is flown at: the
+        last CHANGE_SPEED before it (:func:`with_leg_speeds`), ``cruise_speed_mps``
+        without one. As ArduCopter, a RETURN_TO_LAUNCH flies at ``cruise_speed_mps``
+        (its RTL_SPEED / WPNAV_SPEED) whatever was commanded."""
+        if 1 <= seq <= len(self.items) and \
+                self.items[seq - 1].kind is ItemKind.RETURN_TO_LAUNCH:
+            return self.cruise_speed_mps
+        for it in reversed(self.items[:max(seq - 1, 0)]):
+            if it.kind is ItemKind.CHANGE_SPEED:
+                return it.speed_mps
+        return self.cruise_speed_mps
+
     def leg_m(self, seq: int) -> float:
         """Horizontal length of the leg that ends at mission seq ``seq`` (m)."""
         prev = (self.home_lat_deg, self.home_lon_deg)

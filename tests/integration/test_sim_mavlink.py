@@ -625,6 +625,38 @@ def test_fault_low_battery(start_sim: StartSim) -> None:
     gcs.saw_text("Battery 1 is low")
 
 
+def test_energy_battery_leg_speed_and_swap(start_sim: StartSim) -> None:
+    """With the energy model the battery drains by it (BATTERY_STATUS energy_consumed at
+    1 Hz), a mission DO_CHANGE_SPEED sets the leg's ground speed, and --swap-after-s
+    swaps the battery once the vehicle has landed and disarmed."""
+    gcs = start_sim("--battery-wh=59.29", "--p-hover-w=122.7", "--p-cruise-w=114.8",
+                    "--cruise-mps=6.94", "--climb-j-per-m=48", "--descent-fraction=0.85",
+                    "--swap-after-s=5", "--wind=2,1")
+    m = mavutil.mavlink
+    items = waypoint_items(SQUARE_ENU_M[:1])
+    items.insert(2, (m.MAV_FRAME_MISSION, m.MAV_CMD_DO_CHANGE_SPEED, 1, 4.0, -1, 0, 0, 0, 0))
+    ack, _ = gcs.upload(items)
+    assert ack.type == m.MAV_MISSION_ACCEPTED
+    assert gcs.download()[2].param2 == 4.0
+    full = gcs.recv("BATTERY_STATUS")
+    assert (full.energy_consumed, full.battery_remaining) == (0, 100)
+    gcs.arm_takeoff()
+    assert gcs.set_mode(AUTO) == m.MAV_RESULT_ACCEPTED
+    gcs.recv("MISSION_CURRENT", timeout_s=20.0, cond=lambda mc: mc.seq == 3)  # on the leg
+    fast = gcs.recv("VFR_HUD", timeout_s=20.0, cond=lambda h: h.groundspeed > 3.9)
+    assert fast.groundspeed < 4.1  # 4 m/s, not --speed-mps 10
+    gcs.recv("HEARTBEAT", timeout_s=30.0,
+             cond=lambda hb: not hb.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)
+    used = gcs.recv("BATTERY_STATUS", cond=lambda b: b.energy_consumed > 0)
+    assert 0 < used.battery_remaining < 100
+    assert used.energy_consumed > 20 * 48 * 1.85 / 100  # at least the climb and descent
+    gcs.saw_text("Battery swapped (simulated)", timeout_s=10.0)
+    swapped = gcs.recv("BATTERY_STATUS", cond=lambda b: b.energy_consumed == 0)
+    assert swapped.battery_remaining == 100
+    assert gcs.command(m.MAV_CMD_DO_CHANGE_SPEED, 1, 6.0, -1) == m.MAV_RESULT_ACCEPTED
+    assert gcs.command(m.MAV_CMD_DO_CHANGE_SPEED, 2, 1.0, -1) == m.MAV_RESULT_UNSUPPORTED
+
+
 # ---- command line ----------------------------------------------------------------------------
 
 

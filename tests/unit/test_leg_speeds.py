@@ -207,6 +207,13 @@ def test_the_dos_seqs_are_skipped_between_navigation_items() -> None:
     assert (m.leg_m(5), m.leg_m(6)) == (plain.leg_m(3), plain.leg_m(4))
 
 
+def test_each_legs_speed_is_the_last_change_before_its_end() -> None:
+    m = speedy()  # 1 T, 2 S 7, 3 W(3), 4 S 12.5, 5 W(det), 6 W(2), 7 S 9, 8 W, 9 S 10, ..
+    assert [m.leg_speed_mps(s) for s in (1, 3, 5, 6, 8, 10, 12)] == \
+        [10.0, 7.0, 12.5, 12.5, 9.0, 10.0, 10.0]  # the RTL at its own (cruise) speed
+    assert tour().leg_speed_mps(3) == 10.0  # no change: the cruise speed
+
+
 def test_mission_current_jumping_over_a_change_counts_the_item_reached() -> None:
     core = FlightCore(speedy())
     while (action := core.next_action()) is not Action.POLL:  # upload .. take-off
