@@ -309,11 +309,9 @@ class MavlinkAutopilot:
         deadline = self._clock() + timeout_s
         while not self._events:
             now = self._clock()
-            if self._link_silent(now):
-                if not self._s.link_lost_reported:
-                    self._s.link_lost_reported = True
-                    return [LinkLost(now - self._s.last_heartbeat)]
-                return []
+            if self._link_silent(now) and not self._s.link_lost_reported:
+                self._s.link_lost_reported = True  # once; listening on, for its return
+                return [LinkLost(now - self._s.last_heartbeat)]
             if now >= deadline:
                 break
             self._pump(min(deadline, now + 0.5) - now)
