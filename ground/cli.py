@@ -52,7 +52,7 @@ if TYPE_CHECKING:
     # Kept out of start-up: importing it pulls numpy, scipy and pyproj, and the
     # allocation worker must be forked before those load.
     from uavcov.common.camera import CameraPlan
-    from uavcov.common.mission import Mission
+    from uavcov.common.mission import EnergySettings, Mission
 
     from .dashboard.server import HttpOptions
     from .plan_model import Plan
@@ -451,12 +451,28 @@ def _print_plan(plan: Plan, written: Sequence[Path]) -> None:
           f"overlap {100 * plan.overlap_fraction:.1f} %")
     if mission.camera is not None:
         print(f"  {_camera_line(mission.camera)}")
+    if mission.energy is not None:
+        print(f"  {_energy_line(mission.energy)}")
     for share in plan.shares:
-        print(f"  UAV {share.uav.id}: {len(share.poi_ids)} PoIs, est. tour "
-              f"{share.estimated_tour_m / 1000:.2f} km, {share.estimated_flight_s / 60:.1f} min")
+        line = (f"  UAV {share.uav.id}: {len(share.poi_ids)} PoIs, est. tour "
+                f"{share.estimated_tour_m / 1000:.2f} km, {share.estimated_flight_s / 60:.1f} min")
+        if share.sorties is not None:
+            n = share.sorties.count
+            line += (f" in {n} sortie{'s' if n != 1 else ''} ("
+                     + ", ".join(f"{wh:.1f}" for wh in share.sorties.energy_wh)
+                     + f" Wh; {n - 1} battery swap{'s' if n != 2 else ''} included)")
+        print(line)
     for path in written:
         print(f"  wrote {path}")
     sys.stdout.flush()
+
+
+def _energy_line(energy: EnergySettings) -> str:
+    """One line on the energy model: the usable battery, the wind and the swap time."""
+    m = energy.model
+    return (f"energy: {m.battery_wh:g} Wh battery, {m.usable_wh:.1f} Wh usable per sortie, "
+            f"wind {m.wind_mps:g} m/s from {m.wind_from_deg:g} deg, battery swap "
+            f"{energy.swap_s:g} s")
 
 
 def _camera_line(camera: CameraPlan) -> str:

@@ -21,6 +21,10 @@ the DO items in ``MAV_FRAME_MISSION`` (2). The two files hold the same mission:
 * ``uav-<id>.waypoints``: the ``QGC WPL 110`` text format that Mission Planner,
   QGroundControl and pymavlink (``mavwp.MAVWPLoader``) load; row 0 is home.
 
+A UAV flying in sorties (a mission with an energy model) has one flight per sortie, each
+from its pad and back, and so one pair of files per sortie: ``uav-<id>-sortie-<k>.plan``
+and ``uav-<id>-sortie-<k>.waypoints``, k = 1, 2, ... in flight order.
+
 :func:`qgc_plan` and :func:`waypoints_file` are pure; the ``write_*`` functions and
 :func:`read_qgc_plan` are the only ones that touch the file system. The formats and how to
 open the files are described in ``docs/flight-exports.md``.
@@ -107,14 +111,19 @@ class PlanFileError(InputError, ValueError):
     """
 
 
-def plan_file_name(uav_id: int) -> str:
-    """``uav-<id>.plan``."""
-    return f"uav-{uav_id}.plan"
+def _flight_stem(uav_id: int, sortie: int | None) -> str:
+    return f"uav-{uav_id}" if sortie is None else f"uav-{uav_id}-sortie-{sortie}"
 
 
-def waypoints_file_name(uav_id: int) -> str:
-    """``uav-<id>.waypoints``."""
-    return f"uav-{uav_id}.waypoints"
+def plan_file_name(uav_id: int, sortie: int | None = None) -> str:
+    """``uav-<id>.plan``; of one sortie (1, 2, ...) of a UAV flying in sorties,
+    ``uav-<id>-sortie-<k>.plan``."""
+    return f"{_flight_stem(uav_id, sortie)}.plan"
+
+
+def waypoints_file_name(uav_id: int, sortie: int | None = None) -> str:
+    """``uav-<id>.waypoints``; of one sortie, ``uav-<id>-sortie-<k>.waypoints``."""
+    return f"{_flight_stem(uav_id, sortie)}.waypoints"
 
 
 # ------------------------------------------------------------------------------ items

@@ -4,7 +4,8 @@ Top row, maps in ENU metres: (a) "Meshing": region outline with holes, no-fly zo
 hatched red, the clipped Voronoi cells, the PoIs and the base; (b) "Clusters": cells
 tinted per UAV, PoIs coloured by cluster, cluster centroids as black crosses; (c) "Planned
 paths": each UAV's tour in its colour from the base through its PoIs and detour points
-(white diamonds) back to the base. Bottom row: (d) the GA's best tour length (TPL, km) per
+(white diamonds) back to the base (a UAV flying in sorties: each sortie in its own dash
+pattern, numbered at its farthest point). Bottom row: (d) the GA's best tour length (TPL, km) per
 generation for each UAV, the paper's Figure 6 (d), with the legend; (e) CVT energy per
 meshing iteration.
 
@@ -46,6 +47,9 @@ _NO_FLY_RED = "#d62728"
 _CELL_GREY = "#8c8c8c"
 _TITLE_Y = 1.015  # an explicit title height skips matplotlib's costly auto-placement
 _DETOUR = -1
+#: Dash patterns of a UAV's sorties, in flight order (then again)
+_SORTIE_DASHES = ("solid", (0, (5, 2)), (0, (1, 1.5)), (0, (6, 2, 1, 2)), (0, (2, 2)),
+                  (0, (8, 2, 1, 2, 1, 2)))
 
 
 def render_plan_figure(plan: Plan, path: Path) -> None:
@@ -181,10 +185,28 @@ def _draw_base(ax: Axes, base_m: tuple[float, float]) -> None:
 
 def _draw_tours(ax: Axes, plan: Plan, colours: NDArray[np.float64],
                 labels: NDArray[np.intp]) -> None:
-    """Each UAV's tour polyline in its colour, its PoIs, and the detour points."""
+    """Each UAV's tour polyline in its colour, its PoIs, and the detour points; a UAV
+    flying in sorties has each drawn in its own dash pattern, numbered at its farthest
+    point from the base."""
     paths = [np.asarray(s.tour.path_m, dtype=float).reshape(-1, 2) for s in plan.shares]
-    if paths:
-        ax.add_collection(LineCollection(paths, colors=colours, linewidths=1.4, zorder=5))
+    single = [k for k, s in enumerate(plan.shares) if s.sorties is None]
+    if single:
+        ax.add_collection(LineCollection([paths[k] for k in single], colors=colours[single],
+                                         linewidths=1.4, zorder=5))
+    base = np.asarray(plan.mission.base_m, dtype=float)
+    for k, share in enumerate(plan.shares):
+        if share.sorties is None:
+            continue
+        sortie_paths = [np.asarray(p, dtype=float).reshape(-1, 2) for p in share.sorties.paths_m]
+        ax.add_collection(LineCollection(
+            sortie_paths, colors=[colours[k]], linewidths=1.4, zorder=5,
+            linestyles=[_SORTIE_DASHES[j % len(_SORTIE_DASHES)]
+                        for j in range(len(sortie_paths))]))
+        for j, path in enumerate(sortie_paths):
+            far = path[int(np.argmax(np.hypot(*(path - base).T)))]
+            ax.annotate(str(j + 1), far, xytext=(3, 3), textcoords="offset points",
+                        fontsize="x-small", fontweight="bold", color=colours[k], zorder=7,
+                        parse_math=False)
     if plan.pois_m.shape[0]:
         ax.scatter(plan.pois_m[:, 0], plan.pois_m[:, 1], s=10.0, c=colours[labels],
                    linewidths=0, zorder=6)
@@ -202,6 +224,10 @@ def _draw_tpl(ax: Axes, plan: Plan, colours: NDArray[np.float64]) -> None:
         history = np.asarray(share.tour.history_m, dtype=float).reshape(-1)
         label = (f"UAV {share.uav.id} ({len(share.poi_ids)} PoIs, "
                  f"{share.tour.length_m / 1000.0:.2f} km flyable)")
+        if share.sorties is not None:
+            label = (f"UAV {share.uav.id} ({len(share.poi_ids)} PoIs, "
+                     f"{share.tour.length_m / 1000.0:.2f} km in {share.sortie_count} sorties, "
+                     f"{share.estimated_flight_s / 60.0:.0f} min with swaps)")
         if history.size:
             (line,) = ax.plot(np.arange(1, history.size + 1), history / 1000.0, "-",
                               color=colours[k], linewidth=1.3, label=label)

@@ -4,7 +4,8 @@
 own pads, sequential landing, when a UAV out of contact is presumed lost, re-planning);
 :func:`make_assignments` turns a :class:`~uavcov.ground.plan_model.Plan` into one
 revision-0 :class:`~uavcov.common.schema.Assignment` per UAV with distinct cruise
-altitudes (:func:`cruise_altitudes`), pads (:func:`pad_offsets`) and take-off delays.
+altitudes (:func:`cruise_altitudes`), pads (:func:`pad_offsets`) and take-off delays, and
+with the mission's energy model (:func:`assignment_energy`) when it has one.
 """
 
 from __future__ import annotations
@@ -15,12 +16,14 @@ from dataclasses import dataclass
 from shapely.geometry import Point
 
 from uavcov.common.errors import InfeasibleMissionError
-from uavcov.common.schema import Assignment, AssignmentCamera
+from uavcov.common.mission import EnergySettings
+from uavcov.common.schema import Assignment, AssignmentCamera, AssignmentEnergy
 
 from .contact import ContactPolicy
 from .plan_model import Plan
 
-__all__ = ["FleetSettings", "cruise_altitudes", "make_assignments", "pad_offsets"]
+__all__ = ["FleetSettings", "assignment_energy", "cruise_altitudes", "make_assignments",
+           "pad_offsets"]
 
 
 @dataclass(frozen=True)
@@ -105,6 +108,7 @@ def make_assignments(plan: Plan, mission_id: str, fleet: FleetSettings) -> dict[
     camera = None if cam is None else AssignmentCamera(
         hold_s=float(cam.hold_s), yaw_deg=float(cam.yaw_deg) % 360.0, trigger="digicam",
         altitude_m=float(cam.altitude_m), gsd_cm=float(cam.gsd_cm))
+    energy = None if mission.energy is None else assignment_energy(mission.energy)
     out: dict[int, Assignment] = {}
     for rank, (share, alt) in enumerate(zip(shares, altitudes, strict=True)):
         ids = share.poi_ids
@@ -121,6 +125,18 @@ def make_assignments(plan: Plan, mission_id: str, fleet: FleetSettings) -> dict[
             land_on_clearance=fleet.sequential_landing, hold_timeout_s=fleet.hold_timeout_s,
             ga=r.ga, population=r.population, generations=r.generations,
             time_budget_s=r.time_budget_s, clearance_m=r.clearance_m,
-            seed=mission.seed, camera=camera,
+            seed=mission.seed, camera=camera, energy=energy,
         )
     return out
+
+
+def assignment_energy(energy: EnergySettings) -> AssignmentEnergy:
+    """The assignment's copy of the mission's ``[energy]`` (the agent splits its share
+    into sorties with it)."""
+    m = energy.model
+    return AssignmentEnergy(
+        battery_wh=float(m.battery_wh), reserve_fraction=float(m.reserve_fraction),
+        p_hover_w=float(m.p_hover_w), p_cruise_w=float(m.p_cruise_w),
+        cruise_mps=float(m.cruise_mps), climb_j_per_m=float(m.climb_j_per_m),
+        descent_fraction=float(m.descent_fraction), wind_mps=float(m.wind_mps),
+        wind_from_deg=float(m.wind_from_deg), swap_s=float(energy.swap_s))

@@ -35,7 +35,7 @@ from uavcov.common.antimeridian import geojson_line, split_at_antimeridian, unwr
 from uavcov.common.camera import CameraPlan
 from uavcov.common.flight_plan import CameraSettings, FlightPlan, Waypoint
 from uavcov.common.geometry import EnuFrame
-from uavcov.common.mission import NoFlyZone
+from uavcov.common.mission import EnergySettings, NoFlyZone
 
 from .exports import plan_file_name, qgc_plan_text, waypoints_file, waypoints_file_name
 from .plan_model import Plan, UavShare
@@ -78,9 +78,10 @@ _BASE = -2
 
 
 def flight_plans(plan: Plan) -> tuple[FlightPlan, ...]:
-    """One :class:`FlightPlan` per UAV, in fleet order, from its tour.
+    """One :class:`FlightPlan` per flight: UAV by UAV in fleet order, and for a UAV flying
+    in sorties one per sortie, in order (:func:`flights_by_uav` groups them).
 
-    Waypoints are the tour's path vertices without the base at both ends (PoIs and detour
+    Waypoints are the flight's path vertices without the base at both ends (PoIs and detour
     points, ``poi_id`` None for a detour), at the UAV's cruise altitude; home is the base,
     ``home_alt_m`` the frame origin's altitude; the fence holds every no-fly zone's exterior
     ring (counter-clockwise, open); ``camera`` the mission camera's hold and yaw (None
@@ -89,16 +90,24 @@ def flight_plans(plan: Plan) -> tuple[FlightPlan, ...]:
 
     Raises ValueError naming the UAV if a tour's path and tags disagree in length, the base
     is not at both ends, or the PoIs along the path are not ``poi_order`` or not the
-    cluster's ``poi_ids``.
+    cluster's ``poi_ids`` (and likewise for each sortie).
     """
+    return tuple(fp for flights in flights_by_uav(plan) for fp in flights)
+
+
+def flights_by_uav(plan: Plan) -> tuple[tuple[FlightPlan, ...], ...]:
+    """:func:`flight_plans` grouped per UAV, in fleet order: one flight for a share without
+    sorties (and for a UAV with no PoI), one per sortie otherwise."""
     mission = plan.mission
     legs_m: list[FloatArray] = []
-    tags: list[NDArray[np.intp]] = []
+    tags: list[list[NDArray[np.intp]]] = []
     for share in plan.shares:
-        path_m, poi = _checked_path(share)
-        inner = poi != _BASE
-        legs_m.append(path_m[inner])
-        tags.append(poi[inner])
+        flights = []
+        for path_m, poi in _checked_flights(share):
+            inner = poi != _BASE
+            legs_m.append(path_m[inner])
+            flights.append(poi[inner])
+        tags.append(flights)
     stacked = np.vstack([np.asarray([mission.base_m], dtype=float).reshape(1, 2), *legs_m])
     geo = mission.frame.to_geodetic(stacked)
     lat = [_deg(v) for v in geo[:, 0]]
@@ -108,29 +117,32 @@ def flight_plans(plan: Plan) -> tuple[FlightPlan, ...]:
               CameraSettings(hold_s=float(mission.camera.hold_s),
                              yaw_deg=float(mission.camera.yaw_deg)))
 
-    plans: list[FlightPlan] = []
+    out: list[tuple[FlightPlan, ...]] = []
     start = 1
-    for share, poi in zip(plan.shares, tags, strict=True):
+    for share, flights in zip(plan.shares, tags, strict=True):
         alt_m = _m(share.uav.altitude_m)
-        waypoints = tuple(
-            Waypoint(lat[start + j], lon[start + j], alt_m, None if p == _DETOUR else int(p))
-            for j, p in enumerate(poi)
-        )
-        start += len(poi)
-        plans.append(
-            FlightPlan(
-                uav_id=int(share.uav.id),
-                home_lat_deg=lat[0],
-                home_lon_deg=lon[0],
-                home_alt_m=_m(mission.frame.origin_alt_m),
-                takeoff_alt_m=alt_m,
-                cruise_speed_mps=float(share.uav.speed_mps),
-                waypoints=waypoints,
-                fence=fence,
-                camera=camera,
+        plans: list[FlightPlan] = []
+        for poi in flights:
+            waypoints = tuple(
+                Waypoint(lat[start + j], lon[start + j], alt_m, None if p == _DETOUR else int(p))
+                for j, p in enumerate(poi)
             )
-        )
-    return tuple(plans)
+            start += len(poi)
+            plans.append(
+                FlightPlan(
+                    uav_id=int(share.uav.id),
+                    home_lat_deg=lat[0],
+                    home_lon_deg=lon[0],
+                    home_alt_m=_m(mission.frame.origin_alt_m),
+                    takeoff_alt_m=alt_m,
+                    cruise_speed_mps=float(share.uav.speed_mps),
+                    waypoints=waypoints,
+                    fence=fence,
+                    camera=camera,
+                )
+            )
+        out.append(tuple(plans))
+    return tuple(out)
 
 
 def _camera_json(camera: CameraPlan | None) -> dict[str, Any] | None:
@@ -159,25 +171,53 @@ def _camera_json(camera: CameraPlan | None) -> dict[str, Any] | None:
 
 
 def _checked_path(share: UavShare) -> tuple[FloatArray, NDArray[np.intp]]:
-    """The tour's (m, 2) path and (m,) tags, checked against the tour and the cluster."""
+    """The tour's (m, 2) path and (m,) tags, checked against the tour and the cluster
+    (a share flown in sorties visits the base between them)."""
     tour = share.tour
-    path_m = np.asarray(tour.path_m, dtype=float).reshape(-1, 2)
-    poi = np.asarray(tour.path_poi).astype(np.intp).reshape(-1)
+    path_m, poi = _checked_tags(share, "tour", tour.path_m, tour.path_poi,
+                                tour.poi_order, inner_base=share.sorties is not None)
+    if sorted(int(p) for p in tour.poi_order) != sorted(int(p) for p in share.poi_ids):
+        raise ValueError(f"UAV {share.uav.id}: the tour does not visit exactly the cluster's "
+                         "poi_ids")
+    return path_m, poi
+
+
+def _checked_flights(share: UavShare) -> list[tuple[FloatArray, NDArray[np.intp]]]:
+    """Each flight's (m, 2) path and (m,) tags: the tour, or each sortie, checked."""
+    tour_path = _checked_path(share)
+    sorties = share.sorties
+    if sorties is None:
+        return [tour_path]
+    flights = [_checked_tags(share, f"sortie {k + 1}", path, tags, order, inner_base=False)
+               for k, (path, tags, order) in enumerate(zip(sorties.paths_m, sorties.path_pois,
+                                                           sorties.poi_orders, strict=True))]
+    if [p for o in sorties.poi_orders for p in o] != [int(p) for p in share.tour.poi_order]:
+        raise ValueError(f"UAV {share.uav.id}: the sorties do not fly tour.poi_order")
+    return flights
+
+
+def _checked_tags(share: UavShare, what: str, path: FloatArray, tags: NDArray[np.intp],
+                  order: tuple[int, ...] | list[int],
+                  *, inner_base: bool) -> tuple[FloatArray, NDArray[np.intp]]:
+    """One flight's path and tags: as long as each other, the base at both ends (and,
+    with ``inner_base``, allowed between them), its PoIs ``order``."""
+    path_m = np.asarray(path, dtype=float).reshape(-1, 2)
+    poi = np.asarray(tags).astype(np.intp).reshape(-1)
     who = f"UAV {share.uav.id}"
+    field = "tour." if what == "tour" else f"{what} "
     if path_m.shape[0] != poi.shape[0]:
-        raise ValueError(f"{who}: tour.path_m has {path_m.shape[0]} vertices but "
-                         f"tour.path_poi {poi.shape[0]} tags")
+        raise ValueError(f"{who}: {field}path_m has {path_m.shape[0]} vertices but "
+                         f"{field}path_poi {poi.shape[0]} tags")
     if poi.shape[0] < 2 or poi[0] != _BASE or poi[-1] != _BASE:
-        raise ValueError(f"{who}: tour.path_poi must start and end at the base (-2)")
+        raise ValueError(f"{who}: {field}path_poi must start and end at the base (-2)")
     middle = poi[1:-1]
-    if np.any((middle < 0) & (middle != _DETOUR)):
-        raise ValueError(f"{who}: tour.path_poi holds a tag other than a PoI id, -1 or -2 "
+    if np.any((middle < 0) & (middle != _DETOUR) & ((middle != _BASE) | (not inner_base))):
+        raise ValueError(f"{who}: {field}path_poi holds a tag other than a PoI id, -1 or -2 "
                          "between its ends")
     visited = [int(p) for p in middle if p >= 0]
-    if visited != [int(p) for p in tour.poi_order]:
-        raise ValueError(f"{who}: the PoIs along tour.path_m are not tour.poi_order")
-    if sorted(visited) != sorted(int(p) for p in share.poi_ids):
-        raise ValueError(f"{who}: the tour does not visit exactly the cluster's poi_ids")
+    if visited != [int(p) for p in order]:
+        raise ValueError(f"{who}: the PoIs along {field}path_m are not "
+                         f"{'tour.poi_order' if what == 'tour' else 'its poi_order'}")
     return path_m, poi
 
 
@@ -206,7 +246,7 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
     lower_bound = int(plan.lower_bound_pois)
     history = np.asarray(plan.energy_history, dtype=float)
     routing = mission.routing
-    fplans = flight_plans(plan)
+    flights = flights_by_uav(plan)
     timings: dict[str, Any] = {str(k): float(v) for k, v in plan.timings_s.items()}
     timings["tour_solve_s"] = {str(int(s.uav.id)): float(s.tour.solve_s) for s in plan.shares}
 
@@ -262,20 +302,8 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
             for i in range(n)
         ],
         "uavs": [
-            {
-                "id": int(share.uav.id),
-                "speed_mps": float(share.uav.speed_mps),
-                "endurance_s": float(share.uav.endurance_s),
-                "altitude_m": _m(share.uav.altitude_m),
-                "poi_ids": [int(i) for i in share.poi_ids],
-                "poi_count": len(share.poi_ids),
-                "centroid": {"x_m": _m(share.centroid_m[0]), "y_m": _m(share.centroid_m[1])},
-                "estimated_tour_m": _m(share.estimated_tour_m),
-                "estimated_flight_s": float(share.estimated_flight_s),
-                "autonomy_m": _m(share.uav.autonomy_m),
-                "tour": _tour_json(share, fp),
-            }
-            for share, fp in zip(plan.shares, fplans, strict=True)
+            _uav_json(share, fps, energy=mission.energy is not None)
+            for share, fps in zip(plan.shares, flights, strict=True)
         ],
         "coverage": {
             "covered_fraction": float(plan.coverage_fraction),
@@ -290,19 +318,87 @@ def plan_to_json(plan: Plan) -> dict[str, Any]:
         },
         "timings_s": timings,
     }
+    if mission.energy is not None:
+        doc["mission"]["energy"] = _energy_json(mission.energy)
     result = _plain(doc, "plan")
     assert isinstance(result, dict)
     return result
 
 
-def _tour_json(share: UavShare, fp: FlightPlan) -> dict[str, Any]:
+def _energy_json(energy: EnergySettings) -> dict[str, Any]:
+    """plan.json's ``mission.energy``: the battery model, the wind and the swap time."""
+    model = energy.model
+    return {
+        "battery_wh": float(model.battery_wh),
+        "reserve_fraction": float(model.reserve_fraction),
+        "usable_wh": float(model.usable_wh),
+        "p_hover_w": float(model.p_hover_w),
+        "p_cruise_w": float(model.p_cruise_w),
+        "cruise_mps": float(model.cruise_mps),
+        "climb_j_per_m": float(model.climb_j_per_m),
+        "descent_fraction": float(model.descent_fraction),
+        "wind_mps": float(model.wind_mps),
+        "wind_from_deg": float(model.wind_from_deg),
+        "swap_s": float(energy.swap_s),
+    }
+
+
+def _uav_json(share: UavShare, flights: tuple[FlightPlan, ...], *,
+              energy: bool) -> dict[str, Any]:
+    """One ``uavs[]`` entry; ``sorties`` only in a mission with an ``energy`` model (empty
+    for a UAV with no PoI)."""
+    doc: dict[str, Any] = {
+        "id": int(share.uav.id),
+        "speed_mps": float(share.uav.speed_mps),
+        "endurance_s": float(share.uav.endurance_s),
+        "altitude_m": _m(share.uav.altitude_m),
+        "poi_ids": [int(i) for i in share.poi_ids],
+        "poi_count": len(share.poi_ids),
+        "centroid": {"x_m": _m(share.centroid_m[0]), "y_m": _m(share.centroid_m[1])},
+        "estimated_tour_m": _m(share.estimated_tour_m),
+        "estimated_flight_s": float(share.estimated_flight_s),
+        "autonomy_m": _m(share.uav.autonomy_m),
+        "tour": _tour_json(share, _tour_waypoints(flights)),
+    }
+    sorties = share.sorties
+    if energy:
+        doc["sorties"] = []
+    if sorties is not None:
+        doc["sorties"] = [
+            {
+                "index": k + 1,
+                "poi_ids": [int(i) for i in sorties.poi_orders[k]],
+                "energy_wh": float(sorties.energy_wh[k]),
+                "flight_s": float(sorties.flight_s[k]),
+                "length_m": _m(sorties.lengths_m[k]),
+                "waypoints": _waypoints_json(fp.waypoints),
+                "leg_speeds_mps": [float(v) for v in np.asarray(sorties.leg_speeds_mps[k])],
+            }
+            for k, fp in enumerate(flights)
+        ]
+    return doc
+
+
+def _tour_waypoints(flights: tuple[FlightPlan, ...]) -> tuple[Waypoint, ...]:
+    """The waypoints of the flights one after the other, the base between two of them."""
+    out: list[Waypoint] = []
+    for k, fp in enumerate(flights):
+        if k:
+            out.append(Waypoint(fp.home_lat_deg, fp.home_lon_deg, fp.takeoff_alt_m, None))
+        out.extend(fp.waypoints)
+    return tuple(out)
+
+
+def _waypoints_json(waypoints: tuple[Waypoint, ...]) -> list[dict[str, Any]]:
+    return [{"lat_deg": w.lat_deg, "lon_deg": w.lon_deg, "alt_m": w.alt_m, "poi_id": w.poi_id}
+            for w in waypoints]
+
+
+def _tour_json(share: UavShare, waypoints: tuple[Waypoint, ...]) -> dict[str, Any]:
     tour = share.tour
     return {
         "poi_ids": [int(i) for i in tour.poi_order],
-        "waypoints": [
-            {"lat_deg": w.lat_deg, "lon_deg": w.lon_deg, "alt_m": w.alt_m, "poi_id": w.poi_id}
-            for w in fp.waypoints
-        ],
+        "waypoints": _waypoints_json(waypoints),
         "length_m": _m(tour.length_m),
         "flight_time_s": float(tour.flight_time_s),
         "generations": int(tour.generations),
@@ -332,8 +428,10 @@ def plan_to_geojson(plan: Plan) -> dict[str, Any]:
     Features, in this order, by ``properties.role``: ``area`` (the region of interest,
     holes kept), ``no_fly`` (one per zone), ``base``, ``cell`` (one per PoI, by id),
     ``poi`` (by id), ``cluster_centroid`` (one per UAV, in plan order), ``tour`` (one
-    LineString per UAV, base -> ... -> base, in plan order) and ``detour`` (one Point per
-    detour vertex, UAV by UAV in flight order). Polygon exteriors are counter-clockwise,
+    LineString per UAV, base -> ... -> base, in plan order; with sorties through the base
+    between them), ``sortie`` (one LineString per sortie, UAV by UAV, in flight order; only
+    in a mission with an energy model) and ``detour`` (one Point per detour vertex, UAV by
+    UAV in flight order). Polygon exteriors are counter-clockwise,
     holes clockwise. An empty cell, or a tour with fewer than two distinct vertices, has
     ``"geometry": null``.
     """
@@ -353,6 +451,10 @@ def plan_to_geojson(plan: Plan) -> dict[str, Any]:
 
     # One pass for every point and tour vertex too.
     paths_m = [_checked_path(s)[0] for s in plan.shares]
+    sorties = [(s, k) for s in plan.shares if s.sorties is not None
+               for k in range(s.sorties.count)]
+    sortie_paths_m = [path for s in plan.shares if s.sorties is not None
+                      for path, _ in _checked_flights(s)]
     detour_of = [np.asarray(s.tour.path_poi).reshape(-1) == _DETOUR for s in plan.shares]
     u = len(plan.shares)
     points_m = np.vstack(
@@ -360,12 +462,14 @@ def plan_to_geojson(plan: Plan) -> dict[str, Any]:
             np.asarray([mission.base_m], dtype=float),
             np.asarray([s.centroid_m for s in plan.shares], dtype=float).reshape(-1, 2),
             *paths_m,
+            *sortie_paths_m,
         ]
     )
     points_ll = _enu_to_lonlat(frame, points_m)
     base_ll, centroids_ll = points_ll[0], points_ll[1 : 1 + u]
-    bounds = np.cumsum([1 + u] + [p.shape[0] for p in paths_m])
-    paths_ll = [points_ll[a:b] for a, b in itertools.pairwise(bounds)]
+    bounds = np.cumsum([1 + u] + [p.shape[0] for p in (*paths_m, *sortie_paths_m)])
+    all_ll = [points_ll[a:b] for a, b in itertools.pairwise(bounds)]
+    paths_ll, sortie_paths_ll = all_ll[:u], all_ll[u:]
     pois_ll = np.round(plan.pois_geo[:, [1, 0]].astype(float), DEG_DECIMALS)
 
     features: list[dict[str, Any]] = [
@@ -395,6 +499,10 @@ def plan_to_geojson(plan: Plan) -> dict[str, Any]:
         for k, s in enumerate(plan.shares)
     ]
     features += [
+        _feature(_line(line), _sortie_properties(s, k))
+        for (s, k), line in zip(sorties, sortie_paths_ll, strict=True)
+    ]
+    features += [
         _feature(_point(lonlat), {"role": "detour", "uav_id": int(s.uav.id)})
         for k, s in enumerate(plan.shares)
         for lonlat in paths_ll[k][detour_of[k]]
@@ -411,6 +519,16 @@ def plan_to_geojson(plan: Plan) -> dict[str, Any]:
     return result
 
 
+def _sortie_properties(share: UavShare, k: int) -> dict[str, Any]:
+    """plan.geojson's properties of sortie ``k`` (0-based) of ``share``."""
+    plan = share.sorties
+    assert plan is not None
+    return {"role": "sortie", "uav_id": int(share.uav.id), "index": k + 1,
+            "of": int(plan.count), "poi_count": len(plan.poi_orders[k]),
+            "length_m": _m(plan.lengths_m[k]), "energy_wh": float(plan.energy_wh[k]),
+            "flight_s": float(plan.flight_s[k])}
+
+
 # ------------------------------------------------------------------------------ output
 
 
@@ -423,7 +541,8 @@ def write_plan_outputs(
 ) -> list[Path]:
     """Write plan.json, plan.geojson, plan.png (if ``figure`` is given) and, if
     ``flight_exports``, ``uav-<id>.plan`` and ``uav-<id>.waypoints`` for every UAV into
-    ``out_dir``.
+    ``out_dir`` (for a UAV flying in sorties, ``uav-<id>-sortie-<k>.plan`` and
+    ``.waypoints`` for each sortie k = 1, 2, ... instead).
 
     All-or-nothing: everything is serialised and rendered into a temporary directory
     beside ``out_dir`` first (``figure(plan, path)`` must write a PNG to ``path``), then
@@ -431,7 +550,8 @@ def write_plan_outputs(
     is left in ``out_dir``: files already moved are taken back and any previous version of
     them is restored. Other files in ``out_dir`` are never touched; ``out_dir`` (and its
     parents) are created if missing. Returns the written paths in the order json,
-    geojson, png, then ``.plan`` and ``.waypoints`` UAV by UAV in fleet order.
+    geojson, png, then ``.plan`` and ``.waypoints`` UAV by UAV in fleet order (sortie by
+    sortie).
 
     Raises ValueError if two UAVs share an id, and
     :class:`~uavcov.ground.exports.PlanFileError` (a ValueError) for a flight plan that
@@ -445,12 +565,16 @@ def write_plan_outputs(
     exports: list[tuple[str, bytes]] = []
     if flight_exports:
         seen: set[int] = set()
-        for fp in flight_plans(plan):
-            if fp.uav_id in seen:
-                raise ValueError(f"UAV id {fp.uav_id} appears twice in the plan")
-            seen.add(fp.uav_id)
-            exports.append((plan_file_name(fp.uav_id), qgc_plan_text(fp).encode()))
-            exports.append((waypoints_file_name(fp.uav_id), waypoints_file(fp).encode()))
+        for share, flights in zip(plan.shares, flights_by_uav(plan), strict=True):
+            uav_id = int(share.uav.id)
+            if uav_id in seen:
+                raise ValueError(f"UAV id {uav_id} appears twice in the plan")
+            seen.add(uav_id)
+            for k, fp in enumerate(flights):
+                sortie = None if share.sorties is None else k + 1
+                exports.append((plan_file_name(uav_id, sortie), qgc_plan_text(fp).encode()))
+                exports.append((waypoints_file_name(uav_id, sortie),
+                                waypoints_file(fp).encode()))
 
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp",

@@ -8,11 +8,15 @@ Produced by :func:`uavcov.ground.planner.plan_mission`, written out by
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from uavcov.common.mission import Mission, UavSpec
+
+if TYPE_CHECKING:  # the splitter is only imported by missions with an energy model
+    from uavcov.common.planning.sorties import SortiePlan
 
 __all__ = ["Plan", "UavShare", "UavTour"]
 
@@ -28,6 +32,13 @@ class UavTour:
     hold at every PoI included, :func:`~uavcov.common.planning.tour_time.estimated_flight_s`);
     solve_s: GA wall time; generations: GA generations run; history_m: (generations,) best
     tour length after each.
+
+    A share flown in sorties (:attr:`UavShare.sorties`) has as its tour the sorties one
+    after the other: path_m runs base -> sortie 1 -> base -> sortie 2 -> ... -> base (-2
+    at every visit of the base), poi_order is theirs in flight order, length_m their
+    total, flight_time_s their airborne time (the swaps not included); solve_s holds the
+    GA and the split, generations and history_m are the GA's on the share's single tour
+    before the split.
     """
 
     poi_order: tuple[int, ...]
@@ -45,23 +56,38 @@ class UavShare:
     """One UAV's cluster of PoIs and its tour.
 
     poi_ids: ascending PoI ids of the cluster; centroid_m: the cluster centre (ENU m);
-    tour: the GA tour through them (its length is what the feasibility check used).
+    tour: the GA tour through them (its length is what the feasibility check used);
+    sorties: with an energy model (``Mission.energy``) the share split into flights from
+    the base and back, each within one battery (the tour is then their concatenation);
+    None without one, or for a UAV with no PoI.
     """
 
     uav: UavSpec
     poi_ids: tuple[int, ...]
     centroid_m: tuple[float, float]
     tour: UavTour
+    sorties: SortiePlan | None = None
 
     @property
     def estimated_tour_m(self) -> float:
-        """Flyable tour length (m)."""
+        """Flyable tour length (m); with sorties, all of them."""
         return self.tour.length_m
 
     @property
     def estimated_flight_s(self) -> float:
-        """Estimated tour time (s): :attr:`UavTour.flight_time_s`."""
+        """Estimated mission time of the UAV (s): :attr:`UavTour.flight_time_s`, or with
+        sorties their flights and the battery swaps between them
+        (:attr:`SortiePlan.mission_s`)."""
+        if self.sorties is not None:
+            return float(self.sorties.mission_s)
         return self.tour.flight_time_s
+
+    @property
+    def sortie_count(self) -> int:
+        """Flights the share takes: its sorties, or 1 (0 for a UAV with no PoI)."""
+        if self.sorties is not None:
+            return int(self.sorties.count)
+        return 1 if self.poi_ids else 0
 
 
 @dataclass(frozen=True)

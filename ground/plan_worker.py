@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import sys
 from collections.abc import Callable
 from types import TracebackType
@@ -29,6 +30,10 @@ __all__ = ["PlanWorker"]
 
 
 def _preload() -> None:
+    # The worker is forked with the shell's SIGTERM handler (a KeyboardInterrupt); a plan
+    # refused before its allocation terminates the worker (SIGTERM) perhaps mid-import:
+    # it must then end quietly, not print that interrupt's traceback.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     import sklearn.cluster  # noqa: F401
 
     import uavcov.common.planning.allocation  # noqa: F401
