@@ -8,7 +8,9 @@ Prints one JSON object, every figure beside a reference measured in the same run
   ``ground.planner.plan_mission`` (``plain_s``, the reference); then
   :func:`~uavcov.common.planning.sorties.solve_sorties` splits every UAV's share into
   sorties exactly as the planner calls it, with the planned tour as ``giant_order``
-  (``sorties_s``, the sum over the shares). Target: ``sorties_over_plain`` <= 0.2;
+  (``sorties_s``, the sum over the shares). Target: ``sorties_over_plain`` <= 0.2, in
+  wall time and in this process's CPU time (``_cpu``: the same on a quiet machine, and
+  steadier on a shared one, every stage being single-threaded);
 * ``cases``: ``solve_sorties``'s mission time (the sorties' flight times plus a battery
   swap between two) against :func:`~uavcov.common.planning.sorties.naive_sorties`, the
   issue's reference (the same giant tour flown in order and cut where the battery runs
@@ -88,11 +90,11 @@ def _share_args(plan: Plan, j: int) -> dict[str, Any]:
 def bench_overhead(pois: int) -> tuple[dict[str, Any], Plan]:
     """Plain planning against the sortie split of every share, wall seconds."""
     mission = scenario(pois)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     plan = plan_mission(mission)
-    plain_s = time.perf_counter() - t0
+    plain_s, plain_cpu_s = time.perf_counter() - t0, time.process_time() - c0
     rows = []
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     for j in range(len(plan.shares)):
         args = _share_args(plan, j)
         s = solve_sorties(mission.base_m, rng=np.random.default_rng(j), model=mavic(40.0),
@@ -100,10 +102,12 @@ def bench_overhead(pois: int) -> tuple[dict[str, Any], Plan]:
                           **args)
         rows.append({"uav": plan.shares[j].uav.id, "pois": len(args["poi_ids"]),
                      "sorties": s.count, "solve_s": s.solve_s})
-    sorties_s = time.perf_counter() - t1
+    sorties_s, sorties_cpu_s = time.perf_counter() - t1, time.process_time() - c1
     return {"scenario": "paper-scenario-2", "pois": pois, "plain_s": plain_s,
-            "plain_timings_s": plan.timings_s, "sorties_s": sorties_s,
-            "sorties_over_plain": sorties_s / plain_s, "shares": rows,
+            "plain_cpu_s": plain_cpu_s, "plain_timings_s": plan.timings_s,
+            "sorties_s": sorties_s, "sorties_cpu_s": sorties_cpu_s,
+            "sorties_over_plain": sorties_s / plain_s,
+            "sorties_over_plain_cpu": sorties_cpu_s / plain_cpu_s, "shares": rows,
             "target": TARGET_OVERHEAD}, plan
 
 
@@ -138,7 +142,8 @@ def lattice() -> np.ndarray:
     """625 PoIs, 40 m apart on a 1 km square, jittered 3 m (fixed seed)."""
     xs, ys = np.meshgrid(np.arange(20.0, 1000.0, 40.0), np.arange(20.0, 1000.0, 40.0))
     pts = np.column_stack([xs.ravel(), ys.ravel()])
-    return pts + np.random.default_rng(1).normal(0.0, 3.0, pts.shape)
+    out: np.ndarray = pts + np.random.default_rng(1).normal(0.0, 3.0, pts.shape)
+    return out
 
 
 def bench_cases(plan: Plan, quick: bool) -> list[dict[str, Any]]:

@@ -389,8 +389,9 @@ def tour_leg_costs(path_m: FloatArray, stops: NDArray[np.bool_], *, speed_mps: f
         into = np.clip(x_m - up_m - cruise_m, 0.0, down_m)
         falling = t_up + cruise_m / safe_peak + \
             (peak - np.sqrt(np.maximum(peak ** 2 - 2.0 * a * into, 0.0))) / a
-        return np.where(x_m <= up_m, rising,
-                        np.where(x_m <= up_m + cruise_m, cruising, falling))
+        out: FloatArray = np.where(x_m <= up_m, rising,
+                                   np.where(x_m <= up_m + cruise_m, cruising, falling))
+        return out
 
     to_air = speed_mps / g
     slope = (model.p_cruise_w - model.p_hover_w) / model.cruise_mps

@@ -8,23 +8,27 @@ the PoIs with a camera) plus ``swap_s`` for each battery swap between two sortie
 
 The method is route-first, cluster-second (docs/sorties.md):
 
-1. a *giant tour*: the share's closed tour from the pad (the GA's, or ``giant_order``);
-2. an exact *split* of it (Prins' split): a shortest path over its positions where a
+1. *giant orders* of all the share's PoIs: the share's closed tour from the pad (the GA's,
+   or ``giant_order``), parallel lanes from the pad flown out and back in turn, and
+   petals about the pad (as many as the tour's energy needs, and one or two more), each
+   petal a closed tour of its own;
+2. an exact *split* of each (Prins' split): a shortest path over its positions where a
    sortie is a run of consecutive PoIs, costing its flight time plus one swap, allowed
-   while its energy fits; flown forward and backward (the wind makes them differ),
+   while its energy fits; flown forward and backward in wind (which makes them differ),
    with each leg's energy and time taken from the same model on the flyable path
    (exact with a camera, every PoI then being flown rest to rest; close without);
-3. each sortie re-ordered as its own closed tour from the pad (2-opt and Or-opt), kept
-   only when its exact time is no worse and its energy still fits;
-4. the sorties, read as a new giant tour in the order of their bearing from the pad,
-   split again (a boundary may move between two neighbours) while the mission shortens.
+3. on the best two splits, each sortie re-ordered as its own closed tour from the pad
+   (2-opt and Or-opt), kept only when its exact time is no worse and its energy fits;
+4. the sorties, read as a new giant order by their bearing from the pad, split again (a
+   boundary may move between two neighbours) while the mission shortens;
+5. each sortie of the best plan solved once more by the memetic GA, kept when faster.
 
 Every sortie returned is verified on its final flyable path with the exact model; one
 the split's estimate let through above the budget makes the split run again with a
 smaller budget (and, at worst, is halved). :func:`naive_sorties` is the benchmark's
-reference: the giant tour flown in its order and cut where the battery runs out.
+reference: the share's tour flown in its order and cut where the battery runs out.
 
-Deterministic given ``rng`` (used only by the GA when no ``giant_order`` is given).
+Deterministic given ``rng`` (the GA's tour when no ``giant_order`` is given, and step 5).
 ENU metres, seconds, joules inside, Wh in the plan.
 """
 
@@ -54,7 +58,7 @@ from .flyable import FlyableSpace
 from .progress import ProgressFn
 from .routing import BASE_VERTEX, DETOUR_VERTEX, tour_solver
 from .tour_time import WPNAV_ACCEL_MPS2
-from .tsp_ga import neighbour_lists
+from .tsp_ga import neighbour_lists, solve_enhanced
 
 __all__ = ["SortiePlan", "naive_sorties", "solve_sorties"]
 
@@ -64,8 +68,10 @@ IntArray = NDArray[np.intp]
 _J_PER_WH = 3600.0
 _MAX_MARGIN_ROUNDS = 8  # re-splits with a smaller budget before halving what still exceeds
 _MAX_RESPLITS = 3  # rounds of step 4
-_LANE_WIDTHS = (1.0, 1.5)
+_LANE_WIDTHS = (1.0,)
 _IMPROVED = 2  # the best splits improved (steps 3 and 4)
+_POLISH_POPULATION = 4  # the GA's population in step 5
+_POLISH_STALL = 30  # and the generations without a better tour it stops after
 _TOL_J = 0.5  # J: the vectorised sums may differ from tour_energy_j by rounding (~1e-4 J)
 
 
@@ -445,6 +451,25 @@ def _reorder(share: _Share, flown: _Flown) -> _Flown:
     return best
 
 
+def _polish(share: _Share, flown: _Flown, rng: np.random.Generator) -> _Flown:
+    """Step 5: the sortie's tour solved again by the memetic GA (:func:`.tsp_ga.solve_enhanced`)
+    from the pad, on :func:`_proxy`; kept when its exact time is shorter and it fits."""
+    k = len(flown.run)
+    if k < 4:
+        return flown
+    sub = np.asarray(flown.run, dtype=np.intp)
+    cost = np.ascontiguousarray(_proxy(share, share.distances(sub)))
+    result = solve_enhanced(cost, rng, population=_POLISH_POPULATION,
+                            stall_generations=_POLISH_STALL)
+    order = tuple(int(i) for i in sub[np.asarray(result.order[1:], dtype=np.intp) - 1])
+    best = flown
+    for candidate in (order, order[::-1]):
+        f = share.fly(candidate)
+        if share.fits(f) and f.flight_s < best.flight_s - 1e-9:
+            best = f
+    return best
+
+
 def _bearing_order(share: _Share, flown: Sequence[_Flown]) -> IntArray:
     """The sorties as one giant order: sorted by the bearing of their centroid from the
     pad, each run so that it turns anticlockwise about the pad."""
@@ -463,7 +488,7 @@ def _bearing_order(share: _Share, flown: Sequence[_Flown]) -> IntArray:
 def _improve(share: _Share, flown: list[_Flown],
              star: tuple[FloatArray, ...]) -> list[_Flown]:
     """Steps 3 and 4: re-order each sortie; split the sorties again as one giant order
-    (two rotations of it, both directions) while the mission gets shorter."""
+    (from two places in it) while the mission gets shorter."""
     flown = [_reorder(share, f) for f in flown]
     best_s = _mission_s(share, flown)
     for _ in range(_MAX_RESPLITS):
@@ -549,17 +574,20 @@ def _petal_orders(share: _Share, counts: Sequence[int]) -> list[IntArray]:
     by_angle = np.argsort(np.mod(theta - origin, 2 * np.pi), kind="stable")
     orders = []
     for k in counts:
-        if not 1 < k <= share.n:
-            continue
-        parts = []
-        for petal in np.array_split(by_angle, k):
-            half = petal.shape[0] // 2
-            out, back = petal[:half], petal[half:]
-            first = np.concatenate([out[np.argsort(r[out], kind="stable")],
-                                    back[np.argsort(-r[back], kind="stable")]])
-            parts.append(np.asarray(_local_tour(share, first.tolist()), dtype=np.intp))
-        orders.append(np.concatenate(parts))
+        if 1 < k <= share.n:
+            tours = [_petal_tour(share, g, r) for g in np.array_split(by_angle, k)]
+            orders.append(np.concatenate(tours))
     return orders
+
+
+def _petal_tour(share: _Share, petal: IntArray, r: FloatArray) -> IntArray:
+    """A petal's PoIs out along the first half of its bearings and back along the other,
+    improved by :func:`_local_tour`."""
+    half = petal.shape[0] // 2
+    out, back = petal[:half], petal[half:]
+    first = np.concatenate([out[np.argsort(r[out], kind="stable")],
+                            back[np.argsort(-r[back], kind="stable")]])
+    return np.asarray(_local_tour(share, first.tolist()), dtype=np.intp)
 
 
 def _petal_counts(share: _Share, t: _Tables) -> tuple[int, ...]:
@@ -694,7 +722,7 @@ def solve_sorties(pad_m: ArrayLike, pois_m: ArrayLike, poi_ids: Sequence[int],
         return _plan(share, [_reorder(share, whole)], t0, generations, history)
     # step 2 on every giant order, by its estimate; steps 3 and 4 on the best few
     both_ways = share.model.wind_mps > 0  # in still air a split reads the same backwards
-    estimates = []
+    estimates: list[tuple[float, int, _Tables]] = []
     first = _tables(share, seq, star)
     petals = _petal_orders(share, _petal_counts(share, first))
     for giant in (seq, *_lane_orders(share, _LANE_WIDTHS), *petals):
@@ -705,8 +733,8 @@ def solve_sorties(pad_m: ArrayLike, pois_m: ArrayLike, poi_ids: Sequence[int],
     estimates.sort(key=lambda item: item[:2])
     best = [_improve(share, _feasible_split(share, tables)[0], star)
             for _, _, tables in estimates[:_IMPROVED]]
-    return _plan(share, min(best, key=lambda f: _mission_s(share, f)), t0, generations,
-                 history)
+    chosen = min(best, key=lambda f: _mission_s(share, f))
+    return _plan(share, [_polish(share, f, rng) for f in chosen], t0, generations, history)
 
 
 def naive_sorties(pad_m: ArrayLike, pois_m: ArrayLike, poi_ids: Sequence[int],

@@ -47,7 +47,8 @@ def model(battery_wh: float = 8.0, **kw: Any) -> EnergyModel:
 def grid(n_side: int = 8, spacing_m: float = 50.0, seed: int = 3) -> np.ndarray:
     xs, ys = np.meshgrid(np.arange(n_side) * spacing_m, np.arange(n_side) * spacing_m)
     pts = np.column_stack([xs.ravel(), ys.ravel()]) + 20.0
-    return pts + np.random.default_rng(seed).normal(0.0, 2.0, pts.shape)
+    out: np.ndarray = pts + np.random.default_rng(seed).normal(0.0, 2.0, pts.shape)
+    return out
 
 
 def solve(pad: Any, pois: np.ndarray, *, naive: bool = False, no_fly: Any = (),

@@ -1,0 +1,54 @@
+"""Issue 17's targets for the sortie split, checked on bench/bench_sorties.py's JSON
+(``pytest -m bench``): splitting every share of a 2,000-PoI plan adds no more than 20 % to
+planning it, and on each benchmark case the split's mission (flights and battery swaps) is
+at least 10 % shorter than the naive cut of the same tour, every sortie within its battery.
+
+Heavy (a minute or two): excluded from the default suite by the ``bench`` marker.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+BENCH = Path(__file__).resolve().parents[2] / "bench" / "bench_sorties.py"
+
+
+@pytest.fixture(scope="module")
+def report() -> dict[str, Any]:
+    run = subprocess.run([sys.executable, str(BENCH)], check=True, capture_output=True,
+                         text=True, timeout=1800)
+    doc: dict[str, Any] = json.loads(run.stdout)
+    return doc
+
+
+@pytest.mark.bench
+def test_the_split_adds_at_most_a_fifth_to_planning_2000_pois(report: dict[str, Any]) -> None:
+    overhead = report["overhead"]
+    assert overhead["pois"] == 2000
+    assert overhead["target"] == 0.2
+    # CPU time: the split and the planning are both single-threaded, and the CPU time of
+    # the process does not count what other work on a shared machine takes from it
+    assert overhead["sorties_over_plain_cpu"] <= 0.2, overhead
+
+
+@pytest.mark.bench
+def test_every_case_flies_its_mission_at_least_ten_percent_faster_than_the_naive_cut(
+        report: dict[str, Any]) -> None:
+    assert report["target_ratio"] == 0.90
+    cases = report["cases"]
+    assert len(cases) >= 8
+    for case in cases:
+        assert case["naive_sorties"] >= 3, case  # the cases are long missions
+        assert case["ratio"] <= 0.90, case
+
+
+@pytest.mark.bench
+def test_every_sortie_fits_its_battery(report: dict[str, Any]) -> None:
+    for case in report["cases"]:
+        assert case["max_energy_wh"] <= case["usable_wh"], case
