@@ -325,7 +325,7 @@ def _check_reach(mission: Mission, model: EnergyModel, pois_m: FloatArray,
         if empty_wh > model.usable_wh:
             raise InfeasibleMissionError(
                 f"{head} up to its {uav.altitude_m:g} m and back down: that alone takes "
-                f"{empty_wh:.1f} Wh; {fix}, or fly lower")
+                f"{empty_wh:.1f} Wh; take a larger battery or fly lower")
         lo, hi = 0.0, d
         while hi - lo > 1.0:
             mid = 0.5 * (lo + hi)

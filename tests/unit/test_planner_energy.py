@@ -161,7 +161,8 @@ def test_a_battery_that_cannot_even_climb_to_the_cruise_altitude_is_refused(
     with pytest.raises(InfeasibleMissionError,
                        match=r"energy\.battery_wh: 12 \(usable 9\.6 Wh\) cannot take UAV 1 "
                              r"\(nor any other UAV of the fleet\) up to its 40 m and back "
-                             r"down: that alone takes 1[0-9.]+ Wh"):
+                             r"down: that alone takes 1[0-9.]+ Wh; take a larger battery or "
+                             r"fly lower$"):
         plan_mission(with_model(mission, climb_j_per_m=700.0))
 
 
