@@ -35,6 +35,7 @@ from uavcov.onboard.sim.model import (
     CMD_NAV_TAKEOFF,
     CMD_NAV_WAYPOINT,
     IDLE_POWER_FRACTION,
+    Faults,
     MissionItem,
     Mode,
     Severity,
@@ -351,6 +352,18 @@ def test_a_landing_costs_the_descent_fraction_of_its_metres_and_disarmed_nothing
     v.step(60.0)
     assert v.energy_used_j == before
     assert v.battery_pct == pytest.approx(100.0 * (1.0 - before / (59.29 * 3600.0)))
+
+
+def test_the_low_battery_fault_leaves_a_tenth_of_the_energy_model_battery() -> None:
+    v = energy_vehicle(still_model(), 10.0, faults=Faults(low_battery_at_s=3.0))
+    assert v.set_mode(Mode.GUIDED) is None
+    assert v.arm() is None
+    assert v.takeoff(20.0) is None
+    v.step(5.0)
+    texts = [e.text for e in v.drain_events() if e.kind == "text"]
+    assert any(t.startswith("Battery 1 is low") for t in texts)
+    assert v.battery_pct < 10.0  # 10 % at 3 s, then the climb drains on
+    assert v.energy_used_j >= 0.9 * 59.29 * 3600.0
 
 
 def test_without_the_energy_model_the_flat_drain_is_as_before() -> None:
