@@ -19,6 +19,7 @@ from uavcov.common.schema import (
     SCHEMA_VERSION,
     Assignment,
     AssignmentCamera,
+    AssignmentEnergy,
     Capture,
     Command,
     CommandAck,
@@ -26,6 +27,7 @@ from uavcov.common.schema import (
     MissionSummary,
     Progress,
     SchemaError,
+    Sortie,
     Telemetry,
     Tour,
     Track,
@@ -104,10 +106,32 @@ def track() -> Track:
                  sent_unix_s=1714550002.0)
 
 
-MESSAGES: list[Message] = [assignment(), camera_assignment(), tour(), telemetry(), progress(),
-                           capture(), track(), mission(), command(), ack()]
-IDS = [m.KIND if m != camera_assignment() else "assignment+camera"
-       for m in MESSAGES]
+ENERGY = AssignmentEnergy(battery_wh=59.29, reserve_fraction=0.25, p_hover_w=122.7,
+                          p_cruise_w=114.8, cruise_mps=6.94, climb_j_per_m=48.0,
+                          descent_fraction=0.85, wind_mps=3.0, wind_from_deg=315.0, swap_s=180.0)
+
+
+def energy_assignment() -> Assignment:
+    return dataclasses.replace(assignment(), energy=ENERGY)
+
+
+def sortie_tour() -> Tour:
+    return dataclasses.replace(tour(), sorties=((7,), (3, 11)), sortie_energy_wh=(12.5, 30.25))
+
+
+def sortie() -> Sortie:
+    return Sortie(uav=2, mission_id="m-20240501-1", revision=0, index=2, state="done",
+                  poi_ids=(3, 11), visited=(3, 11), predicted_wh=30.25, used_wh=28.9,
+                  start_t_s=400.0, end_t_s=650.5, sent_unix_s=1714550003.0)
+
+
+MESSAGES: list[Message] = [assignment(), camera_assignment(), energy_assignment(), tour(),
+                           sortie_tour(), telemetry(), progress(), capture(), track(), sortie(),
+                           mission(), command(), ack()]
+_VARIANTS = {id(m): name for m, name in ((MESSAGES[1], "assignment+camera"),
+                                           (MESSAGES[2], "assignment+energy"),
+                                           (MESSAGES[4], "tour+sorties"))}
+IDS = [_VARIANTS.get(id(m), m.KIND) for m in MESSAGES]
 
 
 def doc_of(message: Message) -> dict[str, Any]:
@@ -373,6 +397,21 @@ def test_out_of_range_values_are_named(message: Message, name: str, value: objec
     err = refused(with_field(message, name, value))
     assert err.field == field, str(err)
     assert says in str(err), str(err)
+
+
+def test_sorties_must_split_the_tour_in_its_order_with_one_energy_each() -> None:
+    err = refused(with_field(sortie_tour(), "sorties", [[3], [7, 11]]))
+    assert err.field == "sorties"
+    assert "does not split poi_order" in str(err)
+    err = refused(with_field(sortie_tour(), "sortie_energy_wh", [12.5]))
+    assert err.field == "sortie_energy_wh"
+    err = refused(with_field(sortie(), "state", "swapping"))
+    assert err.field == "state"
+    err = refused(with_field(energy_assignment(), "energy", {**dataclasses.asdict(ENERGY),
+                                                               "swap_s": -1.0}))
+    assert err.field == "energy.swap_s"
+    assert decode(encode(tour())) == tour()  # without sorties: left out, None again
+    assert "sorties" not in msgpack.unpackb(encode(tour()))
 
 
 def test_pois_and_ids_must_match() -> None:
