@@ -305,6 +305,10 @@ def _add_start_flags(start: argparse.ArgumentParser) -> None:
                        "size of the mission)")
     fleet.add_argument("--speedup", type=float, default=1.0,
                        help="local fleet: simulated seconds per wall second (1)")
+    fleet.add_argument("--swap-after-s", type=float, metavar="S",
+                       help="local fleet: each simulator swaps the battery of a UAV landed "
+                       "between two sorties after S simulated seconds (default: never; "
+                       "then `battery-swapped --uav N`)")
 
 
 def _mission_from_args(args: argparse.Namespace) -> Mission:
@@ -508,6 +512,7 @@ class _StartArgs:
     namespace: str = "uavcov"
     local_fleet: int | None = None
     speedup: float = 1.0
+    swap_after_s: float | None = None
     timeout_s: float | None = None
     status_interval_s: float = 5.0
     altitude_separation_m: float = 5.0
@@ -531,6 +536,7 @@ class _StartArgs:
             state_dir=args.state_dir, report=args.report, listen=tuple(args.listen),
             connect=tuple(args.connect), zenoh_config=args.zenoh_config,
             namespace=args.namespace, local_fleet=args.local_fleet, speedup=args.speedup,
+            swap_after_s=args.swap_after_s,
             timeout_s=args.timeout, status_interval_s=args.status_interval,
             altitude_separation_m=args.altitude_separation,
             takeoff_stagger_s=args.takeoff_stagger, pad_spacing_m=args.pad_spacing,
@@ -551,7 +557,8 @@ class _StartArgs:
                             ("--lost-cap", self.lost_cap_s),
                             ("--altitude-separation", self.altitude_separation_m),
                             ("--takeoff-stagger", self.takeoff_stagger_s),
-                            ("--pad-spacing", self.pad_spacing_m)):
+                            ("--pad-spacing", self.pad_spacing_m),
+                            ("--swap-after-s", self.swap_after_s)):
             if value is not None and not value >= 0:
                 raise InputError("command line", flag, f"{value} must not be negative")
         if self.http is not None:
@@ -598,7 +605,7 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
     from uavcov.common.zenoh_bus import ZenohSettings, open_bus, zenoh_config
 
     from .fleet_plan import FleetSettings
-    from .local_fleet import LocalFleet, free_loopback_port
+    from .local_fleet import LocalFleet, free_loopback_port, simulator_args
     from .station import StationOptions, run_station
 
     listen = sa.listen
@@ -624,7 +631,8 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
     if sa.local_fleet:
         endpoint = (listen or sa.connect)[0]
         fleet = LocalFleet([u.id for u in mission.fleet], endpoint, state_dir / "agents",
-                           namespace=sa.namespace, speedup=sa.speedup)
+                           namespace=sa.namespace, speedup=sa.speedup,
+                           extra_args=simulator_args(mission.energy, sa.swap_after_s))
     # Bus callbacks (Zenoh's threads) only stamp and enqueue, but each needs the GIL: with
     # Python's default 5 ms switch interval, 50 of them queued behind a busy main thread
     # wait up to 5 ms each. 0.5 ms keeps their delivery stamps within a few ms of arrival.
@@ -714,7 +722,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 timeout_s=args.timeout, figure=not args.no_figure,
                 http=None if args.no_http else args.http, http_fallback=True,
                 one_terminal_stream=_one_terminal_stream(args)))
-        if args.command in ("rtl", "pause", "resume", "replay"):
+        if args.command in ("rtl", "pause", "resume", "battery-swapped", "replay"):
             from .operator_cli import run_operator
 
             return run_operator(args, sys.stdout)
