@@ -67,7 +67,7 @@ IntArray = NDArray[np.intp]
 
 _J_PER_WH = 3600.0
 _MAX_MARGIN_ROUNDS = 8  # re-splits with a smaller budget before halving what still exceeds
-_MAX_RESPLITS = 3  # rounds of step 4
+_MAX_RESPLITS = 1  # rounds of step 4 (more seldom pay)
 _LANE_WIDTHS = (1.0,)
 _IMPROVED = 2  # the best splits improved (steps 3 and 4)
 _POLISH_POPULATION = 4  # the GA's population in step 5
