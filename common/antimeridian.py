@@ -48,7 +48,8 @@ def unwrap_lon(lon_deg: ArrayLike, ref_lon_deg: float) -> FloatArray:
     ±180)."""
     lon = np.asarray(lon_deg, dtype=float)
     turns = np.round((ref_lon_deg - lon) / 360.0)
-    return lon + 360.0 * turns  # exact where no turn is needed
+    out: FloatArray = lon + 360.0 * turns  # exact where no turn is needed
+    return out
 
 
 def split_at_antimeridian(geom: BaseGeometry) -> BaseGeometry:

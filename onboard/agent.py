@@ -88,7 +88,7 @@ MAX_HISTORY_POINTS = 200
 _MAX_MESSAGE_CHARS = 500  # Progress.message limit of the schema
 
 State = Literal["waiting", "solving", "uploading", "ready", "flying", "paused", "returning",
-                "holding", "landing", "landed", "done", "recalled", "failed"]
+                "holding", "landing", "landed", "swapping", "done", "recalled", "failed"]
 _TERMINAL = ("done", "recalled", "failed")
 #: States a pause may come from (and a resume go back to).
 _PAUSABLE = ("waiting", "solving", "uploading", "ready", "flying")

@@ -621,9 +621,10 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
                                 need_pct=run.need_pct, landed_pct=battery())
                 for line in desk.attach(wait, clock()):
                     emit(line)
-                outcome = _wait_for_swap(vehicle, wait, run, inbox, tracker, publish,
-                                         take_commands, emit, expired, reporter, bus, keys)
-                if outcome is not None:
+                ends = _wait_for_swap(vehicle, wait, run, inbox, tracker, publish,
+                                      take_commands, emit, expired, reporter, bus, keys)
+                if ends is not None:
+                    outcome = ends
                     break
                 mission = run.mission()
                 reporter.poi_ids = tuple(reporter.visited) + run.pois

@@ -249,7 +249,8 @@ class PositionFilter:
     def _process_noise(self, dt: float) -> FloatArray:
         """``Q_discrete_white_noise(2, dt, accel_std_mps2**2, 3, order_by_dim=False)``."""
         s = np.array([dt * dt] * 3 + [dt] * 3)
-        return self._q_unit * np.outer(s, s)
+        q: FloatArray = self._q_unit * np.outer(s, s)
+        return q
 
 
 def _finite_time(where: str, t_s: float) -> float:

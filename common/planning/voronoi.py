@@ -56,7 +56,8 @@ class Domain:
         self.span_m = float(span)
         # Four far-away sentinels make every real generator's Voronoi cell bounded.
         far = 20.0 * span
-        self._sentinels = centre + far * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float)
+        corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float)
+        self._sentinels: FloatArray = centre + far * corners
 
     @property
     def area_m2(self) -> float:

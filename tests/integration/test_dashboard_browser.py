@@ -46,7 +46,8 @@ def _local_agent_pid(port: int, uav: int) -> int:
 
 
 def _uav(view: dict[str, Any], uav: int) -> dict[str, Any]:
-    return next(u for u in view["uavs"] if u["id"] == uav)
+    row: dict[str, Any] = next(u for u in view["uavs"] if u["id"] == uav)
+    return row
 
 
 def test_the_dashboard_shows_the_mission_and_sends_a_uav_home(procs: list[Proc],

@@ -91,7 +91,7 @@ class Vehicle:
 
     def __init__(self, *, drain_pct: float = 1.5, swap_after: int | None = 5,
                  fake: SwappingFake | None = None) -> None:
-        self.kw = {"drain_pct": drain_pct, "swap_after": swap_after}
+        self.drain_pct, self.swap_after = drain_pct, swap_after
         self.fake = fake
         self.missions: list[FlightMission] = []
 
@@ -100,7 +100,7 @@ class Vehicle:
         self.missions.append(mission)
         if self.fake is None:
             self.fake = SwappingFake(mission.home_lat_deg, mission.home_lon_deg, step_s=1.0,
-                                     **self.kw)
+                                     drain_pct=self.drain_pct, swap_after=self.swap_after)
         yield self.fake
 
     def clock(self) -> float:

@@ -5,6 +5,7 @@ pymavlink's mavwp, the .plan reads back equal."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -68,7 +69,7 @@ def test_the_plan_file_carries_the_camera_items_and_reads_back_equal(tmp_path: P
 
 
 def test_a_plan_without_a_camera_has_no_camera_item(tmp_path: Path) -> None:
-    plain = FlightPlan(**{**PLAN.__dict__, "camera": None})
+    plain = dataclasses.replace(PLAN, camera=None)
     path = write_waypoints(plain, tmp_path / "plain.waypoints")
     commands = [line.split("\t")[3] for line in path.read_text().splitlines()[1:]]
     assert commands == ["16", "22", "16", "16", "16", "20"]

@@ -310,7 +310,7 @@ def test_a_way_home_flown_by_rtl_ignores_its_leg_speed_and_misses_the_prediction
 
 
 def still_model(**kw: float) -> EnergyModel:
-    return EnergyModel(**{**MAVIC2, **kw})  # type: ignore[arg-type]
+    return EnergyModel(**{**MAVIC2, **kw})
 
 
 def test_a_climb_costs_its_metres_and_idling_armed_a_tenth_of_the_hover() -> None:
