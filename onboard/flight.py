@@ -113,7 +113,7 @@ class FlightLimits:
 
     The vehicle must get ``stall_progress_m`` closer to its next waypoint at least every
     ``stall_s``; a leg to waypoint k may take ``leg_margin_s + leg_factor * leg_m /
-    cruise_speed`` in all; the
+    leg_speed`` in all (the ground speed commanded on it, the cruise speed by default); the
     climb ``climb_margin_s + takeoff_alt_m / climb_rate_mps``; the way home after the last
     PoI ``home_margin_s + leg_factor * distance / cruise_speed``.
     """
@@ -790,7 +790,7 @@ class FlightCore:
                     now_s)
         elif self._phase is _Phase.FLY and not self._paused:
             nxt = self._next_seq()
-            limit = lim.leg_margin_s + lim.leg_factor * m.leg_m(nxt) / m.cruise_speed_mps \
+            limit = lim.leg_margin_s + lim.leg_factor * m.leg_m(nxt) / m.leg_speed_mps(nxt) \
                 + m.hold_s
             if waited > limit:
                 poi = m.poi_at(nxt)

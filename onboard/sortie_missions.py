@@ -91,11 +91,20 @@ def sorties_tour_message(a: Assignment, flown: Sequence[FlownSortie],
 
 def mission_from_sortie(a: Assignment, plan: SortiePlan, k: int) -> FlightMission:
     """Sortie ``k`` (0-based) of ``plan`` as a mission from the pad back to the pad, each
-    leg's ground speed commanded where it differs from the cruise speed."""
+    leg's ground speed commanded where it differs from the cruise speed (the last leg
+    ends at a waypoint over the pad: the hold for the landing clearance, or one before
+    the RTL)."""
     mission = mission_from_assignment(a, plan.paths_m[k], plan.path_pois[k])
+    from .autopilot.base import ItemKind, MissionItem
     from .mission_items import with_leg_speeds
 
-    items = with_leg_speeds(list(mission.items), [float(v) for v in plan.leg_speeds_mps[k]],
+    items = list(mission.items)
+    if items[-1].kind is ItemKind.RETURN_TO_LAUNCH:
+        # the way home too at its leg's ground speed: to a waypoint over the pad (an RTL
+        # flies at WPNAV_SPEED whatever was commanded), then the RTL lands there
+        items.insert(-1, MissionItem(ItemKind.WAYPOINT, mission.home_lat_deg,
+                                     mission.home_lon_deg, mission.takeoff_alt_m, None))
+    items = with_leg_speeds(items, [float(v) for v in plan.leg_speeds_mps[k]],
                             float(a.speed_mps))
     return dataclasses.replace(mission, items=tuple(items))
 

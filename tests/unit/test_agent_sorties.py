@@ -286,6 +286,8 @@ def test_a_mission_per_sortie_starts_with_a_takeoff_and_ends_with_the_way_home()
         m = mission_from_sortie(a, plan, k)
         assert m.items[0].kind is ItemKind.TAKEOFF
         assert m.items[-1].kind is ItemKind.RETURN_TO_LAUNCH
+        assert m.items[-2].kind is ItemKind.WAYPOINT  # over the pad: the way home
+        assert m.items[-2].poi_id is None
         assert m.poi_ids == plan.poi_orders[k]
         # in the wind, legs flown at other ground speeds than the cruise speed
         assert any(it.kind is ItemKind.CHANGE_SPEED for it in m.items)
