@@ -298,10 +298,13 @@ def _check_reach(mission: Mission, model: EnergyModel, pois_m: FloatArray,
     """
     hold_s = 0.0 if mission.camera is None else mission.camera.hold_s
     fleet = mission.fleet
-    reach = [longest_out_and_back_m(speed_mps=u.speed_mps, model=model, hold_s=hold_s,
-                                    alt_m=u.altitude_m) for u in fleet]
+    kinds: dict[tuple[float, float], UavSpec] = {}  # the first UAV of each speed and altitude
+    for u in fleet:
+        kinds.setdefault((u.speed_mps, u.altitude_m), u)
+    reach = max(longest_out_and_back_m(speed_mps=u.speed_mps, model=model, hold_s=hold_s,
+                                       alt_m=u.altitude_m) for u in kinds.values())
     base = np.asarray(mission.base_m, dtype=float)
-    for i in np.flatnonzero(far_m > max(reach)):
+    for i in np.flatnonzero(far_m > reach):
         off = pois_m[i] - base
         unit = off / max(float(np.hypot(*off)), 1e-9)
 
@@ -312,11 +315,10 @@ def _check_reach(mission: Mission, model: EnergyModel, pois_m: FloatArray,
                                   alt_m=uav.altitude_m)
 
         d = float(far_m[i])
-        needs = [need_wh(u, d) for u in fleet]
-        best = int(np.argmin(needs))
-        if needs[best] <= model.usable_wh:
+        needs = {u.id: need_wh(u, d) for u in kinds.values()}
+        uav = min(kinds.values(), key=lambda u: needs[u.id])
+        if needs[uav.id] <= model.usable_wh:
             continue
-        uav = fleet[best]
         others = " (nor any other UAV of the fleet)" if len(fleet) > 1 else ""
         head = (f"{mission.source}: energy.battery_wh: {model.battery_wh:g} (usable "
                 f"{model.usable_wh:.1f} Wh) cannot take UAV {uav.id}{others}")
@@ -332,7 +334,7 @@ def _check_reach(mission: Mission, model: EnergyModel, pois_m: FloatArray,
             lo, hi = (mid, hi) if need_wh(uav, mid) <= model.usable_wh else (lo, mid)
         raise InfeasibleMissionError(
             f"{head} out to PoI {int(i)}, {d:.0f} m from the base, and back: that takes "
-            f"{needs[best]:.1f} Wh; its reach on that bearing is {lo:.0f} m at "
+            f"{needs[uav.id]:.1f} Wh; its reach on that bearing is {lo:.0f} m at "
             f"{uav.speed_mps:g} m/s in this wind; {fix}")
 
 
