@@ -34,7 +34,6 @@ ENU metres, seconds, joules inside, Wh in the plan.
 
 from __future__ import annotations
 
-import bisect
 import math
 import time
 from collections.abc import Sequence
@@ -72,6 +71,7 @@ _LANE_WIDTHS = (1.0,)
 _IMPROVED = 2  # the best splits improved (steps 3 and 4)
 _POLISH_POPULATION = 4  # the GA's population in step 5
 _POLISH_STALL = 30  # and the generations without a better tour it stops after
+_SPLIT_CELLS = 1 << 18  # runs whose costs the split holds at once (memory)
 _TOL_J = 0.5  # J: the vectorised sums may differ from tour_energy_j by rounding (~1e-4 J)
 
 
@@ -343,30 +343,30 @@ def _split(share: _Share, t: _Tables, budget_j: float) -> tuple[list[IntArray], 
     best = np.full(n + 1, np.inf)
     best[0] = 0.0
     pred = np.zeros(n + 1, dtype=np.intp)
-    room = budget_j - share.climb_j
-    cum_list = cum_j.tolist()
-    for i in range(n):
-        # the inner links only grow along the run: past this, no run from i fits
-        end = max(bisect.bisect_right(cum_list, room - start_j[i]), i + 1)
-        ok = end_j[i:end] <= room - start_j[i]
-        ok[0] = True
-        cand = end_s[i:end] + (best[i] + start_s[i])
-        here = best[i + 1:end + 1]  # a view: written through
-        better = ok & (cand < here)
-        here[better] = cand[better]
-        pred[i + 1:end + 1][better] = i
+    left = budget_j - share.climb_j - start_j  # (n,) what a run from i may spend after it
+    # the inner links only grow along the run: past ``ends[i]`` no run from i fits
+    ends = np.maximum(np.searchsorted(cum_j, left, side="right"), np.arange(1, n + 1))
+    width = int((ends - np.arange(n)).max())
+    rows = max(1, _SPLIT_CELLS // width)  # the runs' costs, a block of rows at a time
+    for top in range(0, n, rows):
+        first = np.arange(top, min(top + rows, n))
+        ahead = np.minimum(first[:, None] + np.arange(width)[None, :], n - 1)
+        ok = end_j[ahead] <= left[first, None]
+        ok[:, 0] = True  # one PoI always fits: checked exactly beforehand
+        cost = np.where(ok, end_s[ahead] + start_s[first, None], np.inf)
+        for row, i in enumerate(first.tolist()):
+            end = int(ends[i])
+            cand = cost[row, :end - i] + best[i]
+            here = best[i + 1:end + 1]  # a view: written through
+            better = cand < here
+            here[better] = cand[better]
+            pred[i + 1:end + 1][better] = i
     runs: list[IntArray] = []
     k = n
     while k > 0:
         runs.append(seq[pred[k]:k])
         k = int(pred[k])
     return runs[::-1], float(best[n] - share.swap_s)
-
-
-def _verified(share: _Share, runs: Sequence[Sequence[int]]) -> list[_Flown] | None:
-    """The runs flown exactly, or None when one exceeds the budget."""
-    flown = [share.fly(r) for r in runs]
-    return flown if all(share.fits(f) for f in flown) else None
 
 
 def _feasible_split(share: _Share, t: _Tables) -> tuple[list[_Flown], float]:
@@ -518,41 +518,33 @@ def _spacing_m(share: _Share) -> float:
     return max(float(np.median(d[:, 1])), 1e-3)
 
 
-def _directions_rad(share: _Share) -> list[float]:
-    """Lane directions worth trying: from the pad to the PoIs' centroid, and across."""
-    rel = share.pois - share.pad
-    centre = rel.mean(axis=0)
-    toward = math.atan2(float(centre[1]), float(centre[0]))
-    found = [toward, toward + math.pi / 2]
-    return found
-
-
 def _lane_orders(share: _Share, widths: Sequence[float]) -> list[IntArray]:
     """Giant orders made of parallel lanes flown out from the pad and back in turn.
 
-    For each direction of :func:`_directions_rad` and each lane width (in PoI spacings),
-    the PoIs ahead of the pad (along the direction) are cut into lanes, flown outward and
-    inward in turn from one side to the other, and then those behind it the same way back:
-    the order comes back near the pad's line every second lane, so that the split cuts
-    sorties shaped as fingers from the pad, which fly over PoIs all the way instead of
-    flying out to a far part of the tour and back. Both pairings of the lanes.
+    The lanes run from the pad toward the PoIs' centroid, each ``width`` PoI spacings
+    wide: the PoIs ahead of the pad are flown lane by lane, outward and inward in turn,
+    from one side to the other, then those behind it the same way back. The order comes
+    back near the pad's line every second lane, so that the split cuts sorties shaped as
+    fingers from the pad, which fly over PoIs all the way instead of flying out to a far
+    part of the tour and back. Both pairings of the lanes.
     """
     rel = share.pois - share.pad
+    centre = rel.mean(axis=0)
+    phi = math.atan2(float(centre[1]), float(centre[0]))
     spacing = _spacing_m(share)
+    along = rel @ np.array([math.cos(phi), math.sin(phi)])
+    across = rel @ np.array([-math.sin(phi), math.cos(phi)])
+    ahead = along >= 0
+    dist = np.abs(along)
     orders = []
-    for phi in _directions_rad(share):
-        along = rel @ np.array([math.cos(phi), math.sin(phi)])
-        across = rel @ np.array([-math.sin(phi), math.cos(phi)])
-        ahead = along >= 0
-        for width in widths:
-            lane = np.floor(across / (width * spacing)).astype(np.intp)
-            # ahead: lanes by ascending ``across``; behind: descending, after them
-            rank = np.where(ahead, lane - lane.min(), 2 * (lane.max() - lane.min() + 1) - lane)
-            _, rank = np.unique(rank, return_inverse=True)
-            dist = np.abs(along)
-            for parity in (0, 1):
-                out = (rank % 2) == parity
-                orders.append(np.lexsort((np.where(out, dist, -dist), rank)).astype(np.intp))
+    for width in widths:
+        lane = np.floor(across / (width * spacing)).astype(np.intp)
+        # ahead: lanes by ascending ``across``; behind: descending, after them
+        rank = np.where(ahead, lane - lane.min(), 2 * (lane.max() - lane.min() + 1) - lane)
+        _, rank = np.unique(rank, return_inverse=True)
+        for parity in (0, 1):
+            out = (rank % 2) == parity
+            orders.append(np.lexsort((np.where(out, dist, -dist), rank)).astype(np.intp))
     return orders
 
 
