@@ -73,10 +73,15 @@ speed_mps = 9.0
 
 
 @pytest.fixture(scope="module")
-def plan(tmp_path_factory: pytest.TempPathFactory) -> Plan:
+def mission_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("energy") / "taveuni.toml"
     path.write_text(TAVEUNI, encoding="utf-8")
-    return plan_mission(load_mission(path))
+    return path
+
+
+@pytest.fixture(scope="module")
+def plan(mission_path: Path) -> Plan:
+    return plan_mission(load_mission(mission_path))
 
 
 def test_the_plan_flies_sorties_across_the_antimeridian(plan: Plan) -> None:
@@ -84,6 +89,14 @@ def test_the_plan_flies_sorties_across_the_antimeridian(plan: Plan) -> None:
     lons = plan.pois_geo[:, 1]
     assert lons.min() < -179.9  # PoIs on both sides of 180
     assert lons.max() > 179.9
+
+
+def test_the_same_mission_gives_the_same_sorties(plan: Plan, mission_path: Path) -> None:
+    again = plan_mission(load_mission(mission_path))
+    first, second = plan_to_json(plan), plan_to_json(again)
+    del first["timings_s"], second["timings_s"]
+    assert first == second
+    assert plan_to_geojson(plan) == plan_to_geojson(again)
 
 
 def test_plan_json_gives_the_energy_model_and_every_sortie(plan: Plan) -> None:
