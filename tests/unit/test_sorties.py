@@ -116,13 +116,15 @@ def test_a_long_share_is_split_into_feasible_sorties(pad: Any, hold_s: float | N
     check_plan(plan, pad, pois, m, hold_s)
 
 
+@pytest.mark.parametrize("hold_s", [1.0, None])
 @pytest.mark.parametrize("naive", [False, True])
-def test_sorties_fly_around_a_no_fly_zone(naive: bool) -> None:
+def test_sorties_fly_around_a_no_fly_zone(naive: bool, hold_s: float | None) -> None:
     pois = grid()
     inside = np.array([ZONE.buffer(1.0).contains(shapely.Point(p)) for p in pois])
     pois = pois[~inside]
-    plan = solve((200.0, 100.0), pois, naive=naive, no_fly=[ZONE])
-    check_plan(plan, (200.0, 100.0), pois, model(), 1.0, [ZONE])
+    m = model(wind_mps=2.0, wind_from_deg=45.0)
+    plan = solve((200.0, 100.0), pois, naive=naive, no_fly=[ZONE], model=m, hold_s=hold_s)
+    check_plan(plan, (200.0, 100.0), pois, m, hold_s, [ZONE])
     assert any((t == DETOUR_VERTEX).any() for t in plan.path_pois)  # it did detour
 
 
