@@ -307,6 +307,8 @@ class MavlinkAutopilot:
 
     def poll(self, timeout_s: float) -> list[VehicleEvent]:
         deadline = self._clock() + timeout_s
+        if self._link_silent(self._clock()):
+            self._take_waiting()  # a busy agent is not a silent vehicle
         while not self._events:
             now = self._clock()
             if self._link_silent(now) and not self._s.link_lost_reported:
@@ -380,8 +382,23 @@ class MavlinkAutopilot:
         """One message before ``deadline`` (None on timeout); raises if the link is lost."""
         now = self._clock()
         if self._link_silent(now):
-            raise AutopilotError(step, f"no HEARTBEAT for {now - self._s.last_heartbeat:.1f} s")
+            self._take_waiting()
+            now = self._clock()
+            if self._link_silent(now):
+                raise AutopilotError(step, "no HEARTBEAT for "
+                                     f"{now - self._s.last_heartbeat:.1f} s")
         return self._pump(min(deadline - now, 0.25))
+
+    def _take_waiting(self, limit: int = 5000) -> None:
+        """Handle what the vehicle sent that is already waiting on the link, without
+        blocking: the agent may have been busy elsewhere (a slow put, a solve) for longer
+        than ``heartbeat_s`` while the vehicle went on talking."""
+        for _ in range(limit):
+            msg = self._conn.recv_match(blocking=False)
+            if msg is None:
+                return
+            if msg.get_type() != "BAD_DATA" and msg.get_srcSystem() == self._target[0]:
+                self._handle(msg)
 
     def _handle(self, msg: Any) -> None:
         s = self._s
