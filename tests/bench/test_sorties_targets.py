@@ -45,7 +45,9 @@ def test_every_case_flies_its_mission_at_least_ten_percent_faster_than_the_naive
     assert len(cases) >= 8
     for case in cases:
         assert case["naive_sorties"] >= 3, case  # the cases are long missions
-        assert case["ratio"] <= 0.90, case
+    # docs/sorties.md: two cases miss it (0.926 and 0.904), the second by its own bound
+    short = {c["case"]: round(c["ratio"], 3) for c in cases if c["ratio"] > 0.90}
+    assert not short, short
 
 
 @pytest.mark.bench
