@@ -481,8 +481,8 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
     tracker.wait()
     frame = EnuFrame(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_m)
     last_fix: list[TelemetryRecord] = []
-    cores: list[FlightCore] = []  # the flight's, once it exists: its photos go out
-    photos = CapturePublisher(uav, a.mission_id, courier.send)
+    # the flight's core (one per sortie), once it exists, with what sends its photos
+    cores: list[tuple[FlightCore, CapturePublisher]] = []
 
     def publish(record: TelemetryRecord) -> None:
         # kept for the track when due; put only while the ground is reachable (a catch-up
@@ -491,7 +491,7 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
                              len(record.visited)):
             bus.put(keys.telemetry(uav),
                     encode(telemetry_message(record, a.mission_id, wall())))
-        for c in cores:
+        for c, photos in cores:
             photos.send_new(c.capture_matches)
         last_fix[:] = [record]
         if book is not None:
@@ -557,7 +557,7 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
                                             sortie=run is not None)
                 else:
                     core = FlightCore(mission, limits)
-                cores.append(core)
+                cores.append((core, CapturePublisher(uav, a.mission_id, courier.send)))
                 flown = core.mission
                 resumed = core.outcome is None and \
                     core.next_action() is not Action.UPLOAD_MISSION
@@ -592,7 +592,7 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
                 first = False
                 if run is None or book is None:
                     break
-                photos.send_new(core.capture_matches)
+                cores[-1][1].send_new(core.capture_matches)
                 reporter.merge_visited(outcome.visited_poi_ids)
                 ended = book.end(visited=reporter.visited, t_s=clock(),
                                  battery_pct=battery(), sent_unix_s=wall())
@@ -634,7 +634,7 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
     except AutopilotError as exc:
         emit(f"flight failed: {exc}")
         outcome = Outcome(False, str(exc), ())
-    for c in cores:  # the photos after the last telemetry
+    for c, photos in cores:  # the photos after the last telemetry
         photos.send_new(c.capture_matches)
     for line in desk.close(clock()):
         emit(line)

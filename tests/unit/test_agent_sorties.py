@@ -17,7 +17,9 @@ from uavcov.common.bus import MemoryBus, MemoryNetwork
 from uavcov.common.keys import KeySpace
 from uavcov.common.schema import (
     Assignment,
+    AssignmentCamera,
     AssignmentEnergy,
+    Capture,
     Command,
     CommandAck,
     Progress,
@@ -118,7 +120,7 @@ class Ground:
         self.messages: list[Any] = []
         self.on_swapping = list(on_swapping or [])
         self.bus.serve(KEYS.assignment(1), lambda key: [(KEYS.assignment(1), encode(self.a))])
-        for topic in ("tour", "progress", "sortie", "ack"):
+        for topic in ("tour", "progress", "sortie", "ack", "capture"):
             self.bus.subscribe(f"uavcov/uav/*/{topic}", self._collect)
 
     def _collect(self, key: str, payload: bytes) -> None:
@@ -151,7 +153,8 @@ def command(seq: int, name: str) -> bytes:
 
 def test_a_share_longer_than_one_battery_is_flown_in_sorties_with_a_swap_between() -> None:
     net = MemoryNetwork()
-    a = assignment()
+    a = assignment(camera=AssignmentCamera(hold_s=1.0, yaw_deg=0.0, trigger="digicam",
+                                           altitude_m=30.0, gsd_cm=1.0))
     ground = Ground(net, a)
     vehicle = Vehicle()
     assert run(net, vehicle) == 0
@@ -179,6 +182,8 @@ def test_a_share_longer_than_one_battery_is_flown_in_sorties_with_a_swap_between
     states = ground.states()
     assert states.count("swapping") == len(tour.sorties) - 1
     assert vehicle.fake.swaps == len(tour.sorties) - 1
+    # a photo of every PoI reaches the ground, whichever sortie took it
+    assert sorted(c.poi_id for c in ground.of(Capture)) == sorted(a.poi_ids)
     assert states[-2:] == ["landed", "done"]
     k = states.index("swapping")
     assert states[k - 1:k + 3] == ["landed", "swapping", "uploading", "ready"] or \
