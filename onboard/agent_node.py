@@ -550,8 +550,18 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
     try:
         with connect_autopilot(mission) as vehicle:
             on_flight_start()
-            first = True
-            while True:
+            first, over = True, False
+            if run is not None and book is not None and book.last_index \
+                    and not vehicle.status().armed:
+                # an earlier run of this agent flew sorties and the vehicle is on its pad:
+                # its battery may be the one that came back
+                ends = _swap_first(vehicle, run, book, reporter, desk, inbox, tracker,
+                                   publish, take_commands, emit, expired, bus, keys, clock)
+                if ends is not None:
+                    outcome, over = ends, True
+                else:
+                    mission = run.mission()
+            while not over:
                 if first:
                     core = _start_or_resume(vehicle, a, mission, limits, clock(), emit,
                                             sortie=run is not None)
@@ -697,6 +707,26 @@ def _sortie_starts(book: SortieBook, run: SortieRun, core: FlightCore, resumed: 
     predicted = run.predicted_wh if not resumed else 0.0
     courier.send(book.start(revision=run.a.revision, poi_ids=pois, predicted_wh=predicted,
                             t_s=clock(), battery_pct=battery_pct, sent_unix_s=wall()))
+
+
+def _swap_first(vehicle: Autopilot, run: SortieRun, book: SortieBook,
+                reporter: FlightReporter, desk: CommandDesk, inbox: _Inbox,
+                tracker: DeferredTracker, publish: Callable[[TelemetryRecord], None],
+                take_commands: Callable[[], list[str]], emit: Callable[[str], None],
+                expired: Callable[[], bool], bus: Bus, keys: KeySpace,
+                clock: Callable[[], float]) -> Outcome | None:
+    """An agent restarted between two sorties: on the pad until the battery is swapped
+    (a fresh one at once), as after a landing; the Outcome that ends the run, or None."""
+    left = len(run.todo(set(reporter.visited)))
+    reporter.set_state("swapping", f"waiting for a battery swap: sortie "
+                                   f"{book.last_index + 1} next, {left} PoIs left "
+                                   "(restarted between two sorties)")
+    wait = SwapWait(next_index=book.last_index + 1, pois_left=left, need_pct=run.need_pct,
+                    landed_pct=None)
+    for line in desk.attach(wait, clock()):
+        emit(line)
+    return _wait_for_swap(vehicle, wait, run, inbox, tracker, publish, take_commands, emit,
+                          expired, reporter, bus, keys)
 
 
 def _publish_split(bus: Bus, keys: KeySpace, run: SortieRun, tour: Tour,

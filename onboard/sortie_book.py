@@ -49,12 +49,14 @@ class SortieBook:
         self.last_index = last_index
         self.open: Sortie | None = open_sortie
         self._start_pct: float | None = None
+        # an earlier run's open sortie: its battery at the start is not known here
+        self._measured = open_sortie is None
 
     def start(self, *, revision: int, poi_ids: Sequence[int], predicted_wh: float,
               t_s: float, battery_pct: float | None, sent_unix_s: float) -> Sortie:
         """The next sortie starts (``poi_ids`` in flight order): its ``flying`` message."""
         self.last_index += 1
-        self._start_pct = battery_pct
+        self._start_pct, self._measured = battery_pct, True
         self.open = Sortie(uav=self.uav, mission_id=self.mission_id, revision=revision,
                            index=self.last_index, state="flying",
                            poi_ids=tuple(int(p) for p in poi_ids), visited=(),
@@ -65,8 +67,9 @@ class SortieBook:
 
     def note_battery(self, battery_pct: float | None) -> None:
         """A battery reading during the open sortie: the first one is its start's when
-        the start had none (no telemetry yet when it began)."""
-        if self.open is not None and self._start_pct is None:
+        the start had none (no telemetry yet when it began); not for a sortie an earlier
+        run of the agent began (its energy stays unmeasured)."""
+        if self.open is not None and self._start_pct is None and self._measured:
             self._start_pct = battery_pct
 
     def end(self, *, visited: Sequence[int], t_s: float, battery_pct: float | None,

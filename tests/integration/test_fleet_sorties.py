@@ -4,13 +4,14 @@ batteries by the mission's energy model, photograph each PoI and swap a landed U
 battery after a while (``--swap-after-s``). Each UAV flies at least three sorties; every
 PoI gets one confirmed photo within 5 m, ``geo.txt`` has one line per photo, no PoI is
 flown twice, the sorties are in the report; a ground station killed while a UAV swaps,
-and an agent killed between two sorties, lose nothing."""
+and an agent killed between two sorties (in the same run), lose nothing."""
 
 from __future__ import annotations
 
 import json
-import re
 import signal
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,6 @@ SWAP_AFTER_S = 30.0
 #: telemetry the agents filter and publish, and the three sorties of two UAVs at 60x kept
 #: this 2-core machine's agents seconds behind their vehicles
 SPEEDUP = "20"
-SWAPPING = re.compile(r"UAV (\d+): landed -> swapping")
 
 
 def sim_flags() -> list[str]:
@@ -72,9 +72,10 @@ def check_sortie_mission(tmp_path: Path) -> dict[str, Any]:
         assert [r["index"] for r in rows] == list(range(1, len(rows) + 1))
         assert all(r["state"] in ("done", "cut") for r in rows)
         flown += [p for r in rows for p in r["visited"]]
-        for r in rows:
+        for r in rows:  # measured; above the prediction by the hover while a UAV holds
+            # for its landing clearance behind the other (not in the plan)
             if r["used_wh"] is not None and r["state"] == "done":
-                assert 0.5 < r["used_over_predicted"] < 1.5, r
+                assert 0.8 < r["used_over_predicted"] < 2.0, r
     assert sorted(flown) == list(range(12))  # every PoI in exactly one sortie
     return doc
 
@@ -95,43 +96,53 @@ def test_two_uavs_fly_three_sorties_each_with_a_photo_at_every_poi(
     assert all(u["state"] == "done" for u in doc["uavs"])
 
 
-def test_a_ground_killed_while_a_uav_swaps_restarts_without_losing_a_capture(
-        procs: list[Proc], tmp_path: Path) -> None:
-    port = free_loopback_port()
-    first = ground(procs, tmp_path, MISSION, port)
-    first.wait_for(lambda line: line.startswith("ground station on"), 60)
-    agents = [sortie_agent(procs, tmp_path, uav, port) for uav in (1, 2)]
-    first.wait_for(lambda line: SWAPPING.search(line) is not None, 120)
-    first.proc.send_signal(signal.SIGKILL)
-    first.proc.wait(timeout=10)
-
-    second = ground(procs, tmp_path, MISSION, port)
-    second.wait_for(lambda line: line.startswith("resuming mission"), 60)
-    assert second.finish(240) == 0, "\n".join(second.lines)
-    for p in agents:
-        assert p.finish(60) == 0, "\n".join(p.lines)
-    check_sortie_mission(tmp_path)
+def swapping(log: Path) -> bool:
+    """The agent whose log this is waits on its pad for a battery swap right now."""
+    text = log.read_text(encoding="utf-8", errors="replace") if log.exists() else ""
+    return text.count("swapping: waiting for a battery swap") > text.count("battery swapped")
 
 
-def test_an_agent_killed_between_two_sorties_flies_on_after_a_restart(
+def wait_until(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
+    """Poll ``cond`` (a file the agent writes) until it holds; AssertionError after
+    ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < deadline, f"timeout waiting until {what}"
+        time.sleep(0.02)  # polling a file: a condition check, not a readiness sleep
+
+
+def test_a_ground_killed_during_a_swap_and_an_agent_killed_between_sorties_lose_nothing(
         procs: list[Proc], tmp_path: Path) -> None:
     mission = load_mission(MISSION)
     de, dn = pad_offsets(2, 5.0)[1]  # UAV 2's pad, beside the base
     pad = mission.frame.to_geodetic([[mission.base_m[0] + de, mission.base_m[1] + dn]])[0]
-    flags = [f.split("=", 1)[1] for f in sim_flags()]  # the simulator's own flags
+    # UAV 2's vehicle outlives its agent: a simulator of its own, slower to swap (120 s)
+    flags = [f.split("=", 1)[1] for f in simulator_args(mission.energy, 120.0)]
     _, url = uav_sim(procs, tmp_path, "sim-2", (float(pad[0]), float(pad[1])), SPEEDUP,
                      *flags)
     port = free_loopback_port()
-    gs = ground(procs, tmp_path, MISSION, port)
-    gs.wait_for(lambda line: line.startswith("ground station on"), 60)
+    first = ground(procs, tmp_path, MISSION, port)
+    first.wait_for(lambda line: line.startswith("ground station on"), 60)
     one = sortie_agent(procs, tmp_path, 1, port)
     two = sortie_agent(procs, tmp_path, 2, port, mavlink=url)
-    gs.wait_for(lambda line: (m := SWAPPING.search(line)) is not None and m.group(1) == "2",
-                120)
-    two.kill_group()  # the agent only: its vehicle (the simulator) is another process
 
+    # the ground dies while UAV 1 swaps, and comes back on the same state folder
+    wait_until(lambda: swapping(tmp_path / "agent-1.err"), 120, "UAV 1 swaps")
+    first.proc.send_signal(signal.SIGKILL)
+    first.proc.wait(timeout=10)
+    second = ground(procs, tmp_path, MISSION, port)
+    second.wait_for(lambda line: line.startswith("resuming mission"), 60)
+
+    # UAV 2's agent dies on its pad between two sorties, and is started again
+    wait_until(lambda: swapping(tmp_path / "agent-2.err"), 120, "UAV 2 swaps")
+    two.kill_group()  # the agent only: its vehicle is the other process
     again = sortie_agent(procs, tmp_path, 2, port, mavlink=url, log="agent-2-again.err")
-    assert gs.finish(240) == 0, "\n".join(gs.lines)
+    assert second.finish(240) == 0, "\n".join(second.lines)
     for p in (one, again):
         assert p.finish(60) == 0, "\n".join(p.lines)
     check_sortie_mission(tmp_path)
+    events = [json.loads(line) for line in (tmp_path / "state" / "events.jsonl").open()]
+    assert "mission_resumed" in [e["kind"] for e in events]
+    restarted = (tmp_path / "agent-2-again.err").read_text()
+    assert "sorties go on from an earlier run of this agent" in restarted
+    assert "resumed in flight" not in restarted  # it was on its pad

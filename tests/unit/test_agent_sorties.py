@@ -239,14 +239,20 @@ def test_an_agent_restarted_between_sorties_flies_only_what_is_left(tmp_path: Pa
     assert flown < set(a.poi_ids)
     fake = vehicle.fake
     assert fake is not None
-    fake.battery_pct = 100.0  # swapped while no agent ran
     fake.uploads.clear()
+    fake.battery_pct, fake.down_steps, fake.swap_after = 40.0, 0, 5  # swapped soon
+    swaps = fake.swaps
     first.bus.close()
 
     net2 = MemoryNetwork()
     second = Ground(net2, a)
     again = Vehicle(fake=fake)
     assert run(net2, again, store_dir=tmp_path) == 0
+    before_seq = max(p.seq for p in first.of(Progress))
+    states = [p.state for p in second.of(Progress) if p.event == "state" and p.seq > before_seq]
+    # on its pad with a used battery: it waits for the swap before flying on
+    assert states.index("swapping") < states.index("uploading")
+    assert fake.swaps > swaps
     uploaded = {p for u in fake.uploads for p in u}
     assert uploaded == set(a.poi_ids) - flown  # nothing flown twice
     before = max(s.index for s in first.of(Sortie))
@@ -278,6 +284,13 @@ def test_the_sortie_book_numbers_on_and_measures_the_energy_used() -> None:
     assert back.open_sortie is None
     assert back.flown == (((5, 7), 20.0),)
     assert restored([], [s]).open_sortie == s
+    # a sortie an earlier run began: flown on, its energy not measured
+    resumed = SortieBook(1, "m-1", 50.0, last_index=3, open_sortie=s)
+    resumed.note_battery(80.0)
+    end = resumed.end(visited=(5, 6, 7), t_s=300.0, battery_pct=40.0, sent_unix_s=3.0)
+    assert end is not None
+    assert end.used_wh is None
+    assert end.state == "done"
 
 
 def test_a_mission_per_sortie_starts_with_a_takeoff_and_ends_with_the_way_home() -> None:
