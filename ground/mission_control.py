@@ -544,6 +544,8 @@ class MissionControl:
         frac = (st.last.battery_pct / 100.0 if st.last is not None
                 and st.last.battery_pct is not None else 1.0 - elapsed / a.endurance_s)
         left_s = max(0.0, a.endurance_s * (frac - self.fleet.reserve_fraction))
+        if a.energy is not None:  # flown in sorties: more work is more sorties, not a limit
+            left_s = math.inf
         return Recipient(st.uav, pos, a.pad_enu_m, tuple(self.unvisited(st.uav)),
                          a.speed_mps, left_s)
 

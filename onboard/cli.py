@@ -106,6 +106,8 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--sim-arg", action="append", default=[], metavar="ARG",
                      help="extra flag for the built-in simulator, repeatable "
                      "(e.g. --sim-arg=--fault-arm-refuse)")
+    fly.add_argument("--sortie", type=int, metavar="K",
+                     help="a share flown in sorties: fly its sortie K (1, 2, ...)")
     fly.add_argument("--telemetry", type=Path, metavar="FILE",
                      help="write the filtered telemetry to FILE, one JSON object per "
                      "position sample (JSON Lines)")
@@ -204,7 +206,7 @@ def _fly(args: argparse.Namespace) -> int:
                               timeout_s=args.timeout if args.timeout is not None
                               else args.agent_timeout,
                               sim_args=tuple(args.agent_sim_args + args.sim_arg),
-                              telemetry=args.telemetry,
+                              telemetry=args.telemetry, sortie=args.sortie,
                               ready_timeout_s=_ready_timeout(
                                   args.ready_timeout if args.ready_timeout is not None
                                   else args.agent_ready_timeout)))

@@ -116,7 +116,8 @@ class FlyOptions:
     flight (None: the flight's own limits only); ``sim_args``: extra simulator flags;
     ``telemetry``: JSON Lines file for the filtered telemetry records, None = none;
     ``ready_timeout_s``: wall seconds to wait for a booting vehicle, to take the mission
-    and again to be ready to arm."""
+    and again to be ready to arm; ``sortie``: which sortie (1, 2, ...) of a share flown
+    in sorties to fly (None: the UAV's one flight)."""
 
     uav_id: int
     plan: Path
@@ -126,6 +127,7 @@ class FlyOptions:
     sim_args: tuple[str, ...] = ()
     telemetry: Path | None = None
     ready_timeout_s: float = READY_TIMEOUT_S
+    sortie: int | None = None
 
 
 def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
@@ -352,7 +354,7 @@ def run_fly(opts: FlyOptions, out: TextIO = sys.stdout, err: TextIO = sys.stderr
         doc = json.loads(opts.plan.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
         raise InputError(str(opts.plan), "file", f"cannot read plan: {exc}") from None
-    mission = mission_from_plan(doc, opts.uav_id, str(opts.plan))
+    mission = mission_from_plan(doc, opts.uav_id, str(opts.plan), opts.sortie)
     if opts.mavlink is not None:
         from .autopilot.mavlink import pymavlink_device
 

@@ -260,8 +260,15 @@ def with_leg_speeds(items: list[MissionItem], leg_speeds_mps: Sequence[float],
     return out
 
 
-def mission_from_plan(doc: Any, uav_id: int, source: str) -> FlightMission:
-    """The mission of UAV ``uav_id`` in a plan.json document; InputError names the field."""
+def mission_from_plan(doc: Any, uav_id: int, source: str,
+                      sortie: int | None = None) -> FlightMission:
+    """The mission of UAV ``uav_id`` in a plan.json document; InputError names the field.
+
+    A UAV whose share is flown in sorties (``uavs[].sorties``, docs/plan-format.md) flies
+    one of them: ``sortie`` (1, 2, ...), its legs at their planned ground speeds, back to
+    a waypoint over the base before the RTL; without ``sortie`` that is an InputError
+    naming the sorties to choose from (flying them all in one go would outrun the
+    battery), as is a ``sortie`` for a UAV flown in one flight."""
     num = (int, float)
 
     def number(obj: Any, key: str, where: str) -> float:
@@ -287,13 +294,37 @@ def mission_from_plan(doc: Any, uav_id: int, source: str) -> FlightMission:
     uav = uavs[index]
     alt_m = number(uav, "altitude_m", where)
     speed = number(uav, "speed_mps", where)
-    tour = _field(uav, "tour", where, source, dict)
-    waypoints = _field(tour, "waypoints", f"{where}.tour", source, list)
+    sorties = uav.get("sorties") or []
+    speeds: list[float] | None = None
+    if sortie is not None and not sorties:
+        raise InputError("command line", "--sortie", f"UAV {uav_id} is flown in one flight "
+                         "in this plan (no sorties): leave --sortie out")
+    if sortie is None and sorties:
+        raise InputError(source, f"{where}.sorties", f"UAV {uav_id}'s share is flown in "
+                         f"{len(sorties)} sorties, one battery each: fly one of them with "
+                         f"--sortie=K (1 to {len(sorties)})")
+    if sortie is not None:
+        if not isinstance(sorties, list) or not 1 <= sortie <= len(sorties):
+            raise InputError("command line", "--sortie", f"{sortie} is not one of UAV "
+                             f"{uav_id}'s sorties (1 to {len(sorties)})")
+        path = f"{where}.sorties[{sortie - 1}]"
+        chosen = sorties[sortie - 1]
+        if not isinstance(chosen, dict):
+            raise InputError(source, path, "is not a sortie")
+        waypoints = _field(chosen, "waypoints", path, source, list)
+        raw = chosen.get("leg_speeds_mps")
+        if isinstance(raw, list) and all(isinstance(v, num) and not isinstance(v, bool)
+                                         for v in raw):
+            speeds = [float(v) for v in raw]
+    else:
+        path = f"{where}.tour"
+        tour = _field(uav, "tour", where, source, dict)
+        waypoints = _field(tour, "waypoints", path, source, list)
     if not waypoints:
-        raise InputError(source, f"{where}.tour.waypoints", "the tour has no waypoints to fly")
+        raise InputError(source, f"{path}.waypoints", "the tour has no waypoints to fly")
     legs = []
     for k, wp in enumerate(waypoints):
-        w = f"{where}.tour.waypoints[{k}]"
+        w = f"{path}.waypoints[{k}]"
         poi = wp.get("poi_id") if isinstance(wp, dict) else None
         if poi is not None and (not isinstance(poi, int) or isinstance(poi, bool)):
             raise InputError(source, f"{w}.poi_id", f"{poi!r} is not a PoI id")
@@ -303,6 +334,12 @@ def mission_from_plan(doc: Any, uav_id: int, source: str) -> FlightMission:
             raise InputError(source, w, f"({lat}, {lon}) is not a WGS84 position")
         legs.append(MissionItem(ItemKind.WAYPOINT, lat, lon, number(wp, "alt_m", w), poi))
     items = [MissionItem(ItemKind.TAKEOFF, *home, alt_m=alt_m), *with_camera(legs, camera)]
+    if speeds is not None:  # the way home at its ground speed too: over the base, then RTL
+        items.append(MissionItem(ItemKind.WAYPOINT, *home, alt_m=alt_m))
+        if len(speeds) != sum(it.kind is ItemKind.WAYPOINT for it in items):
+            raise InputError(source, f"{path}.leg_speeds_mps", f"{len(speeds)} speeds for "
+                             f"{len(legs) + 1} legs")
+        items = with_leg_speeds(items, speeds, speed)
     items.append(MissionItem(ItemKind.RETURN_TO_LAUNCH))
     fence = []
     zones = mission.get("no_fly") or []

@@ -14,6 +14,7 @@ from uavcov.common.schema import (
     AssignmentEnergy,
     Progress,
     Sortie,
+    Telemetry,
 )
 from uavcov.ground.fleet_plan import FleetSettings
 from uavcov.ground.mission_control import MissionControl
@@ -104,6 +105,22 @@ def test_the_operators_rtl_cuts_a_sortie_in_the_air_and_recalls_for_good_on_the_
     assert "recalled" in [e.kind for e in events]
     assert mc.uavs[1].recalled
     assert set(mc.uavs[2].assignment.poi_ids) >= {0, 1, 2, 3}  # UAV 2 took them
+
+
+def test_a_lost_uavs_pois_go_to_one_flying_in_sorties_beyond_its_battery() -> None:
+    mc = control()
+    # UAV 1 is low (10 %): one battery could not take them, its next sorties can
+    mc.on_progress(progress(1, 1, "flying"), 1.0)
+    lat, lon, _ = mc.frame.to_geodetic([[5.0, 0.0]])[0]
+    mc.on_telemetry(Telemetry(uav=1, mission="farm", mission_id="f-1", t_s=100.0,
+                              lat_deg=float(lat), lon_deg=float(lon), alt_m=40.0,
+                              vel_enu_mps=(0.0, 0.0, 0.0), pos_std_m=0.3, vel_std_mps=0.1,
+                              mode="AUTO", armed=True, battery_pct=10.0, current_seq=1,
+                              visited=(), sent_unix_s=1.0), 1.5)
+    mc.on_alive(2, False, 2.0)
+    events = mc.tick(2.0 + 2000.0)
+    assert "uav_lost" in [e.kind for e in events]
+    assert set(mc.uavs[1].assignment.poi_ids) >= {4, 5, 6, 7}
 
 
 def test_a_uav_that_says_recalled_before_the_ground_had_the_ack_gives_its_pois_away() -> None:

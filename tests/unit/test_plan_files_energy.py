@@ -205,3 +205,31 @@ def test_the_figure_draws_the_sorties(plan: Plan, tmp_path: Path) -> None:
     render_plan_figure(one_flight, tmp_path / "one.png")
     assert (tmp_path / "one.png").read_bytes() != (tmp_path / "plan.png").read_bytes()
     assert np.all([s.sortie_count == 1 for s in one_flight.shares])
+
+
+def test_uav_agent_fly_flies_one_sortie_of_the_plan_and_names_them_otherwise(
+        plan: Plan) -> None:
+    from uavcov.common.errors import InputError
+    from uavcov.onboard.autopilot.base import ItemKind
+    from uavcov.onboard.mission_items import mission_from_plan
+
+    doc = json.loads(json.dumps(plan_to_json(plan)))  # as read back from plan.json
+    share = plan.shares[0]
+    assert share.sorties is not None
+    uav = share.uav.id
+    with pytest.raises(InputError, match=f"--sortie=K \\(1 to {share.sorties.count}\\)"):
+        mission_from_plan(doc, uav, "plan.json")
+    with pytest.raises(InputError, match="--sortie"):
+        mission_from_plan(doc, uav, "plan.json", share.sorties.count + 1)
+    for k in range(share.sorties.count):
+        m = mission_from_plan(doc, uav, "plan.json", k + 1)
+        assert m.poi_ids == share.sorties.poi_orders[k]
+        assert m.items[-1].kind is ItemKind.RETURN_TO_LAUNCH
+        # the way home ends over the base, at its leg's ground speed, before the RTL
+        assert m.items[-2].kind is ItemKind.WAYPOINT
+        assert m.items[-2].poi_id is None
+    # in this mission's wind some legs are flown at other ground speeds
+    speeds = {it.speed_mps for k in range(share.sorties.count)
+              for it in mission_from_plan(doc, uav, "plan.json", k + 1).items
+              if it.kind is ItemKind.CHANGE_SPEED}
+    assert speeds
