@@ -1,7 +1,8 @@
-"""``ground-station pause / resume / rtl`` against a running ground station (``--http``)
-flying two real agents over loopback Zenoh: every UAV acknowledges, pausing holds them
-in BRAKE, resuming flies on, RTL sends one home and the other covers its PoIs; bad
-requests exit 2 naming the problem."""
+"""``ground-station pause / resume / rtl / battery-swapped`` against a running ground
+station (``--http``) flying two real agents over loopback Zenoh: every UAV acknowledges,
+pausing holds them in BRAKE, resuming flies on, a battery swap for a UAV in the air is
+refused with the reason, RTL sends one home and the other covers its PoIs; bad requests
+exit 2 naming the problem."""
 
 from __future__ import annotations
 
@@ -56,6 +57,13 @@ def test_pause_resume_and_rtl_from_the_command_line(procs: list[Proc], tmp_path:
     wait_until("both UAVs flying in AUTO again", lambda: all(
         u["state"] in ("flying", "returning") and u["mode"] == "AUTO"
         for u in _view(url)["uavs"]), 30, lambda: "\n".join(gs.lines[-20:]))
+
+    # a battery swap for a UAV that is not waiting for one: refused with the reason
+    swapped = _cli("battery-swapped", "--uav", "2", "--url", url)
+    assert swapped.returncode == 1, swapped.stdout + swapped.stderr
+    assert swapped.stdout.startswith("UAV 2: REFUSED: not waiting for a battery swap"), \
+        swapped.stdout
+    assert _cli("battery-swapped", "--url", url).returncode == 2  # which UAV?
 
     # bad requests: exit 2, the problem named, nothing sent
     assert _cli("rtl", "--url", url).returncode == 2  # neither --uav nor --all

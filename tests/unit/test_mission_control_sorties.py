@@ -141,3 +141,30 @@ def test_the_sorties_survive_a_ground_restart() -> None:
     assert back.uavs[2].sorties == mc.uavs[2].sorties
     assert sortie_rows(back) == sortie_rows(mc)
     assert back.on_sortie(sortie(2, 1, "done", (4, 5), visited=(4, 5), used=31.0), 11.0) == []
+
+
+def test_the_dashboard_shows_the_sortie_and_the_swap_can_be_asked_for() -> None:
+    from uavcov.common.schema import Tour
+    from uavcov.ground.dashboard.frames import FrameBuilder
+    from uavcov.ground.fleet_commands import parse_request
+
+    mc = control()
+    builder = FrameBuilder(mc)
+    a = mc.uavs[1].assignment
+    mc.on_tour(Tour(uav=1, mission_id="f-1", revision=0, poi_order=(0, 1, 2, 3),
+                    path_enu_m=((5.0, 0.0), (0.0, 50.0), (100.0, 50.0), (5.0, 0.0),
+                                (200.0, 50.0), (300.0, 50.0), (5.0, 0.0)),
+                    length_m=900.0, flight_time_s=300.0, solve_s=0.1, generations=10,
+                    history_m=(900.0,), sorties=((0, 1), (2, 3)),
+                    sortie_energy_wh=(20.0, 30.0)), 1.0)
+    mc.on_sortie(sortie(1, 1, "flying", (0, 1)), 2.0)
+    for seq, state in enumerate(("flying", "returning", "landed", "swapping"), 1):
+        mc.on_progress(progress(1, seq, state), 2.0 + seq)
+    frame = builder.frame(10.0, [], "flying")
+    (row,) = [u for u in frame["view"]["uavs"] if u["id"] == 1]
+    assert row["state"] == "swapping"
+    assert row["sortie"] == "sortie 1/2"
+    assert frame["tours"]["1"]["sorties"] == [[0, 1], [2, 3]]
+    assert a.energy is not None
+    assert parse_request({"command": "battery_swapped", "uavs": [1]}, (1, 2), "x") == \
+        ("battery_swapped", (1,))
