@@ -376,7 +376,9 @@ class FrameBuilder:
 
     def _eta(self, st: UavStatus, seen: _Seen, here: np.ndarray | None) -> float | None:
         """Wall seconds until ``st`` has visited its PoIs left and is back over its pad,
-        at cruise speed along its tour's order (None: unknown, e.g. no tour yet)."""
+        at cruise speed along its tour's order (None: unknown, e.g. no tour yet); flown
+        in sorties, each of those left from the pad and back, with a battery swap
+        (``swap_s``) between two."""
         if st.terminal:
             return 0.0
         if st.tour is None or seen.rate is None or seen.rate <= 0:
@@ -384,10 +386,20 @@ class FrameBuilder:
         a = st.assignment
         left = self.core.unvisited(st.uav)
         todo = set(left)
-        order = [i for i in st.tour.poi_order if i in todo]
-        order += sorted(todo - set(order))
-        pts = [self.core.pois_m[i] for i in order] + [a.pad_enu_m]
-        start = here if here is not None else np.asarray(a.pad_enu_m, dtype=float)
-        path = np.vstack([start[None, :], np.asarray(pts, dtype=float)])
-        dist = float(np.hypot(*np.diff(path, axis=0).T).sum())
-        return dist / a.speed_mps / seen.rate
+        flights = [list(s) for s in st.tour.sorties] if st.tour.sorties else \
+            [list(st.tour.poi_order)]
+        flights = [[i for i in f if i in todo] for f in flights]
+        flights = [f for f in flights if f]
+        stray = sorted(todo - {i for f in flights for i in f})
+        if stray:
+            flights = [*flights[:-1], [*(flights[-1] if flights else []), *stray]]
+        pad = np.asarray(a.pad_enu_m, dtype=float)
+        start = here if here is not None else pad
+        dist = 0.0
+        for k, f in enumerate(flights or [[]]):  # each sortie from the pad back to it
+            pts = [self.core.pois_m[i] for i in f] + [a.pad_enu_m]
+            path = np.vstack([(start if k == 0 else pad)[None, :],
+                              np.asarray(pts, dtype=float)])
+            dist += float(np.hypot(*np.diff(path, axis=0).T).sum())
+        swaps = 0.0 if a.energy is None else a.energy.swap_s * max(len(flights) - 1, 0)
+        return (dist / a.speed_mps + swaps) / seen.rate

@@ -168,3 +168,37 @@ def test_the_dashboard_shows_the_sortie_and_the_swap_can_be_asked_for() -> None:
     assert a.energy is not None
     assert parse_request({"command": "battery_swapped", "uavs": [1]}, (1, 2), "x") == \
         ("battery_swapped", (1,))
+
+
+def test_the_eta_counts_each_sortie_from_the_pad_and_the_swaps_between() -> None:
+    from uavcov.common.schema import Tour
+    from uavcov.ground.dashboard.frames import FrameBuilder
+
+    mc = control()
+    builder = FrameBuilder(mc)
+    pad = (5.0, 0.0)  # UAV 1's
+    mc.on_tour(Tour(uav=1, mission_id="f-1", revision=0, poi_order=(0, 1, 2, 3),
+                    path_enu_m=(pad, pad), length_m=0.0, flight_time_s=0.0, solve_s=0.1,
+                    generations=1, history_m=(0.0,), sorties=((0, 1), (2, 3)),
+                    sortie_energy_wh=(20.0, 30.0)), 1.0)
+    lat, lon, _ = mc.frame.to_geodetic([list(pad)])[0]
+
+    def fix(t_s: float) -> Telemetry:
+        return Telemetry(uav=1, mission="farm", mission_id="f-1", t_s=t_s, lat_deg=float(lat),
+                         lon_deg=float(lon), alt_m=0.0, vel_enu_mps=(0.0, 0.0, 0.0),
+                         pos_std_m=0.3, vel_std_mps=0.1, mode="GUIDED", armed=False,
+                         battery_pct=100.0, current_seq=0, visited=(), sent_unix_s=1.0)
+
+    mc.on_telemetry(fix(10.0), 10.0)
+    builder.frame(10.0, [], "flying")
+    mc.on_telemetry(fix(16.0), 16.0)  # the vehicle clock at the wall's rate
+    (row,) = [u for u in builder.frame(16.0, [], "flying")["view"]["uavs"] if u["id"] == 1]
+    # PoIs at (100 i, 50): pad -> 0 -> 1 -> pad, then pad -> 2 -> 3 -> pad, at 8 m/s,
+    # and one battery swap (90 s) between the two sorties
+    def leg(p: tuple[float, float], q: tuple[float, float]) -> float:
+        return float(((p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2) ** 0.5)
+
+    pts = [(100.0 * i, 50.0) for i in range(4)]
+    dist = (leg(pad, pts[0]) + leg(pts[0], pts[1]) + leg(pts[1], pad)
+            + leg(pad, pts[2]) + leg(pts[2], pts[3]) + leg(pts[3], pad))
+    assert row["eta_s"] == pytest.approx(dist / 8.0 + 90.0, abs=0.2)
