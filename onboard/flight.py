@@ -85,6 +85,7 @@ class Action(enum.Enum):
     START_MISSION = "start mission"
     PAUSE = "pause"                    # BRAKE in the air (an operator's pause)
     RETAKE_PHOTO = "retake photo"      # fly PoI waypoint FlightCore.retake_seq again
+    SKIP_AHEAD = "skip ahead"          # retaken: on from where it was (FlightCore.skip_seq)
     RESUME_MISSION = "resume mission"  # AUTO again after a pause: the current item on
     POLL = "poll"
     RETURN_TO_LAUNCH = "return to launch"
@@ -187,7 +188,9 @@ class FlightCore:
         self._cleared = False  # landing clearance received (hold_for_clearance)
         self._resumed = False  # started in the air by resume_in_flight
         self._paused = False   # the operator's pause (on the ground, climbing, or in BRAKE)
-        self._pending: Action | None = None  # PAUSE / RESUME_MISSION to send (in FLY)
+        self._pending: Action | None = None  # PAUSE / RESUME_MISSION / SKIP_AHEAD (in FLY)
+        # a retake of a PoI the vehicle had flown past: (its seq, the seq it was flying to)
+        self._skip: tuple[int, int] | None = None
         self._brake_seen = False  # a sample in BRAKE since the pause was sent
         self._recalled = False  # the operator's rtl: the flight ends recalled
         lim = self.limits
@@ -230,6 +233,15 @@ class FlightCore:
         if not self.photos.retakes:
             raise ValueError("no retake is due")
         return self.photos.retakes[0][1]
+
+    @property
+    def skip_seq(self) -> int:
+        """Where the vehicle was flying to before a retake took it back to a PoI it had
+        passed (mission seq): :data:`Action.SKIP_AHEAD` sends it there once the retaken
+        PoI's waypoint is done, rather than flying the PoIs after it again."""
+        if self._skip is None:
+            raise ValueError("no skip is due")
+        return self._skip[1]
 
     @property
     def holding(self) -> bool:
@@ -478,11 +490,22 @@ class FlightCore:
             return ["paused: BRAKE, holding position until resumed"]
         if action is Action.RETAKE_PHOTO:
             poi, seq = self.photos.retakes.pop(0)
+            ahead = self._next_seq()  # where it was flying to
+            if self._skip is None and ahead > m.next_nav_seq(seq) and ahead <= len(m.items):
+                self._skip = (seq, ahead)  # PoIs passed since: not to be flown again
             # the vehicle flies on from there again: the items after it are to come
             self._reached -= set(range(seq, len(m.items) + 1))
             self._stall = None
             self._enter(_Phase.FLY, now_s)
             return [f"retaking the photo at PoI {poi}: back to mission item {seq}"]
+        if action is Action.SKIP_AHEAD:
+            assert self._skip is not None
+            seq, ahead = self._skip
+            self._skip, self._pending, self._stall = None, None, None
+            self._reached |= set(range(seq, ahead))  # flown before the retake
+            self._enter(_Phase.FLY, now_s)
+            return [f"retake done: on from mission item {ahead}, where it was",
+                    *self._after_last_poi(now_s)]
         if action is Action.RESUME_MISSION:
             self._pending, self._paused = None, False
             self._seen_auto, self._stall = False, None  # samples queued still say BRAKE
@@ -510,6 +533,10 @@ class FlightCore:
         if action is Action.RETAKE_PHOTO:  # the mission goes on without that photo
             poi = self.photos.refused()
             return [f"warning: retake at PoI {poi} refused ({error}); flying on"]
+        if action is Action.SKIP_AHEAD:  # it flies the PoIs after the retaken one again
+            self._skip, self._pending = None, None
+            return [f"warning: skipping ahead after the retake refused ({error}); flying "
+                    "on from the retaken PoI"]
         if action is Action.UPLOAD_FENCE:  # the vehicle may not do fences: fly without
             self._phase = _Phase.READY
             return [f"warning: fence not accepted ({error}); flying without it"]
@@ -608,6 +635,9 @@ class FlightCore:
         if m.camera is not None:  # its shot runs now: watched from the newest stamp on
             self.photos.shot_taken(poi, seq, self._last.time_s if self._last else 0.0)
         if poi in self._visited:  # flown again for a retake: home after the last one
+            if self._skip is not None and self._skip[0] == seq and not self._paused:
+                self._pending = Action.SKIP_AHEAD  # back to where it was before the retake
+                return []
             return self._after_last_poi(now_s)
         self._visited.append(poi)
         total = m.poi_ids

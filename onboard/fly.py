@@ -150,7 +150,8 @@ def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
     the commands received meanwhile to ``core`` (:meth:`FlightCore.command`) and returns
     their progress lines; the core's PAUSE is ``autopilot.pause()`` (BRAKE) and its
     RESUME_MISSION ``autopilot.start_mission()`` (AUTO); a RETAKE_PHOTO is
-    ``autopilot.set_current(core.retake_seq)`` (back to that PoI, in AUTO)."""
+    ``autopilot.set_current(core.retake_seq)`` (back to that PoI, in AUTO), and the
+    SKIP_AHEAD after it ``autopilot.set_current(core.skip_seq)`` (on from where it was)."""
     try:
         return _fly_loop(core, autopilot, clock, emit, ready_timeout_s, poll_s, deadline,
                          tracker, publish, landing_cleared, amend, commands)
@@ -225,6 +226,8 @@ def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float]
                 autopilot.pause()
             elif action is Action.RETAKE_PHOTO:
                 autopilot.set_current(core.retake_seq)
+            elif action is Action.SKIP_AHEAD:
+                autopilot.set_current(core.skip_seq)
             elif action is Action.RETURN_TO_LAUNCH:
                 autopilot.return_to_launch()
             lines = core.succeeded(action, clock())

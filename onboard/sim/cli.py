@@ -76,6 +76,7 @@ _KEYS: dict[str, Any] = {
     "fault_low_battery_at": None,
     "fault_fence_enable_refuse": False,
     "fault_drop_shots": None,
+    "fault_drop_shots_at": None,
     "parent_pid": None,
     "max_wall_hz": None,
     "log_format": "text",
@@ -150,6 +151,9 @@ def _parser() -> argparse.ArgumentParser:
     a("--fault-drop-shots", metavar="N,N,...",
       help="camera triggers N (counting every shot command from 1) take no photo: no "
       "CAMERA_FEEDBACK, though the command is still ACCEPTED")
+    a("--fault-drop-shots-at", metavar="SEQ,SEQ,...",
+      help="every shot of the mission items SEQ takes no photo (a PoI whose retakes all "
+      "fail, whenever they come)")
     a("--max-wall-hz", type=float, metavar="HZ",
       help="send no stream more often than HZ per wall second (a stream's interval is at "
       "least speedup / HZ simulated s), for fast-time runs of many simulators on a small "
@@ -172,7 +176,8 @@ def _load_config(path: Path) -> dict[str, Any]:
         name = key.replace("-", "_")
         if name not in _KEYS:
             raise InputError(str(path), key, f"unknown key (known: {', '.join(sorted(_KEYS))})")
-        is_list = name in ("home", "wind", "fault_drop_shots") and isinstance(value, list)
+        is_list = name in ("home", "wind", "fault_drop_shots", "fault_drop_shots_at") and \
+            isinstance(value, list)
         out[name] = ",".join(str(x) for x in value) if is_list else value
         _check_type(str(path), key, out[name], _KEYS[name])
     return out
@@ -205,12 +210,13 @@ def _floats(source: str, name: str, text: Any, n: int) -> tuple[float, ...]:
     return values
 
 
-def _trigger_numbers(source: str, text: Any) -> frozenset[int]:
-    """``fault_drop_shots``: comma-separated trigger numbers (>= 1)."""
+def _trigger_numbers(source: str, text: Any, name: str = "fault_drop_shots",
+                     what: str = "trigger numbers") -> frozenset[int]:
+    """``fault_drop_shots`` (``fault_drop_shots_at``): comma-separated trigger numbers
+    (mission seqs), each >= 1."""
     parts = [p.strip() for p in str(text).split(",")]
     if not all(p.isdigit() and int(p) >= 1 for p in parts):
-        raise InputError(source, "fault_drop_shots",
-                         f"{text!r} is not comma-separated trigger numbers (1, 2, ...)")
+        raise InputError(source, name, f"{text!r} is not comma-separated {what} (1, 2, ...)")
     return frozenset(int(p) for p in parts)
 
 
@@ -272,6 +278,9 @@ def _build(settings: dict[str, Any], source: str) -> tuple[Vehicle, SimServer]:
         fence_enable_refuse=bool(s["fault_fence_enable_refuse"]),
         drop_shots=frozenset() if s["fault_drop_shots"] is None
         else _trigger_numbers(source, s["fault_drop_shots"]),
+        drop_shots_at=frozenset() if s["fault_drop_shots_at"] is None
+        else _trigger_numbers(source, s["fault_drop_shots_at"], "fault_drop_shots_at",
+                              "mission seqs"),
     )
     energy = _energy(s, source)
     swap = _opt_float(s["swap_after_s"], source, "swap_after_s")

@@ -167,6 +167,7 @@ class Faults:
     low_battery_at_s: float | None = None
     fence_enable_refuse: bool = False
     drop_shots: frozenset[int] = frozenset()  # camera triggers (1, 2, ...) that take no photo
+    drop_shots_at: frozenset[int] = frozenset()  # mission seqs whose every shot is lost
 
 
 @dataclass(frozen=True)
@@ -462,11 +463,14 @@ class Vehicle:
             self.mission_current = seq
         return True
 
-    def trigger_camera(self) -> None:
+    def trigger_camera(self, seq: int | None = None) -> None:
         """Shoot (DO_DIGICAM_CONTROL param5 1, IMAGE_START_CAPTURE of one image): a photo
-        where the vehicle is now, unless this trigger is one of ``drop_shots``."""
+        where the vehicle is now, unless this trigger is one of ``drop_shots`` or the
+        mission item ``seq`` that shoots is one of ``drop_shots_at``."""
         self.triggers += 1
-        if self.triggers in self.config.faults.drop_shots:
+        faults = self.config.faults
+        if self.triggers in faults.drop_shots or (seq is not None
+                                                   and seq in faults.drop_shots_at):
             return
         self.images += 1
         e, n, u = self.pos_m.tolist()
@@ -483,7 +487,7 @@ class Vehicle:
         shoot = (item.command == CMD_DO_DIGICAM_CONTROL and round(item.x_lat_deg) == 1) or \
             (item.command == CMD_IMAGE_START_CAPTURE and round(item.param3) == 1)
         if shoot:  # param5 (x, unscaled) 1 = shoot; param3 = one image
-            self.trigger_camera()
+            self.trigger_camera(item.seq)
         elif item.command == CMD_DO_MOUNT_CONTROL:
             self.mount_pitch_deg = item.param1
         elif item.command == CMD_DO_CHANGE_SPEED:

@@ -27,10 +27,10 @@ CAMERA_TOML = mission_toml(
 
 
 def camera_agent(procs: list[Proc], tmp_path: Path, uav: int, port: int,
-                 *sim_args: str) -> Proc:
+                 *sim_args: str, speedup: str = SPEEDUP) -> Proc:
     """``uav-agent`` for UAV ``uav`` with extra flags for its simulator."""
     p = Proc(["-m", "uavcov.onboard", option("id", uav),
-              option("connect", f"tcp/127.0.0.1:{port}"), option("speedup", SPEEDUP),
+              option("connect", f"tcp/127.0.0.1:{port}"), option("speedup", speedup),
               option("timeout", 150), *(option("sim-arg", a) for a in sim_args)],
              tmp_path, tmp_path / f"agent-{uav}.err")
     procs.append(p)
@@ -38,7 +38,8 @@ def camera_agent(procs: list[Proc], tmp_path: Path, uav: int, port: int,
 
 
 def fly(procs: list[Proc], tmp_path: Path, uav1_sim: tuple[str, ...] = (),
-        uav2_sim: tuple[str, ...] = ()) -> tuple[int, dict[str, Any], list[Proc]]:
+        uav2_sim: tuple[str, ...] = (),
+        speedup: str = SPEEDUP) -> tuple[int, dict[str, Any], list[Proc]]:
     mission = tmp_path / "fleet-camera.toml"
     assert "[camera]" in CAMERA_TOML
     assert "[sensor]" not in CAMERA_TOML
@@ -46,8 +47,8 @@ def fly(procs: list[Proc], tmp_path: Path, uav1_sim: tuple[str, ...] = (),
     port = free_loopback_port()
     gs = ground(procs, tmp_path, mission, port)
     gs.wait_for(lambda line: line.startswith("ground station on"), 60)
-    agents = [camera_agent(procs, tmp_path, 1, port, *uav1_sim),
-              camera_agent(procs, tmp_path, 2, port, *uav2_sim)]
+    agents = [camera_agent(procs, tmp_path, 1, port, *uav1_sim, speedup=speedup),
+              camera_agent(procs, tmp_path, 2, port, *uav2_sim, speedup=speedup)]
     status = gs.finish(150)
     for p in agents:
         assert p.finish(30) == 0, "\n".join(p.lines)
@@ -90,10 +91,13 @@ def test_a_camera_mission_ends_with_one_confirmed_photo_per_poi(
 
 def test_dropped_shots_are_retaken_and_a_poi_past_its_retakes_is_reported(
         procs: list[Proc], tmp_path: Path) -> None:
-    # UAV 1's first shot is lost once (retaken); UAV 2's first PoI loses its shot and
-    # both retakes (2 by default): reported without a photo
+    # UAV 1's first shot is lost once (retaken); UAV 2's first PoI (its camera trigger is
+    # mission item 4, after TAKEOFF, MOUNT_PITCH and the PoI's WAYPOINT) loses its shot and
+    # both retakes (2 by default), whenever they come: reported without a photo
+    # at 15x: a retake is the agent's answer to its vehicle's telemetry, and at 60x the
+    # vehicle has flown a few PoIs on before this 2-core machine's agents answer
     status, doc, (gs, *_) = fly(procs, tmp_path, uav1_sim=("--fault-drop-shots=1",),
-                                uav2_sim=("--fault-drop-shots=1,2,3",))
+                                uav2_sim=("--fault-drop-shots-at=4",), speedup="15")
     assert status == 1, "\n".join(gs.lines)  # incomplete: one PoI has no photo
     n = doc["pois"]
     assert not doc["complete"]

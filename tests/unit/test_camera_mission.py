@@ -267,6 +267,22 @@ def test_a_poi_whose_retakes_all_fail_is_named_and_the_flight_goes_on() -> None:
                           "warning: no confirmed photo at PoI 2"]
 
 
+def test_a_late_retake_flies_back_to_the_poi_then_on_from_where_the_vehicle_was() -> None:
+    # the miss is only known 12 vehicle s after PoI 3's shot: the vehicle (5 s a step)
+    # has flown on past PoIs 2 and 1 by then
+    core = FlightCore(camera_mission(), FlightLimits(shot_wait_s=12.0))
+    fake = FakeAutopilot(*HOME, faults=FakeFaults(drop_shots=frozenset({1})))
+    lines: list[str] = []
+    assert fly(core, fake, lambda: fake.time_s, lines.append).ok, lines
+    assert core.captured_poi_ids == (3, 2, 1, 0)
+    retake = next(ln for ln in lines if ln.startswith("retaking the photo at PoI 3"))
+    done = next(ln for ln in lines if ln.startswith("retake done: on from mission item"))
+    assert lines.index(retake) > lines.index("PoI 2/4 visited: id 2 (mission item 6)")
+    assert lines.index(done) > lines.index(retake)
+    assert fake.triggers == 5  # four PoIs and the one retake: none flown twice else
+    assert lines[-1] == "photos: 4/4 PoIs captured (4 photos confirmed)"
+
+
 def test_without_retakes_a_dropped_shot_is_given_up_at_once() -> None:
     core = FlightCore(camera_mission(), FlightLimits(max_retakes=0))
     fake = FakeAutopilot(*HOME, faults=FakeFaults(drop_shots=frozenset({1})))
