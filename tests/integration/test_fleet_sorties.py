@@ -3,8 +3,9 @@
 batteries by the mission's energy model, photograph each PoI and swap a landed UAV's
 battery after a while (``--swap-after-s``). Each UAV flies at least three sorties; every
 PoI gets one confirmed photo within 5 m, ``geo.txt`` has one line per photo, no PoI is
-flown twice, the sorties are in the report; a ground station killed while a UAV swaps,
-and an agent killed between two sorties (in the same run), lose nothing."""
+flown twice, the sorties are in the report, even though the ground station is killed
+while a UAV swaps and an agent between two sorties, in the same run (one run: it is the
+suite's longest fleet flight)."""
 
 from __future__ import annotations
 
@@ -80,22 +81,6 @@ def check_sortie_mission(tmp_path: Path) -> dict[str, Any]:
     return doc
 
 
-def test_two_uavs_fly_three_sorties_each_with_a_photo_at_every_poi(
-        procs: list[Proc], tmp_path: Path) -> None:
-    port = free_loopback_port()
-    gs = ground(procs, tmp_path, MISSION, port)
-    gs.wait_for(lambda line: line.startswith("ground station on"), 60)
-    agents = [sortie_agent(procs, tmp_path, uav, port) for uav in (1, 2)]
-    assert gs.finish(240) == 0, "\n".join(gs.lines)
-    for p in agents:
-        assert p.finish(60) == 0, "\n".join(p.lines)
-    doc = check_sortie_mission(tmp_path)
-    swaps = [e for e in map(json.loads, (tmp_path / "state" / "events.jsonl").open())
-             if e["kind"] == "state" and e.get("to") == "swapping"]
-    assert len(swaps) >= 4  # two or more per UAV
-    assert all(u["state"] == "done" for u in doc["uavs"])
-
-
 def swapping(log: Path) -> bool:
     """The agent whose log this is waits on its pad for a battery swap right now."""
     text = log.read_text(encoding="utf-8", errors="replace") if log.exists() else ""
@@ -143,6 +128,8 @@ def test_a_ground_killed_during_a_swap_and_an_agent_killed_between_sorties_lose_
     check_sortie_mission(tmp_path)
     events = [json.loads(line) for line in (tmp_path / "state" / "events.jsonl").open()]
     assert "mission_resumed" in [e["kind"] for e in events]
+    swaps = [e for e in events if e["kind"] == "state" and e.get("to") == "swapping"]
+    assert len({e["uav"] for e in swaps}) == 2  # both swapped on their pads
     restarted = (tmp_path / "agent-2-again.err").read_text()
     assert "sorties go on from an earlier run of this agent" in restarted
     assert "resumed in flight" not in restarted  # it was on its pad

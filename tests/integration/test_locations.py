@@ -213,7 +213,15 @@ def check_dashboard(site: Site, state: Path) -> None:
                   & (flown[:, 1] > y0 - 30) & (flown[:, 1] < y1 + 30))
 
 
-@pytest.mark.parametrize("site", SITES, ids=IDS)
+#: the sites the default suite flies (the antimeridian and the Arctic); the others fly
+#: with ``-m matrix`` (every site), as the suite's other fleet tests fly elsewhere
+#: (Santiago, Reykjavik, the Falklands, Hobart, ...)
+IN_SUITE = ("fiji-antimeridian", "tromso-arctic")
+FLIGHTS = [s if s.name in IN_SUITE else pytest.param(s, marks=pytest.mark.matrix)
+           for s in SITES]
+
+
+@pytest.mark.parametrize("site", FLIGHTS, ids=IDS)
 def test_the_whole_pipeline_flies_the_same_field_at(site: Site, tmp_path: Path,
                                                     procs: list[Proc],
                                                     reference: dict[str, Any]) -> None:
