@@ -1,7 +1,12 @@
 """The MAVLink adapter: an :class:`~uavcov.onboard.autopilot.base.Autopilot` over pymavlink.
 
-The only module of uavcov that imports pymavlink. It speaks standard MAVLink 2 common
-messages with ArduCopter's documented behaviour:
+The link and the protocol every autopilot speaks alike; what an autopilot does its own way
+is a :class:`~.dialect.Dialect` (:mod:`.ardupilot`, :mod:`.px4`), chosen from the first
+HEARTBEAT's ``autopilot`` field (``MAV_AUTOPILOT_PX4`` 12: PX4; anything else: ArduPilot),
+never from a user flag. Mission numbering is the port's (``items[i]`` at seq ``i + 1``):
+the dialect's ``home_items`` says where the items stand on the wire, and the adapter
+translates MISSION_CURRENT, MISSION_ITEM_REACHED, MISSION_SET_CURRENT and downloads.
+It speaks standard MAVLink 2 common messages:
 
 * **Connection URLs**: ``udp:HOST:PORT`` sends to a vehicle listening there (pymavlink
   ``udpout:``), ``udpin:HOST:PORT`` listens for a vehicle that sends to us (ArduPilot
@@ -9,7 +14,8 @@ messages with ArduCopter's documented behaviour:
   device path opens a serial port.
 * **Mission upload** (``MISSION_COUNT`` -> the vehicle asks with ``MISSION_REQUEST`` or
   ``MISSION_REQUEST_INT``, possibly twice for one seq -> ``MISSION_ITEM_INT`` -> the
-  vehicle's ``MISSION_ACK``): seq 0 is a home placeholder; ``MISSION_COUNT`` is resent when
+  vehicle's ``MISSION_ACK``): the dialect's items (ArduPilot: a home placeholder at seq 0;
+  PX4: none, from seq 0); ``MISSION_COUNT`` is resent when
   the vehicle stays silent; a NACK names its ``MAV_MISSION_RESULT``. The upload is then
   read back and compared, since uploads are not atomic.
 * **A booting vehicle** (:mod:`.readiness`): an upload waits while the HEARTBEAT says
@@ -26,11 +32,14 @@ messages with ArduCopter's documented behaviour:
 * **Commands** (``COMMAND_LONG`` -> ``COMMAND_ACK``) are resent with an incremented
   ``confirmation`` when unanswered; a refusal names its ``MAV_RESULT`` and the vehicle's
   last STATUSTEXT. A mode change is confirmed by the next HEARTBEATs, arming likewise.
-  A pause is the mode BRAKE (17), as QGroundControl's Pause on ArduCopter; AUTO resumes.
+  Which modes, and how they are set, is the dialect's.
+* **Parameters** (the dialect's fence check on PX4): ``PARAM_REQUEST_READ`` ->
+  ``PARAM_VALUE``, resent when unanswered; no answer is None, not an error.
 * **Streams**: at connect the agent asks with ``MAV_CMD_SET_MESSAGE_INTERVAL`` for the
-  messages it reads, at the rates it needs them (:data:`_STREAMS_HZ`: position at 10 Hz,
-  status at 2 Hz), and leaves every other stream at the vehicle's own rate.
-* **Link**: we send a GCS HEARTBEAT every second; a vehicle silent for ``heartbeat_s``
+  messages it reads, at the rates it needs them (the dialect's ``streams_hz``: position at
+  10 Hz, status at 2 Hz), and leaves every other stream at the vehicle's own rate.
+* **Link**: we send a GCS HEARTBEAT every second (PX4: every 0.5 s); a vehicle silent for
+  ``heartbeat_s``
   gives :class:`LinkLost` from ``poll`` and an ``AutopilotError("heartbeat", ...)`` from a
   step in progress.
 
@@ -52,6 +61,7 @@ from typing import Any
 
 from uavcov.common.errors import InputError
 
+from .ardupilot import ARDUCOPTER_MODES, ArduPilot
 from .base import (
     AutopilotError,
     FencePolygon,
@@ -65,47 +75,32 @@ from .base import (
     VehicleEvent,
     VehicleStatus,
 )
-from .readiness import READY_TIMEOUT_S, Readiness, capacity_from_text, no_space_verdict
+from .dialect import Dialect, port_seq, wire_seq
+from .px4 import PX4
+from .readiness import (
+    MAV_AUTOPILOT_PX4,
+    READY_TIMEOUT_S,
+    Readiness,
+    capacity_from_text,
+    no_space_verdict,
+)
 
 # pymavlink picks MAVLink 1 or 2 framing from this variable when it loads a dialect; the
 # mission_type field (fence uploads) only exists in MAVLink 2.
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
-from .mavlink_items import WireItem, capture, domain_item, home_item, wire_item
+from .mavlink_items import WireItem, capture, domain_item
 
-__all__ = ["ARDUCOPTER_MODES", "MavlinkAutopilot", "MavlinkTimeouts", "pymavlink_device"]
+__all__ = ["ARDUCOPTER_MODES", "MavlinkAutopilot", "MavlinkTimeouts", "dialect_for",
+           "pymavlink_device"]
 
 _ml: Any = mavutil.mavlink
 
 log = logging.getLogger("uavcov.onboard.autopilot")
 
-#: ArduCopter custom_mode numbers by name.
-ARDUCOPTER_MODES: dict[str, int] = {
-    "STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5,
-    "RTL": 6, "CIRCLE": 7, "LAND": 9, "DRIFT": 11, "SPORT": 13, "FLIP": 14,
-    "AUTOTUNE": 15, "POSHOLD": 16, "BRAKE": 17, "THROW": 18, "AVOID_ADSB": 19,
-    "GUIDED_NOGPS": 20, "SMART_RTL": 21,
-}
-_MODE_NAMES = {v: k for k, v in ARDUCOPTER_MODES.items()}
-
 _MISSION = _ml.MAV_MISSION_TYPE_MISSION
 _FENCE = _ml.MAV_MISSION_TYPE_FENCE
-#: message id -> rate requested with MAV_CMD_SET_MESSAGE_INTERVAL: only what the agent
-#: reads, each as often as it needs it. Position at 10 Hz (the published telemetry, one
-#: record per GLOBAL_POSITION_INT); the status messages at 2 Hz are plenty for a battery
-#: level, the landed state and readiness, and MISSION_ITEM_REACHED (sent on the event)
-#: carries the progress, MISSION_CURRENT only backing it up. Other streams are left at
-#: the vehicle's own rates (not switched off: on ArduPilot the rates belong to the link,
-#: which another ground station may share through a router).
-_STREAMS_HZ = {
-    _ml.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
-    _ml.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
-    _ml.MAVLINK_MSG_ID_MISSION_CURRENT: 2.0,
-    _ml.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
-    _ml.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
-    _ml.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0,
-}
 
 
 #: UDP receive buffer asked for (bytes; Linux caps it at net.core.rmem_max). At speedup 50
@@ -121,6 +116,20 @@ def _enlarge_receive_buffer(conn: Any) -> None:
     if isinstance(sock, socket.socket) and sock.type == socket.SOCK_DGRAM:
         with contextlib.suppress(OSError):
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _UDP_RCVBUF_BYTES)
+
+
+def dialect_for(autopilot: int, home: tuple[float, float]) -> Dialect:
+    """The dialect of a vehicle whose HEARTBEAT.autopilot is ``autopilot`` (MAV_AUTOPILOT):
+    PX4 for ``MAV_AUTOPILOT_PX4``, ArduPilot (seq-0 placeholder at ``home``) otherwise."""
+    if autopilot == MAV_AUTOPILOT_PX4:
+        return PX4()
+    return ArduPilot(home)
+
+
+def _param_id(raw: str | bytes) -> str:
+    """PARAM_VALUE.param_id as text (NUL-padded to 16 characters on the wire)."""
+    text = raw if isinstance(raw, str) else bytes(raw).decode("ascii", "replace")
+    return text.rstrip("\x00")
 
 
 def _enum_name(enum: str, value: int) -> str:
@@ -181,14 +190,17 @@ class _State:
     landed: bool | None = None
     current_seq: int | None = None   # last MISSION_CURRENT
     current_at: float = -math.inf    # when it came (wall s)
+    position: tuple[float, float] | None = None  # last GLOBAL_POSITION_INT (lat, lon deg)
     texts: list[tuple[float, int, str]] = field(default_factory=list)  # (wall s, sev, text)
 
 
 class MavlinkAutopilot:
     """One vehicle over one MAVLink link. ``clock`` (wall seconds) is injectable for tests.
 
-    ``home`` (lat_deg, lon_deg) fills the mission's seq-0 placeholder; ArduPilot replaces
-    it by its own home anyway.
+    ``home`` (lat_deg, lon_deg) fills ArduPilot's seq-0 placeholder (ArduPilot replaces
+    it by its own home anyway), and PX4's NAV_TAKEOFF position until the vehicle has
+    reported its own. ``dialect`` is the autopilot's (:func:`dialect_for`, from the first
+    HEARTBEAT).
     """
 
     def __init__(self, url: str, home_lat_deg: float, home_lon_deg: float, *,
@@ -210,6 +222,7 @@ class MavlinkAutopilot:
             raise AutopilotError("connect", f"cannot open {url}: {exc}") from None
         _enlarge_receive_buffer(self._conn)
         self._target = (1, 1)
+        self.dialect: Dialect = ArduPilot(self.home)
         try:
             self._wait_first_heartbeat()
             self._request_streams()
@@ -228,9 +241,9 @@ class MavlinkAutopilot:
             self._recv(step, deadline)
 
     def upload_mission(self, items: Sequence[MissionItem]) -> None:
-        wire = [home_item(*self.home), *(wire_item(it) for it in items)]
+        wire = self.dialect.mission_wire(items, self._s.position or self.home)
         self._upload("mission upload", _MISSION, wire, self.t.mission_retries)
-        self._verify("mission verify", _MISSION, wire, skip_home=True)
+        self._verify("mission verify", _MISSION, wire, skip=self.dialect.home_items)
 
     def status(self) -> VehicleStatus:
         s = self._s
@@ -241,7 +254,7 @@ class MavlinkAutopilot:
         started = self._clock()
         count = self._read_count(step, _MISSION)
         items = tuple(domain_item(step, self._read_item(step, _MISSION, seq))
-                      for seq in range(1, count))  # seq 0 is home
+                      for seq in range(self.dialect.home_items, count))  # past any home
         self._conn.mav.mission_ack_send(*self._target, _ml.MAV_MISSION_ACCEPTED, _MISSION)
         return StoredMission(items, self._fresh_current(step, started))
 
@@ -254,34 +267,30 @@ class MavlinkAutopilot:
                                      param1=float(len(ring)), x=round(lat * 1e7),
                                      y=round(lon * 1e7)))
         self._upload("fence upload", _FENCE, wire, retries=2)
-        self._verify("fence verify", _FENCE, wire, skip_home=False)
+        self._verify("fence verify", _FENCE, wire, skip=0)
 
     def enable_fence(self, enabled: bool) -> None:
-        self._command("fence enable" if enabled else "fence disable",
-                      _ml.MAV_CMD_DO_FENCE_ENABLE, 1.0 if enabled else 0.0)
+        self.dialect.enable_fence(self, enabled)
 
     def arm_and_takeoff(self, alt_m: float) -> None:
-        self._set_mode("GUIDED")
-        self._command("arm", _ml.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-        # straight after the ACK: ArduCopter disarms after 10 s on the ground
-        self._command("takeoff", _ml.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, alt_m)
-        self._confirm("arm", lambda: self._s.armed, "vehicle reports disarmed after ACK")
+        self.dialect.arm_and_takeoff(self, alt_m)
 
     def start_mission(self) -> None:
-        self._set_mode("AUTO")
+        self.dialect.set_mode(self, self.dialect.mission_mode)
 
     def pause(self) -> None:
-        self._set_mode("BRAKE")
+        self.dialect.set_mode(self, self.dialect.hold_mode)
 
     def set_current(self, seq: int) -> None:
         step = "set current item"
         started = self._clock()
+        wire = wire_seq(self.dialect, seq)
         for _ in range(self.t.command_retries):
-            self._conn.mav.mission_set_current_send(*self._target, seq)
+            self._conn.mav.mission_set_current_send(*self._target, wire)
             deadline = self._clock() + self.t.command_s
             while self._clock() < deadline:
                 msg = self._recv(step, deadline)
-                if msg is not None and msg.get_type() == "MISSION_CURRENT" and msg.seq == seq:
+                if msg is not None and msg.get_type() == "MISSION_CURRENT" and msg.seq == wire:
                     return
         raise AutopilotError(step, self._with_text(
             f"MISSION_CURRENT never showed item {seq} after {self.t.command_retries} tries",
@@ -289,19 +298,18 @@ class MavlinkAutopilot:
 
     def return_to_launch(self) -> None:
         now = self._clock()
+        rtl, land = self.dialect.return_modes
         if self._link_silent(now):  # the uplink may still work: ask once, blind
-            self._conn.mav.command_long_send(*self._target, _ml.MAV_CMD_DO_SET_MODE, 0,
-                                             _ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                             ARDUCOPTER_MODES["RTL"], 0, 0, 0, 0, 0)
-            raise AutopilotError("return to launch", "RTL sent unconfirmed: no HEARTBEAT for "
-                                 f"{now - self._s.last_heartbeat:.1f} s")
+            self.dialect.send_mode_blind(self, rtl)
+            raise AutopilotError("return to launch", f"{rtl} sent unconfirmed: no HEARTBEAT "
+                                 f"for {now - self._s.last_heartbeat:.1f} s")
         try:
-            self._set_mode("RTL")
+            self.dialect.set_mode(self, rtl)
         except AutopilotError as first:
             if first.step == "heartbeat":
                 raise
             try:
-                self._set_mode("LAND")
+                self.dialect.set_mode(self, land)
             except AutopilotError as second:
                 raise AutopilotError("return to launch", f"{first}; {second}") from None
 
@@ -350,17 +358,20 @@ class MavlinkAutopilot:
             if msg is not None and msg.type != _ml.MAV_TYPE_GCS \
                     and msg.autopilot != _ml.MAV_AUTOPILOT_INVALID:
                 self._target = (msg.get_srcSystem(), msg.get_srcComponent())
+                self.dialect = dialect_for(msg.autopilot, self.home)
+                log.info("connected to %s (system %d)", self.dialect.name, self._target[0],
+                         extra={"autopilot": self.dialect.name, "system": self._target[0]})
                 self._handle(msg)
                 return
 
     def _request_streams(self) -> None:
-        for msg_id, hz in _STREAMS_HZ.items():
+        for msg_id, hz in self.dialect.streams_hz.items():
             self._conn.mav.command_long_send(*self._target,
                                              _ml.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                              msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
 
     def _send_gcs_heartbeat(self, now: float) -> None:
-        if now - self._last_gcs_heartbeat >= 1.0:
+        if now - self._last_gcs_heartbeat >= self.dialect.gcs_heartbeat_s:
             self._last_gcs_heartbeat = now
             self._conn.mav.heartbeat_send(_ml.MAV_TYPE_GCS, _ml.MAV_AUTOPILOT_INVALID, 0, 0, 0)
 
@@ -410,8 +421,10 @@ class MavlinkAutopilot:
             s.link_lost_reported = False
             s.ready.heartbeat(msg.autopilot, msg.system_status)
             s.armed = bool(msg.base_mode & _ml.MAV_MODE_FLAG_SAFETY_ARMED)
-            s.mode = _MODE_NAMES.get(msg.custom_mode, f"MODE_{msg.custom_mode}")
+            s.mode = self.dialect.mode_name(msg.custom_mode)
         elif kind == "GLOBAL_POSITION_INT":
+            if msg.lat or msg.lon:
+                s.position = (msg.lat / 1e7, msg.lon / 1e7)
             self._events.append(TelemetrySample(
                 time_s=msg.time_boot_ms / 1000.0, lat_deg=msg.lat / 1e7, lon_deg=msg.lon / 1e7,
                 rel_alt_m=msg.relative_alt / 1000.0, vel_north_mps=msg.vx / 100.0,
@@ -430,11 +443,13 @@ class MavlinkAutopilot:
             if msg.landed_state != _ml.MAV_LANDED_STATE_UNDEFINED:
                 s.landed = msg.landed_state == _ml.MAV_LANDED_STATE_ON_GROUND
         elif kind == "MISSION_CURRENT":
-            s.current_seq, s.current_at = int(msg.seq), self._clock()
-            self._events.append(MissionCurrent(msg.seq))
+            seq = port_seq(self.dialect, int(msg.seq))
+            s.current_seq, s.current_at = seq, self._clock()
+            self._events.append(MissionCurrent(seq))
         elif kind == "MISSION_ITEM_REACHED":
-            self._events.append(ItemReached(msg.seq))
+            self._events.append(ItemReached(port_seq(self.dialect, int(msg.seq))))
         elif kind in ("CAMERA_FEEDBACK", "CAMERA_IMAGE_CAPTURED"):
+            # PX4's CAMERA_TRIGGER (sent with its CAMERA_IMAGE_CAPTURED) is no second photo
             shot = capture(msg)
             if shot is not None:
                 self._events.append(shot)
@@ -455,10 +470,11 @@ class MavlinkAutopilot:
         _sev, txt = min(recent, key=lambda st: st[0])
         return f"{answer}; vehicle said: '{txt}'"
 
-    # ----------------------------------------------------------------- commands
+    # ----------------------------------------------------------------- the dialect's link
 
-    def _command(self, step: str, command: int, *params: float) -> None:
-        """COMMAND_LONG until ACKed; raises naming the MAV_RESULT and the vehicle's words."""
+    def command(self, step: str, command: int, *params: float) -> None:
+        """COMMAND_LONG until ACKed; raises naming the MAV_RESULT and the vehicle's words
+        (for the dialect: :class:`~.dialect.Link`)."""
         p = [*params, *[0.0] * (7 - len(params))]
         started = self._clock()
         for confirmation in range(self.t.command_retries):
@@ -488,29 +504,41 @@ class MavlinkAutopilot:
         while self._clock() < deadline and not until():
             self._recv(step, deadline)
 
-    def _confirm(self, step: str, done: Callable[[], bool], why: str) -> None:
+    def send_command(self, command: int, *params: float) -> None:
+        """One COMMAND_LONG, no ACK awaited."""
+        p = [*params, *[0.0] * (7 - len(params))]
+        self._conn.mav.command_long_send(*self._target, command, 0, *p)
+
+    def send_set_mode(self, custom_mode: int) -> None:
+        """The SET_MODE message with ``custom_mode``, no answer awaited."""
+        self._conn.mav.set_mode_send(self._target[0], _ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                     custom_mode)
+
+    def report(self, event: VehicleEvent) -> None:
+        """Give ``event`` to the next :meth:`poll`."""
+        self._events.append(event)
+
+    def read_param(self, step: str, name: str) -> float | None:
+        """Parameter ``name``'s PARAM_VALUE.param_value (the float as sent), asked for
+        with PARAM_REQUEST_READ up to ``command_retries`` times; None if unanswered."""
+        for _ in range(self.t.command_retries):
+            self._conn.mav.param_request_read_send(*self._target, name.encode("ascii"), -1)
+            deadline = self._clock() + self.t.command_s
+            while self._clock() < deadline:
+                msg = self._recv(step, deadline)
+                if msg is not None and msg.get_type() == "PARAM_VALUE" \
+                        and _param_id(msg.param_id) == name:
+                    return float(msg.param_value)
+        return None
+
+    def confirm(self, step: str, done: Callable[[], bool], why: str) -> None:
+        """Receive until ``done()``; raises with ``why`` after ``confirm_s``."""
         started = self._clock()
         deadline = started + self.t.confirm_s
         while not done():
             if self._clock() > deadline:
                 raise AutopilotError(step, self._with_text(why, since=started))
             self._recv(step, deadline)
-
-    def _set_mode(self, mode: str) -> None:
-        step = f"set mode {mode}"
-        number = ARDUCOPTER_MODES[mode]
-        if self._s.mode == mode:
-            return
-        try:
-            self._command(step, _ml.MAV_CMD_DO_SET_MODE,
-                          _ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
-        except AutopilotError as exc:
-            if "MAV_RESULT_UNSUPPORTED" not in exc.answer:
-                raise
-            self._conn.mav.set_mode_send(self._target[0],
-                                         _ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
-        self._confirm(step, lambda: self._s.mode == mode,
-                      f"accepted, but the vehicle stays in {self._s.mode}")
 
     # ----------------------------------------------------------------- missions
 
@@ -607,12 +635,13 @@ class MavlinkAutopilot:
 
     def _verify(self, step: str, mission_type: int,
                 items: Sequence[WireItem],
-                skip_home: bool) -> None:
-        """Read the stored mission back and compare it with ``items``."""
+                skip: int) -> None:
+        """Read the stored mission back and compare it with ``items`` (but the first
+        ``skip``: ArduPilot's home, which it keeps as its own)."""
         count = self._read_count(step, mission_type)
         if count != len(items):
             raise AutopilotError(step, f"vehicle holds {count} items, {len(items)} were sent")
-        for seq in range(1 if skip_home else 0, count):
+        for seq in range(skip, count):
             got = self._read_item(step, mission_type, seq)
             sent = items[seq]
             command, x, y, z = sent.command, sent.x, sent.y, sent.z

@@ -15,6 +15,12 @@ adapter from the decoded messages, and answers two questions:
   ``onboard_control_sensors_present`` and ``_health``, PX4 only in ``_health``); and the
   vehicle up, as above.
 
+  PX4 sends no ``EKF_STATUS_REPORT`` (measured on PX4 1.18 SITL): on PX4 the EKF is not
+  waited for, and ``ESTIMATOR_STATUS`` is not read either, since PX4's own prearm checks,
+  whose verdict is the prearm bit, include its estimator's. Its arming denials come as
+  STATUSTEXT ``Arming denied: ...`` / ``Preflight Fail: ...`` (CRITICAL: kept as the last
+  warning like ArduPilot's ``PreArm: ...``); it has no ``Only 0 items are supported`` phase.
+
 Each answer is the list of what is still missing, worded for a one-line failure
 (:meth:`Readiness.not_ready`): ``vehicle not ready after 60 s: waiting for GPS 3D fix
 (fix_type 1), EKF (flags 0x0000); last STATUSTEXT 'PreArm: ...'``.

@@ -166,3 +166,13 @@ def test_no_space_with_0_items_is_not_ready_yet_and_a_real_one_gives_both_number
     assert no_space_verdict(812, 0) is None
     assert no_space_verdict(812, 700) == "the mission has 812 items, the vehicle holds 700"
     assert no_space_verdict(812, None) == "the mission has 812 items, more than the vehicle holds"
+
+
+def test_px4_is_never_waited_for_an_ekf_report_and_its_denial_is_the_last_warning() -> None:
+    r = px4(SENSORS & ~PREARM)
+    r.text(mavlink.MAV_SEVERITY_CRITICAL, "Arming denied: Resolve system health failures first")
+    missing = r.missing_to_arm()
+    assert not any("EKF" in m for m in missing)
+    assert r.not_ready(5.0, missing) == (
+        "vehicle not ready after 5 s: waiting for prearm checks (SYS_STATUS prearm bit not "
+        "healthy); last STATUSTEXT 'Arming denied: Resolve system health failures first'")
