@@ -36,7 +36,8 @@ from uavcov.common.errors import InputError, UavcovError
 from uavcov.common.logs import configure_logging
 from uavcov.common.planning.energy import EnergyModel
 from uavcov.onboard.sim.mavlink_server import ServerOptions, SimServer, open_link
-from uavcov.onboard.sim.model import Faults, Mode, SimConfig, Vehicle
+from uavcov.onboard.sim.model import Faults, SimConfig, Vehicle
+from uavcov.onboard.sim.personality import AUTOPILOTS, ArduPilot, Px4, make_personality
 
 __all__ = ["build", "main"]
 
@@ -46,6 +47,7 @@ log = logging.getLogger("uavcov.onboard.sim")
 _DEFAULTS = SimConfig()
 _KEYS: dict[str, Any] = {
     "listen": "udp:127.0.0.1:14550",
+    "autopilot": "ardupilot",
     "home": f"{_DEFAULTS.home_lat_deg},{_DEFAULTS.home_lon_deg},{_DEFAULTS.home_alt_m}",
     "speedup": 1.0,
     "speed_mps": _DEFAULTS.speed_mps,
@@ -86,9 +88,13 @@ _KEYS: dict[str, Any] = {
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="uav-sim", description="A simulated ArduCopter quadcopter speaking MAVLink 2.")
+        prog="uav-sim", description="A simulated ArduCopter (or PX4) quadcopter speaking "
+        "MAVLink 2.")
     a = p.add_argument
     a("--config", type=Path, help="TOML file with any of the options below (flags win)")
+    a("--autopilot", metavar="NAME",
+      help=f"the autopilot it behaves like on the wire: {' or '.join(AUTOPILOTS)} "
+      "(default ardupilot; px4: PX4 v1.15+, see uavcov.onboard.sim.personality)")
     a("--listen", help="udp:HOST:PORT (bind; answers whoever sends first, for pymavlink "
       "udpout: clients), tcp:HOST:PORT (one client) or udpout:HOST:PORT (send to a ground "
       "station listening there, like SITL --out); port 0 picks a free port "
@@ -141,7 +147,9 @@ def _parser() -> argparse.ArgumentParser:
     a("--fault-upload-timeout", action="store_const", const=True,
       help="never acknowledge a mission upload")
     a("--fault-arm-refuse", action="store_const", const=True, help="refuse every arming")
-    a("--fault-mode-reject", metavar="MODE", help="refuse changes to MODE (e.g. AUTO)")
+    a("--fault-mode-reject", metavar="MODE",
+      help="refuse changes to MODE (e.g. AUTO; with --autopilot=px4 a PX4 mode, e.g. "
+      "AUTO.MISSION, AUTO.LOITER, AUTO.RTL, POSCTL)")
     a("--fault-stuck-waypoint", type=int, metavar="SEQ",
       help="never reach mission item SEQ (hover short of it)")
     a("--fault-low-battery-at", type=float, metavar="S",
@@ -259,19 +267,11 @@ def _build(settings: dict[str, Any], source: str) -> tuple[Vehicle, SimServer]:
         raise InputError(source, "max_mission_items", f"{s['max_mission_items']} must be >= 1")
     if not 1 <= int(s["sysid"]) <= 255:
         raise InputError(source, "sysid", f"{s['sysid']} is not a MAVLink system id (1..255)")
-    reject = s["fault_mode_reject"]
-    mode_reject: Mode | None = None
-    if reject is not None:
-        try:
-            mode_reject = Mode(int(reject)) if str(reject).isdigit() else Mode[str(reject).upper()]
-        except (KeyError, ValueError):
-            raise InputError(source, "fault_mode_reject",
-                             f"{reject!r} is not one of {[m.name for m in Mode]}") from None
+    personality = _personality(source, s["autopilot"], s["fault_mode_reject"])
     faults = Faults(
         heartbeat_stop_at_s=_opt_float(s["fault_heartbeat_stop_at"]),
         upload_timeout=bool(s["fault_upload_timeout"]),
         arm_refuse=bool(s["fault_arm_refuse"]),
-        mode_reject=mode_reject,
         stuck_waypoint_seq=None if s["fault_stuck_waypoint"] is None
         else int(s["fault_stuck_waypoint"]),
         low_battery_at_s=_opt_float(s["fault_low_battery_at"]),
@@ -294,11 +294,21 @@ def _build(settings: dict[str, Any], source: str) -> tuple[Vehicle, SimServer]:
                        max_mission_items=int(s["max_mission_items"]),
                        rtl_alt_m=float(s["rtl_alt_m"]), energy=energy,
                        swap_after_s=swap, faults=faults)
-    vehicle = Vehicle(config, np.random.default_rng(int(s["seed"])))
-    return vehicle, _server(vehicle, s, source, faults)
+    vehicle = Vehicle(personality.adapt(config), np.random.default_rng(int(s["seed"])))
+    return vehicle, _server(vehicle, s, source, faults, personality)
 
 
-def _server(vehicle: Vehicle, s: dict[str, Any], source: str, faults: Faults) -> SimServer:
+def _personality(source: str, autopilot: Any, mode_reject: Any) -> ArduPilot | Px4:
+    """``autopilot`` (ardupilot, px4) refusing ``fault_mode_reject``, one of its modes."""
+    try:
+        return make_personality(autopilot, mode_reject)
+    except ValueError as exc:
+        field, problem = exc.args
+        raise InputError(source, field, problem) from None
+
+
+def _server(vehicle: Vehicle, s: dict[str, Any], source: str, faults: Faults,
+            personality: ArduPilot | Px4) -> SimServer:
     try:
         link = open_link(str(s["listen"]))
     except ValueError as exc:
@@ -312,7 +322,7 @@ def _server(vehicle: Vehicle, s: dict[str, Any], source: str, faults: Faults) ->
                             upload_timeout=faults.upload_timeout,
                             boot_state=_boot_state(source, s["boot_state"]),
                             max_wall_hz=_opt_float(s["max_wall_hz"]))
-    return SimServer(vehicle, link, options)
+    return SimServer(vehicle, link, options, personality=personality)
 
 
 #: the MAV_STATE values --boot-state takes

@@ -36,7 +36,7 @@ import select
 import socket
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -60,10 +60,10 @@ from uavcov.onboard.sim.model import (
     MissionItem,
     Mode,
     Refusal,
-    Shot,
     Telemetry,
     Vehicle,
 )
+from uavcov.onboard.sim.personality import ArduPilot, Personality
 
 __all__ = ["Lateness", "Link", "ServerOptions", "SimServer", "TcpLink", "UdpLink",
            "open_link"]
@@ -391,11 +391,18 @@ class SimServer:
     """Runs ``vehicle`` on ``link`` until ``stop()`` or the wake-up socket fires."""
 
     def __init__(self, vehicle: Vehicle, link: Link, options: ServerOptions,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 personality: Personality | None = None) -> None:
+        """``personality``: the autopilot it looks like on the wire (None: ArduPilot; the
+        vehicle's config should come from its ``adapt``)."""
         self.vehicle = vehicle
         self.link = link
         self.options = options
         self.clock = clock
+        self.personality: Personality = ArduPilot() if personality is None else personality
+        #: the streams this autopilot sends by default (s, by message id)
+        self.default_intervals_s = self.personality.streams(DEFAULT_INTERVALS_S)
+        self._quiet_until_us = _to_us(self.personality.quiet_until_s)
         self._catch_up_us = round(max(CATCH_UP_S, CATCH_UP_WALL_S * options.speedup) * 1e6)
         self.writer = _Writer(link)
         self.mav = mavlink.MAVLink(self.writer, srcSystem=options.sysid,
@@ -405,7 +412,8 @@ class SimServer:
         self.parser.robust_parsing = True
         #: stream interval and next due time by message id, simulated microseconds; each
         #: due time is a multiple of its interval (see the module docstring)
-        self.intervals_us = {mid: self._interval_us(s) for mid, s in DEFAULT_INTERVALS_S.items()}
+        self.intervals_us = {mid: self._interval_us(s)
+                             for mid, s in self.default_intervals_s.items()}
         self.next_due_us = dict.fromkeys(self.intervals_us, 0)
         self._next_model_us = 0
         self.upload: _Upload | None = None
@@ -529,12 +537,16 @@ class SimServer:
 
     def _flush_events(self) -> None:
         v = self.vehicle
+        if _to_us(v.time_s) < self._quiet_until_us:  # not talking yet: lost, as on PX4
+            v.drain_events()
+            return
         for ev in v.drain_events():
             if ev.kind == "reached":
-                self.mav.mission_item_reached_send(ev.seq)
+                self.mav.mission_item_reached_send(ev.seq - self.personality.mission_offset)
                 log.info("mission item reached", extra={"seq": ev.seq})
             elif ev.kind == "shot" and ev.shot is not None:
-                self._camera_feedback(ev.shot)
+                self.personality.capture(self.mav, ev.shot, self.gcs)
+                log.info("camera feedback", extra={"img_idx": ev.shot.img_idx})
             else:
                 self.statustext(ev.text, int(ev.severity))
         if v.mission_current != self._last_mission_current:
@@ -572,27 +584,24 @@ class SimServer:
                                      self._current_ca(), consumed_mah, consumed_hj,
                                      round(pct), 0, state)
 
-    def _camera_feedback(self, shot: Shot) -> None:
-        """ArduPilot's CAMERA_FEEDBACK for a photo (flags 0: a photo; focal length
-        unknown: 0)."""
-        self.mav.camera_feedback_send(
-            round(shot.time_s * 1e6), self.gcs[0], 0, shot.img_idx,
-            round(shot.lat_deg * 1e7), round(shot.lon_deg * 1e7), shot.alt_msl_m,
-            shot.alt_rel_m, shot.roll_deg, shot.pitch_deg, shot.yaw_deg, 0.0,
-            mavlink.CAMERA_FEEDBACK_PHOTO, shot.img_idx)
-        log.info("camera feedback", extra={"img_idx": shot.img_idx})
-
     def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """A STATUSTEXT, in the personality's words (it may say nothing there)."""
+        worded = self.personality.reword(text, severity)
+        if worded is None:
+            return
+        text, severity = worded
         log.info("statustext: %s", text)
         self.mav.statustext_send(severity, text.encode()[:50])
 
     def _streams(self, now_us: int) -> None:
         """Send every stream due by ``now_us``; each is due next on its grid after it."""
         due_now = self.next_due_us
+        quiet = now_us < self._quiet_until_us  # the autopilot is not talking yet
         for msg_id, due in due_now.items():
             if due > now_us:
                 continue
-            self._send(msg_id)
+            if not quiet:
+                self._send(msg_id)
             # Keep the phase, but do not burst to catch up after a stall.
             due_now[msg_id] = _after(now_us, self.intervals_us[msg_id])
 
@@ -615,12 +624,13 @@ class SimServer:
                 status = self.options.boot_state
             else:
                 status = mavlink.MAV_STATE_STANDBY
-            self.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                    base, int(v.mode), status)
+            self.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, self.personality.autopilot,
+                                    base, self.personality.custom_mode(v), status)
         elif msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
             health = _SENSORS if v.ready else _SENSORS & ~(mavlink.MAV_SYS_STATUS_PREARM_CHECK
                                                            | mavlink.MAV_SYS_STATUS_SENSOR_GPS)
-            self.mav.sys_status_send(_SENSORS, _SENSORS, health, 150,
+            present = self.personality.sensors_present(_SENSORS)
+            self.mav.sys_status_send(present, present, health, 150,
                                      int(v.battery_voltage_v * 1000), self._current_ca(),
                                      round(v.battery_pct), 0, 0, 0, 0, 0, 0)
         elif msg_id == mavlink.MAVLINK_MSG_ID_BATTERY_STATUS:
@@ -661,8 +671,8 @@ class SimServer:
         elif msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             self.mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, int(v.landed_state))
         elif msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
-            total = len(v.mission)
-            self.mav.mission_current_send(v.mission_current, total)
+            off = self.personality.mission_offset
+            self.mav.mission_current_send(max(0, v.mission_current - off), len(v.mission) - off)
         elif msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             self.mav.autopilot_version_send(
                 mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
@@ -670,7 +680,7 @@ class SimServer:
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT,
-                0x04070000, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+                self.personality.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
         elif msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             c = v.config
             self.mav.home_position_send(int(c.home_lat_deg * 1e7), int(c.home_lon_deg * 1e7),
@@ -711,25 +721,25 @@ class SimServer:
         elif kind == "COMMAND_INT":
             self._command(msg.command, [msg.param1, msg.param2, msg.param3, msg.param4,
                                         msg.x, msg.y, msg.z])
-        elif kind == "SET_MODE":  # ArduPilot acks it with command = the message id (11)
-            refusal = self.vehicle.set_mode(msg.custom_mode)
+        elif kind == "SET_MODE":
+            command, result = self.personality.set_mode_message(self.vehicle, msg.custom_mode)
             self._flush_events()
-            self._ack(mavlink.MAVLINK_MSG_ID_SET_MODE,
-                      _ACCEPTED if refusal is None else refusal.result)
+            self._ack(command, result)
         elif kind == "MISSION_COUNT":
             self._mission_count(msg)
         elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             self._mission_item(msg)
         elif kind == "MISSION_REQUEST_LIST":
             items = self._stored(msg.mission_type)
-            self.mav.mission_count_send(*self.gcs, len(items), msg.mission_type)
+            self.mav.mission_count_send(*self.gcs, len(items) - self._offset(msg.mission_type),
+                                        msg.mission_type)
         elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             self._mission_request(msg, as_int=kind == "MISSION_REQUEST_INT")
         elif kind == "MISSION_CLEAR_ALL":
             self._clear(msg.mission_type)
             self.mav.mission_ack_send(*self.gcs, mavlink.MAV_MISSION_ACCEPTED, msg.mission_type)
         elif kind == "MISSION_SET_CURRENT":
-            if self.vehicle.set_current(msg.seq):
+            if self.vehicle.set_current(msg.seq + self.personality.mission_offset):
                 self._send(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
         elif kind == "REQUEST_DATA_STREAM" and msg.req_message_rate > 0 and msg.start_stop:
             for mid in POSITION_STREAMS:
@@ -744,7 +754,10 @@ class SimServer:
         v = self.vehicle
         result = mavlink.MAV_RESULT_ACCEPTED
         refusal: Refusal | None = None
-        if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+        own = self.personality.command(v, command, p)
+        if own is not None:
+            result = own
+        elif command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] >= 0.5:
                 refusal = v.arm(force=int(p[1]) == FORCE_ARM_MAGIC)
             else:
@@ -783,7 +796,7 @@ class SimServer:
             result = self._message_interval(int(p[0]), p[1])
         elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
             mid = int(p[0])
-            if mid in DEFAULT_INTERVALS_S or mid in (mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+            if mid in self.default_intervals_s or mid in (mavlink.MAVLINK_MSG_ID_HOME_POSITION,
                                                      mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION):
                 self._ack(command, result)
                 self._send(mid)
@@ -819,13 +832,13 @@ class SimServer:
         self.next_due_us[msg_id] = -(-now_us // interval_us) * interval_us
 
     def _message_interval(self, msg_id: int, interval_us: float) -> int:
-        if msg_id not in DEFAULT_INTERVALS_S:
+        if msg_id not in self.default_intervals_s:
             return _DENIED
         if interval_us < 0:  # disable
             self.intervals_us.pop(msg_id, None)
             self.next_due_us.pop(msg_id, None)
         elif interval_us == 0:
-            self._set_interval(msg_id, DEFAULT_INTERVALS_S[msg_id])
+            self._set_interval(msg_id, self.default_intervals_s[msg_id])
         else:
             self._set_interval(msg_id, max(interval_us * 1e-6, 0.001))
         return _ACCEPTED
@@ -838,6 +851,10 @@ class SimServer:
         if mission_type == FENCE:
             return self.vehicle.fence
         return []
+
+    def _offset(self, mission_type: int) -> int:
+        """Model seq - wire seq for ``mission_type`` (a home item the wire does not show)."""
+        return self.personality.mission_offset if mission_type == MISSION else 0
 
     def _clear(self, mission_type: int) -> None:
         if mission_type == MISSION:
@@ -858,7 +875,7 @@ class SimServer:
             self._clear(mtype)
             self._mission_ack(mavlink.MAV_MISSION_ACCEPTED, mtype)
             return
-        capacity = self.vehicle.mission_capacity
+        capacity = self.personality.mission_capacity(self.vehicle)
         if msg.count > capacity:  # as ArduPilot: the NACK, then the text
             self._mission_ack(mavlink.MAV_MISSION_NO_SPACE, mtype)
             self.statustext(f"Only {capacity} items are supported", mavlink.MAV_SEVERITY_WARNING)
@@ -876,7 +893,7 @@ class SimServer:
         seq = len(up.items)
         times = 2 if self.options.duplicate_requests else 1
         for _ in range(times):
-            if self.options.request_int:
+            if self.options.request_int or self.personality.request_int:
                 self.mav.mission_request_int_send(*up.peer, seq, up.mission_type)
             else:
                 self.mav.mission_request_send(*up.peer, seq, up.mission_type)
@@ -912,6 +929,9 @@ class SimServer:
         if error is not None:
             self.upload = None
             log.warning("mission item rejected", extra={"seq": item.seq, "result": error})
+            said = self.personality.item_refused_text()
+            if said is not None:  # PX4: the text, then the NACK (mavlink_mission.cpp)
+                self.statustext(*said)
             self._mission_ack(error, up.mission_type)
             return
         up.items.append(item)
@@ -925,7 +945,9 @@ class SimServer:
             log.warning("fault: upload never acknowledged", extra={"count": up.count})
             return
         if up.mission_type == MISSION:
-            self.vehicle.set_mission(up.items)
+            # the model's mission starts with home: a placeholder where the wire has none
+            home = [MissionItem(seq=0, frame=0, command=CMD_NAV_WAYPOINT)]
+            self.vehicle.set_mission(home * self._offset(MISSION) + up.items)
             self.statustext(f"Flight plan received ({up.count - 1} items)")
         else:
             self.vehicle.set_fence(up.items)
@@ -935,8 +957,11 @@ class SimServer:
 
     def _check_item(self, item: MissionItem) -> int | None:
         allowed = MISSION_COMMANDS if item.mission_type == MISSION else FENCE_COMMANDS
-        if item.seq == 0 and item.mission_type == MISSION:
+        if item.seq == 0 and item.mission_type == MISSION and not self._offset(MISSION):
             return None  # home: overwritten anyway
+        own = self.personality.check_item(item)
+        if own is not None:
+            return own
         if item.command not in allowed:
             return int(mavlink.MAV_MISSION_UNSUPPORTED)
         if item.frame not in FRAMES_RELATIVE | FRAMES_ABSOLUTE | {2}:  # 2 = MISSION
@@ -955,11 +980,12 @@ class SimServer:
 
     def _mission_request(self, msg: Any, as_int: bool) -> None:
         items = self._stored(msg.mission_type)
-        if not 0 <= msg.seq < len(items):
+        off = self._offset(msg.mission_type)
+        if not 0 <= msg.seq < len(items) - off:
             self._mission_ack(mavlink.MAV_MISSION_INVALID_SEQUENCE, msg.mission_type)
             return
-        it = items[msg.seq]
-        current = int(msg.mission_type == MISSION and msg.seq == self.vehicle.mission_current)
+        it = replace(items[msg.seq + off], seq=msg.seq)
+        current = int(msg.mission_type == MISSION and msg.seq + off == self.vehicle.mission_current)
         if as_int:
             scale = 1e7 if it.command in LOCATED_COMMANDS else 1.0
             self.mav.mission_item_int_send(

@@ -200,6 +200,12 @@ class SimConfig:
     #: a battery swap this long (simulated s) after landing and disarming (None: never)
     swap_after_s: float | None = None
     faults: Faults = field(default_factory=Faults)
+    #: the mode at power-on, the modes arming accepts, and how long (simulated s) after a
+    #: touchdown it disarms itself (0: at once): ArduCopter's; a personality
+    #: (:mod:`~uavcov.onboard.sim.personality`) may set others
+    initial_mode: Mode = Mode.STABILIZE
+    armable_modes: frozenset[Mode] = frozenset({Mode.STABILIZE, Mode.GUIDED})
+    land_disarm_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -305,7 +311,7 @@ class Vehicle:
         self.rng = rng
         self.frame = EnuFrame(config.home_lat_deg, config.home_lon_deg, config.home_alt_m)
         self.time_s = 0.0
-        self.mode = Mode.STABILIZE
+        self.mode = config.initial_mode
         self.armed = False
         self.landed = True
         self.landed_state = LandedState.ON_GROUND
@@ -335,6 +341,7 @@ class Vehicle:
         self._climb_first = False
         self._phase = ""  # RTL: climb / return / land; AUTO nav: takeoff / goto / land
         self._hold_until_s: float | None = None
+        self._touchdown_at_s: float | None = None  # landed, armed, disarming later
         self.mount_pitch_deg = 0.0
         self.triggers = 0  # camera triggers run
         self.images = 0    # photos taken
@@ -361,6 +368,16 @@ class Vehicle:
     def mission_capacity(self) -> int:
         """How many mission (or fence) items the storage holds now: 0 while booting."""
         return 0 if self.booting else self.config.max_mission_items
+
+    @property
+    def mission_finished(self) -> bool:
+        """In AUTO past the mission's last item, hovering where it ended."""
+        return self.mode == Mode.AUTO and self._phase == "done"
+
+    @property
+    def taking_off(self) -> bool:
+        """Climbing to a take-off altitude (GUIDED take-off or a NAV_TAKEOFF item)."""
+        return self._phase == "takeoff"
 
     @property
     def battery_pct(self) -> float:
@@ -525,6 +542,10 @@ class Vehicle:
     def _say(self, text: str, severity: Severity = Severity.INFO) -> None:
         self._events.append(Event(kind="text", text=text, severity=severity))
 
+    def say(self, text: str, severity: Severity = Severity.INFO) -> None:
+        """Queue a STATUSTEXT after the events so far (for a personality's own words)."""
+        self._say(text, severity)
+
     def _refuse(self, result: int, text: str, severity: Severity = Severity.CRITICAL) -> Refusal:
         self._say(text, severity)
         return Refusal(result, text)
@@ -538,11 +559,12 @@ class Vehicle:
                                 "PreArm: Battery below arming voltage (injected)")
         if not self.ready and not force:
             return self._refuse(MAV_RESULT_FAILED, "PreArm: GPS not ready: need 3D fix")
-        if self.mode not in (Mode.STABILIZE, Mode.GUIDED) and not force:
+        if self.mode not in self.config.armable_modes and not force:
             return self._refuse(MAV_RESULT_FAILED, f"Arm: Mode not armable ({self.mode.name})")
         self.armed = True
         self._down_since_s = None
         self._armed_at_s = self.time_s
+        self._touchdown_at_s = None
         self._took_off = not self.landed
         self._say("Arming motors")
         return None
@@ -558,6 +580,7 @@ class Vehicle:
 
     def _disarm(self, text: str) -> None:
         self.armed = False
+        self._touchdown_at_s = None
         self._down_since_s = self.time_s
         self._say(text)
         if not self.landed:  # forced disarm in the air: it falls; keep it simple and land it
@@ -644,6 +667,7 @@ class Vehicle:
             self._start_mission_item(max(1, self.mission_current) if not self.landed else 1)
 
     def _begin_takeoff(self, alt_m: float) -> None:
+        self._touchdown_at_s = None
         self.landed = False
         self._took_off = True
         self.landed_state = LandedState.TAKEOFF
@@ -788,6 +812,10 @@ class Vehicle:
         """What the vehicle does in one sub-step once the clock and the battery moved on."""
         c = self.config
         if not self.armed:
+            return
+        if self.landed and self._touchdown_at_s is not None:  # land_disarm_s after touchdown
+            if self.time_s - self._touchdown_at_s >= c.land_disarm_s - 1e-9:
+                self._disarm("Disarming motors: landed")
             return
         if self.landed and not self._took_off:
             if self.time_s - self._armed_at_s >= c.auto_disarm_s:
@@ -984,7 +1012,10 @@ class Vehicle:
         self._took_off = False
         self.landed_state = LandedState.ON_GROUND
         self._say("Land complete")
-        self._disarm("Disarming motors: landed")
+        if c.land_disarm_s > 0:
+            self._touchdown_at_s = self.time_s
+        else:
+            self._disarm("Disarming motors: landed")
         return True
 
     def _brake_and_hold(self, dt: float) -> None:
