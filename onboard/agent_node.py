@@ -499,8 +499,8 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
         reporter.on_record(record)
 
     def emit(line: str) -> None:
+        reporter.on_line(line)  # stamped before it is logged: a log reader sees it made
         log.info(line, extra={"uav": uav})
-        reporter.on_line(line)
 
     def take_commands() -> list[str]:
         return desk.handle(clock())

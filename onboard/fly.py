@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import select
 import subprocess
@@ -43,7 +44,7 @@ from typing import TYPE_CHECKING, TextIO
 from uavcov.common.argv import option
 from uavcov.common.errors import InputError
 
-from .autopilot.base import Autopilot, AutopilotError, VehicleEvent
+from .autopilot.base import Autopilot, AutopilotError, FlightMode, VehicleEvent, flight_mode
 from .autopilot.readiness import READY_TIMEOUT_S
 from .flight import Action, FlightCore, FlightLimits, FlightMission, Outcome, mission_from_plan
 
@@ -59,6 +60,14 @@ SIM_START_S = 20.0
 #: the built-in simulator's boot phase (simulated s, its ``--boot-s``) when the agent
 #: starts it: like ArduCopter's, short
 SIM_BOOT_S = 2.0
+#: the built-in simulator's cap on each stream, messages per wall second (its
+#: ``--max-wall-hz``): a vehicle streams position at 10 Hz of its own time, 400 per wall s
+#: at 40x, which costs the agent a Kalman step and a put each; capped, a fast-time fleet
+#: runs on a small machine as a real one runs on its telemetry radio (which carries a few
+#: Hz). No cap below 2x.
+SIM_MAX_WALL_HZ = 20.0
+
+log = logging.getLogger("uavcov.onboard.flight")
 
 
 def telemetry_filter() -> FilterSettings:
@@ -182,12 +191,19 @@ def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float]
             new = amend()
             if new is not None:
                 try:
+                    started = time.monotonic()
                     try:
                         autopilot.upload_mission(new.items)
                     except AutopilotError as first:  # a busy link: one more go
                         emit(f"warning: re-plan upload failed ({first}); trying again")
                         autopilot.upload_mission(new.items)
+                    uploaded = time.monotonic()
                     autopilot.set_current(1)
+                    if flight_mode(autopilot.status().mode) is FlightMode.HOLD:
+                        autopilot.start_mission()  # PX4 loiters once its mission is done
+                    log.info("re-plan uploaded in flight", extra={
+                        "upload_s": round(uploaded - started, 3),
+                        "set_current_s": round(time.monotonic() - uploaded, 3)})
                     # what the vehicle said until now is about the old mission (items
                     # reached during the upload): the core sees it before the swap
                     lines = _observe(core, autopilot.poll(0.0), clock(), tracker, publish)
@@ -283,13 +299,15 @@ def _read_ready_line(proc: subprocess.Popen[bytes], timeout_s: float) -> dict[st
 def simulator_command(mission: FlightMission, speedup: float,
                       extra_args: tuple[str, ...] = ()) -> list[str]:
     """The built-in simulator's argv at the mission's home (every value ``--name=value``),
-    booting for :data:`SIM_BOOT_S` as a vehicle does (``extra_args`` may set another
-    ``--boot-s``: the last one counts)."""
+    booting for :data:`SIM_BOOT_S` as a vehicle does, no stream above
+    :data:`SIM_MAX_WALL_HZ` (``extra_args`` may set another ``--boot-s`` or
+    ``--max-wall-hz``: the last one counts)."""
     home = f"{mission.home_lat_deg!r},{mission.home_lon_deg!r},0"
     return [sys.executable, "-m", "uavcov.onboard.sim", option("listen", "udp:127.0.0.1:0"),
             option("speedup", float(speedup)), option("home", home),
             option("boot-s", SIM_BOOT_S), option("log-level", "warning"),
-            option("parent-pid", os.getpid()), *extra_args]
+            option("parent-pid", os.getpid()), option("max-wall-hz", SIM_MAX_WALL_HZ),
+            *extra_args]
 
 
 @contextlib.contextmanager
