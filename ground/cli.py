@@ -106,6 +106,9 @@ def _parser() -> argparse.ArgumentParser:
                       help="simulated seconds per wall second (50)")
     demo.add_argument("--timeout", type=float, default=600.0, metavar="S",
                       help="give up after S wall seconds (600)")
+    demo.add_argument("--autopilot", default="ardupilot", metavar="NAME[,NAME...]",
+                      help="the simulated quadcopters' autopilot, ardupilot or px4; a list "
+                      "is dealt out in turn (ardupilot,px4: a mixed fleet) (ardupilot)")
     demo.add_argument("--http", default="127.0.0.1:8080", metavar="HOST:PORT",
                       help="serve the live dashboard here (127.0.0.1:8080; a free port if "
                       "that one is taken)")
@@ -305,6 +308,10 @@ def _add_start_flags(start: argparse.ArgumentParser) -> None:
                        "size of the mission)")
     fleet.add_argument("--speedup", type=float, default=1.0,
                        help="local fleet: simulated seconds per wall second (1)")
+    fleet.add_argument("--autopilot", default="ardupilot", metavar="NAME[,NAME...]",
+                       help="local fleet: the simulators' autopilot, ardupilot or px4; a "
+                       "list is dealt out to the UAVs in turn (ardupilot,px4: a mixed "
+                       "fleet) (ardupilot)")
     fleet.add_argument("--swap-after-s", type=float, metavar="S",
                        help="local fleet: each simulator swaps the battery of a UAV landed "
                        "between two sorties after S simulated seconds (default: never; "
@@ -513,6 +520,7 @@ class _StartArgs:
     local_fleet: int | None = None
     speedup: float = 1.0
     swap_after_s: float | None = None
+    autopilots: str = "ardupilot"  # the local fleet's simulators, comma-separated
     timeout_s: float | None = None
     status_interval_s: float = 5.0
     altitude_separation_m: float = 5.0
@@ -536,7 +544,7 @@ class _StartArgs:
             state_dir=args.state_dir, report=args.report, listen=tuple(args.listen),
             connect=tuple(args.connect), zenoh_config=args.zenoh_config,
             namespace=args.namespace, local_fleet=args.local_fleet, speedup=args.speedup,
-            swap_after_s=args.swap_after_s,
+            swap_after_s=args.swap_after_s, autopilots=args.autopilot,
             timeout_s=args.timeout, status_interval_s=args.status_interval,
             altitude_separation_m=args.altitude_separation,
             takeoff_stagger_s=args.takeoff_stagger, pad_spacing_m=args.pad_spacing,
@@ -565,6 +573,9 @@ class _StartArgs:
             from .dashboard.server import parse_http_address
 
             parse_http_address(self.http)
+        from .local_fleet import autopilot_list
+
+        autopilot_list(self.autopilots)
         if self.local_fleet is not None and self.local_fleet < 1:
             raise InputError("command line", "--local-fleet", f"{self.local_fleet} must be >= 1")
         from uavcov.common.keys import KeySpace
@@ -605,7 +616,7 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
     from uavcov.common.zenoh_bus import ZenohSettings, open_bus, zenoh_config
 
     from .fleet_plan import FleetSettings
-    from .local_fleet import LocalFleet, free_loopback_port, simulator_args
+    from .local_fleet import LocalFleet, autopilot_list, free_loopback_port, simulator_args
     from .station import StationOptions, run_station
 
     listen = sa.listen
@@ -632,7 +643,8 @@ def _run_start(load: Callable[[], Mission], sa: _StartArgs) -> int:
         endpoint = (listen or sa.connect)[0]
         fleet = LocalFleet([u.id for u in mission.fleet], endpoint, state_dir / "agents",
                            namespace=sa.namespace, speedup=sa.speedup,
-                           extra_args=simulator_args(mission.energy, sa.swap_after_s))
+                           extra_args=simulator_args(mission.energy, sa.swap_after_s),
+                           autopilots=autopilot_list(sa.autopilots))
     # Bus callbacks (Zenoh's threads) only stamp and enqueue, but each needs the GIL: with
     # Python's default 5 ms switch interval, 50 of them queued behind a busy main thread
     # wait up to 5 ms each. 0.5 ms keeps their delivery stamps within a few ms of arrival.
@@ -719,7 +731,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return _run_plan(_demo_mission, args.out, figure=not args.no_figure)
             return _run_start(_demo_mission, _StartArgs(
                 state_dir=args.out, local_fleet=4, speedup=args.speedup,
-                timeout_s=args.timeout, figure=not args.no_figure,
+                autopilots=args.autopilot, timeout_s=args.timeout, figure=not args.no_figure,
                 http=None if args.no_http else args.http, http_fallback=True,
                 one_terminal_stream=_one_terminal_stream(args)))
         if args.command in ("rtl", "pause", "resume", "battery-swapped", "replay"):

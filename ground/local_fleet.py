@@ -17,9 +17,25 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from uavcov.common.argv import option
+from uavcov.common.errors import InputError
 from uavcov.common.mission import EnergySettings
 
-__all__ = ["LocalFleet", "free_loopback_port", "simulator_args"]
+__all__ = ["AUTOPILOTS", "LocalFleet", "autopilot_list", "free_loopback_port",
+           "simulator_args"]
+
+#: the built-in simulator's personalities (``uav-sim --autopilot``)
+AUTOPILOTS = ("ardupilot", "px4")
+
+
+def autopilot_list(text: str) -> tuple[str, ...]:
+    """``--autopilot``'s comma-separated personalities; InputError naming a bad one."""
+    names = tuple(n.strip().lower() for n in text.split(","))
+    for name in names:
+        if name not in AUTOPILOTS:
+            raise InputError("command line", "--autopilot",
+                             f"{name!r} is not an autopilot: expected "
+                             f"{' or '.join(AUTOPILOTS)}, or a comma-separated list of them")
+    return names
 
 
 def free_loopback_port() -> int:
@@ -61,14 +77,28 @@ class LocalFleet:
     namespace: str = "uavcov"
     speedup: float = 1.0
     extra_args: Sequence[str] = ()
+    #: the simulators' personalities, dealt out to ``uav_ids`` in turn (() = ArduPilot)
+    autopilots: Sequence[str] = ()
     procs: dict[int, subprocess.Popen[bytes]] = field(default_factory=dict)
+
+    def autopilot(self, uav: int) -> str:
+        """The personality of UAV ``uav``'s simulator."""
+        if not self.autopilots:
+            return AUTOPILOTS[0]
+        return self.autopilots[list(self.uav_ids).index(uav) % len(self.autopilots)]
 
     def command(self, uav: int) -> list[str]:
         """The agent's argv (every value ``--name=value``, see :mod:`uavcov.common.argv`)."""
         return [sys.executable, "-m", "uavcov.onboard", option("id", uav),
                 option("connect", self.connect), option("namespace", self.namespace),
                 option("speedup", f"{self.speedup:g}"), option("log-format", "json"),
-                option("store-dir", self.log_dir / "store"), *self.extra_args]
+                option("store-dir", self.log_dir / "store"), *self.extra_args,
+                *self._personality_args(uav)]
+
+    def _personality_args(self, uav: int) -> list[str]:
+        """``--sim-arg=--autopilot=NAME`` unless UAV ``uav``'s is the default, ArduPilot."""
+        name = self.autopilot(uav)
+        return [] if name == AUTOPILOTS[0] else [option("sim-arg", option("autopilot", name))]
 
     def start(self) -> None:
         """Start every agent (returns at once; readiness is their liveliness token)."""

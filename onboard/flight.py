@@ -53,6 +53,7 @@ from dataclasses import dataclass
 from .autopilot.base import (
     AutopilotError,
     Capture,
+    FlightMode,
     ItemKind,
     ItemReached,
     LinkLost,
@@ -60,6 +61,7 @@ from .autopilot.base import (
     StatusText,
     TelemetrySample,
     VehicleEvent,
+    flight_mode,
 )
 from .captures import CaptureMatch, PhotoBook
 from .mission_items import CameraSettings, FlightMission, mission_from_plan
@@ -161,7 +163,26 @@ class CommandAnswer:
 
 
 _ON_GROUND = ("UPLOAD", "FENCE", "FENCE_ENABLE", "READY", "ARM")
-_GOING_HOME_MODES = ("RTL", "LAND", "SMART_RTL")
+#: the roles of the modes that take the vehicle down (home, or where it is)
+_GOING_HOME = (FlightMode.RETURN, FlightMode.LAND)
+
+
+def _going_home(mode: str) -> bool:
+    """The mode ``mode`` (as the autopilot names it) lands the vehicle."""
+    return flight_mode(mode) in _GOING_HOME
+
+
+@dataclass
+class _ModeNames:
+    """What the vehicle calls its mission and hold modes (ArduCopter's until it says)."""
+
+    mission: str = "AUTO"
+    hold: str = "BRAKE"
+
+    def saw(self, mode: str) -> None:
+        """Learn from a mode the vehicle reported (PX4 names are MAIN.SUB)."""
+        if "." in mode or mode in ("POSCTL", "ALTCTL", "MANUAL", "OFFBOARD", "STABILIZED"):
+            self.mission, self.hold = "AUTO.MISSION", "AUTO.LOITER"
 
 
 class FlightCore:
@@ -193,6 +214,7 @@ class FlightCore:
         self._skip: tuple[int, int] | None = None
         self._brake_seen = False  # a sample in BRAKE since the pause was sent
         self._recalled = False  # the operator's rtl: the flight ends recalled
+        self._names = _ModeNames()  # the vehicle's own names of its mission and hold modes
         lim = self.limits
         self.photos = PhotoBook(mission.poi_positions(), lim.capture_tolerance_m,
                                 lim.shot_wait_s, lim.max_retakes)
@@ -304,7 +326,9 @@ class FlightCore:
         lines = [f"resumed in flight at mission item {k} of {len(m.items)} ({mode}): "
                  f"{len(self._visited)}/{total} PoIs already visited; mission not "
                  "re-uploaded"]
-        if mode == "AUTO":
+        role = flight_mode(mode)
+        self._names.saw(mode)
+        if role is FlightMode.MISSION:
             self._seen_auto = True
             self._enter(_Phase.FLY, now_s)
             if self._all_visited():
@@ -313,13 +337,13 @@ class FlightCore:
                 else:
                     self._enter(_Phase.HOMING, now_s)
                     lines.append("every PoI visited; RTL")
-        elif mode == "GUIDED":
+        elif role is FlightMode.TAKEOFF:
             self._enter(_Phase.CLIMB, now_s)
-        elif mode == "BRAKE":  # paused by the operator when the agent stopped
+        elif role is FlightMode.HOLD:  # paused by the operator when the agent stopped
             self._enter(_Phase.FLY, now_s)
             self._paused = self._brake_seen = True
-            lines.append("paused: the vehicle is in BRAKE; holding position until resumed")
-        elif mode in ("RTL", "LAND", "SMART_RTL"):
+            lines.append(f"paused: the vehicle is in {mode}; holding position until resumed")
+        elif role in _GOING_HOME:
             if self._all_visited():
                 self._cleared = True
                 self._enter(_Phase.HOMING, now_s)
@@ -329,9 +353,11 @@ class FlightCore:
                                      f"with {total - len(self._visited)} PoIs unvisited",
                                      now_s, command_rtl=False)
         else:
-            lines += self._fail(f"resume: the vehicle is armed in mode {mode}, neither AUTO "
-                                "nor GUIDED nor BRAKE nor going home: take it over, or "
-                                "switch it to AUTO and restart the agent")
+            n = self._names
+            lines += self._fail(f"resume: the vehicle is armed in mode {mode}, neither "
+                                f"{n.mission} nor taking off nor {n.hold} nor going home: "
+                                f"take it over, or switch it to {n.mission} and restart the "
+                                "agent")
         return lines
 
     def grant_landing(self, now_s: float, why: str = "landing clearance received") \
@@ -394,7 +420,8 @@ class FlightCore:
         self._paused = True
         if self._phase is _Phase.FLY:
             self._pending = Action.PAUSE
-            return CommandAnswer(True, "pausing: BRAKE, holding position until resumed")
+            return CommandAnswer(True, f"pausing: {self._names.hold}, holding position until "
+                                       "resumed")
         line = ("paused on the ground: no take-off until resumed" if self._on_ground() else
                 "paused: holding at the take-off altitude (GUIDED) until resumed")
         return CommandAnswer(True, line, (line,))
@@ -404,14 +431,15 @@ class FlightCore:
             return CommandAnswer(True, "not paused")
         if self._phase is _Phase.FLY and self._pending is not Action.PAUSE:
             self._pending = Action.RESUME_MISSION
-            return CommandAnswer(True, "resuming: AUTO from the current mission item")
+            return CommandAnswer(True, f"resuming: {self._names.mission} from the current "
+                                       "mission item")
         self._paused, self._pending = False, None
         if self._phase is _Phase.FLY:  # BRAKE was not sent yet
             line = "resumed: the pause was not sent yet; flying on"
         elif self._on_ground():
             line = "resumed: the start goes on"
         else:
-            line = "resumed: AUTO once at the take-off altitude"
+            line = f"resumed: {self._names.mission} once at the take-off altitude"
         return CommandAnswer(True, line, (line,))
 
     def _recall(self) -> CommandAnswer:
@@ -484,10 +512,10 @@ class FlightCore:
             return [f"armed, taking off to {m.takeoff_alt_m:g} m"]
         if action is Action.START_MISSION:
             self._enter(_Phase.FLY, now_s)
-            return ["mission started (AUTO)"]
+            return [f"mission started ({self._names.mission})"]
         if action is Action.PAUSE:
             self._pending, self._brake_seen = None, False
-            return ["paused: BRAKE, holding position until resumed"]
+            return [f"paused: {self._names.hold}, holding position until resumed"]
         if action is Action.RETAKE_PHOTO:
             poi, seq = self.photos.retakes.pop(0)
             ahead = self._next_seq()  # where it was flying to
@@ -510,7 +538,7 @@ class FlightCore:
             self._pending, self._paused = None, False
             self._seen_auto, self._stall = False, None  # samples queued still say BRAKE
             self._enter(_Phase.FLY, now_s)  # the leg clock starts again now
-            return [f"resumed: AUTO from mission item {self._next_seq()}",
+            return [f"resumed: {self._names.mission} from mission item {self._next_seq()}",
                     *self._after_last_poi(now_s)]
         if action is Action.RETURN_TO_LAUNCH:
             if self._recalled and self._failure is None:
@@ -648,7 +676,7 @@ class FlightCore:
         """The shots not confirmed by telemetry stamp ``t.time_s``: each retaken while the
         vehicle flies the mission in AUTO, else given up (:meth:`PhotoBook.check`)."""
         flying = self._phase in (_Phase.FLY, _Phase.HOMING, _Phase.HOLD) and \
-            self._failure is None and t.mode == "AUTO"
+            self._failure is None and flight_mode(t.mode) is FlightMode.MISSION
         return self.photos.check(t.time_s, flying)
 
     def _photo_summary(self) -> list[str]:
@@ -671,6 +699,11 @@ class FlightCore:
     def _all_visited(self) -> bool:
         return set(self.mission.poi_ids) <= set(self._visited)
 
+    def _finished_to_hold(self) -> bool:
+        """Every PoI visited on a mission that ends at the hold point (where PX4 switches to
+        AUTO.LOITER: "Mission finished, loitering")."""
+        return self.mission.hold_for_clearance and self._all_visited()
+
     def _landed(self, t: TelemetrySample) -> bool:
         return not t.armed and (t.landed if t.landed is not None else t.rel_alt_m < 1.0)
 
@@ -686,12 +719,13 @@ class FlightCore:
     def _telemetry(self, t: TelemetrySample, now_s: float) -> list[str]:
         self._last = t
         self._vnow = t.time_s
+        self._names.saw(t.mode)
         lim = self.limits
         phase = self._phase
         if phase in (_Phase.CLIMB, _Phase.START, _Phase.FLY):
             self._seen_armed = self._seen_armed or t.armed
         if phase is _Phase.FLY:
-            self._seen_auto = self._seen_auto or t.mode == "AUTO"
+            self._seen_auto = self._seen_auto or flight_mode(t.mode) is FlightMode.MISSION
         if phase is _Phase.CLIMB and t.rel_alt_m >= lim.took_off_fraction * \
                 self.mission.takeoff_alt_m:
             self._phase = _Phase.START
@@ -718,7 +752,7 @@ class FlightCore:
                                          f": the vehicle disarmed in mode {t.mode}"))
         if phase is _Phase.FLY or (phase is _Phase.START and self._paused):
             if t.battery_pct is not None and t.battery_pct <= lim.low_battery_pct:
-                going_home = t.mode in _GOING_HOME_MODES
+                going_home = _going_home(t.mode)
                 return self._fault(self._said(f"battery: {t.battery_pct:.0f}% remaining"),
                                    now_s, command_rtl=not going_home)
             if phase is _Phase.START:
@@ -727,12 +761,16 @@ class FlightCore:
                 return self._paused_checks(t, now_s)
             if self._resumed and self._at_hold_point(t):  # reached while no agent ran
                 return self._reach(len(self.mission.items), now_s)
-            if self._seen_auto and t.mode != "AUTO":
-                going_home = t.mode in ("RTL", "LAND", "SMART_RTL")
+            role = flight_mode(t.mode)
+            if self._seen_auto and role is FlightMode.HOLD and self._finished_to_hold():
+                return []  # PX4 holds once its mission is done: the hold point's report follows
+            if self._seen_auto and role is not FlightMode.MISSION:
+                going_home = role in _GOING_HOME
                 if self._last_text is not None and _is_fence_breach(self._last_text):
-                    why = f"fence: the vehicle breached the geofence and left AUTO for {t.mode}"
+                    why = (f"fence: the vehicle breached the geofence and left "
+                           f"{self._names.mission} for {t.mode}")
                 else:
-                    why = f"mode: the vehicle left AUTO for {t.mode}"
+                    why = f"mode: the vehicle left {self._names.mission} for {t.mode}"
                 return self._fault(self._said(why), now_s, command_rtl=not going_home)
             return self._check_stall(t, now_s)
         return []
@@ -743,17 +781,18 @@ class FlightCore:
         and fails; any other mode is a fault."""
         if self._pending is Action.PAUSE:
             return []  # BRAKE not sent yet
-        self._brake_seen = self._brake_seen or t.mode == "BRAKE"
-        if not self._brake_seen or t.mode == "BRAKE":
+        role = flight_mode(t.mode)
+        self._brake_seen = self._brake_seen or role is FlightMode.HOLD
+        if not self._brake_seen or role is FlightMode.HOLD:
             return []
-        if t.mode == "AUTO":
+        if role is FlightMode.MISSION:
             self._paused, self._pending = False, None
             self._seen_auto, self._stall = True, None
             self._enter(_Phase.FLY, now_s)
-            return ["resumed: the vehicle is back in AUTO", *self._after_last_poi(now_s)]
-        return self._fault(self._said(f"mode: the vehicle left BRAKE for {t.mode} while "
-                                      "paused"), now_s,
-                           command_rtl=t.mode not in _GOING_HOME_MODES)
+            return [f"resumed: the vehicle is back in {t.mode}", *self._after_last_poi(now_s)]
+        return self._fault(self._said(f"mode: the vehicle left {self._names.hold} for "
+                                      f"{t.mode} while paused"), now_s,
+                           command_rtl=not _going_home(t.mode))
 
     def _hold_checks(self, t: TelemetrySample, now_s: float) -> list[str]:
         """Holding: a low battery lands at once; leaving AUTO for RTL/LAND (the operator)
@@ -761,13 +800,14 @@ class FlightCore:
         if t.battery_pct is not None and t.battery_pct <= self.limits.low_battery_pct:
             return self.grant_landing(now_s, f"battery {t.battery_pct:.0f}% while holding: "
                                              "landing without clearance")
-        if t.mode in ("RTL", "LAND", "SMART_RTL"):
+        role = flight_mode(t.mode)
+        if role in _GOING_HOME:
             self._cleared = True
             self._enter(_Phase.HOMING, now_s)
             return [f"the vehicle left the hold for {t.mode}: landing"]
-        if t.mode != "AUTO":
-            return self._fault(self._said(f"mode: the vehicle left AUTO for {t.mode} while "
-                                          "holding"), now_s)
+        if role not in (FlightMode.MISSION, FlightMode.HOLD):  # PX4 holds in AUTO.LOITER
+            return self._fault(self._said(f"mode: the vehicle left {self._names.mission} for "
+                                          f"{t.mode} while holding"), now_s)
         return []
 
     def _at_hold_point(self, t: TelemetrySample) -> bool:

@@ -7,6 +7,7 @@ from .base import (
     AutopilotError,
     Capture,
     FencePolygon,
+    FlightMode,
     ItemKind,
     ItemReached,
     LinkLost,
@@ -17,6 +18,7 @@ from .base import (
     TelemetrySample,
     VehicleEvent,
     VehicleStatus,
+    flight_mode,
 )
 from .fake import FakeAutopilot, FakeFaults
 
@@ -27,6 +29,7 @@ __all__ = [
     "FakeAutopilot",
     "FakeFaults",
     "FencePolygon",
+    "FlightMode",
     "ItemKind",
     "ItemReached",
     "LinkLost",
@@ -37,4 +40,5 @@ __all__ = [
     "TelemetrySample",
     "VehicleEvent",
     "VehicleStatus",
+    "flight_mode",
 ]

@@ -4,9 +4,15 @@ Everything here is MAVLink-free. Positions are WGS84 degrees, altitudes metres r
 home (MAVLink's ``MAV_FRAME_GLOBAL_RELATIVE_ALT``), times seconds of the vehicle's own
 clock (``time_boot_ms`` / 1000 for a MAVLink vehicle).
 
-Mission numbering follows ArduPilot: ``upload_mission(items)`` stores ``items[i]`` at
-mission sequence number ``i + 1``; seq 0 is home and is filled in by the adapter.
-:class:`ItemReached` and :class:`MissionCurrent` carry those sequence numbers.
+Mission numbering is the port's own, whatever the autopilot: ``upload_mission(items)``
+stores ``items[i]`` at mission sequence number ``i + 1``, and :class:`ItemReached` and
+:class:`MissionCurrent` carry those numbers. The adapter translates: ArduPilot keeps a home
+item at seq 0 (the adapter fills it in), PX4 has none and counts its items from 0.
+
+Flight modes are named as the autopilot names them (``"AUTO"``, ``"BRAKE"`` on ArduCopter;
+``"AUTO.MISSION"``, ``"AUTO.LOITER"`` on PX4): the names are what logs and the dashboard
+show. The flight logic reads what a mode does, :func:`flight_mode` (see docs/flight.md,
+"ArduPilot and PX4").
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ __all__ = [
     "Capture",
     "FencePolygon",
     "ItemKind",
+    "FlightMode",
     "ItemReached",
     "LinkLost",
     "MissionCurrent",
@@ -33,6 +40,7 @@ __all__ = [
     "TelemetrySample",
     "VehicleEvent",
     "VehicleStatus",
+    "flight_mode",
 ]
 
 
@@ -45,6 +53,34 @@ class AutopilotError(UavcovError):
         self.step = step
         self.answer = answer
         super().__init__(f"{step}: {answer}")
+
+
+class FlightMode(enum.Enum):
+    """What a flight mode does, whichever autopilot names it."""
+
+    MISSION = "mission"    # flies the uploaded mission (ArduCopter AUTO, PX4 AUTO.MISSION)
+    TAKEOFF = "takeoff"    # the agent's take-off (ArduCopter GUIDED, PX4 AUTO.TAKEOFF)
+    HOLD = "hold"          # stopped in the air (ArduCopter BRAKE: the pause; PX4 AUTO.LOITER:
+    #                        the pause, and where PX4 waits once its mission is finished)
+    RETURN = "return"      # flies home and lands (RTL, SMART_RTL; PX4 AUTO.RTL)
+    LAND = "land"          # lands where it is (LAND; PX4 AUTO.LAND, AUTO.PRECLAND)
+    OTHER = "other"        # anything else: a pilot's or another program's mode
+
+
+#: The role of each mode name the adapters report (ArduCopter's names, PX4's main.sub).
+_FLIGHT_MODES: dict[str, FlightMode] = {
+    "AUTO": FlightMode.MISSION, "GUIDED": FlightMode.TAKEOFF, "BRAKE": FlightMode.HOLD,
+    "RTL": FlightMode.RETURN, "SMART_RTL": FlightMode.RETURN, "LAND": FlightMode.LAND,
+    "AUTO.MISSION": FlightMode.MISSION, "AUTO.TAKEOFF": FlightMode.TAKEOFF,
+    "AUTO.READY": FlightMode.TAKEOFF, "AUTO.LOITER": FlightMode.HOLD,
+    "AUTO.RTL": FlightMode.RETURN, "AUTO.LAND": FlightMode.LAND,
+    "AUTO.PRECLAND": FlightMode.LAND,
+}
+
+
+def flight_mode(name: str) -> FlightMode:
+    """The role of the flight mode ``name`` (as an adapter reports it); OTHER if unknown."""
+    return _FLIGHT_MODES.get(name, FlightMode.OTHER)
 
 
 class ItemKind(enum.Enum):

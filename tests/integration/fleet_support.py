@@ -131,9 +131,13 @@ def ground(procs: list[Proc], tmp_path: Path, mission: Path, port: int,
 
 
 def agent(procs: list[Proc], tmp_path: Path, uav: int, port: int,
-          speedup: str = SPEEDUP) -> Proc:
+          speedup: str = SPEEDUP, autopilot: str = "ardupilot") -> Proc:
+    """UAV ``uav``'s agent with its built-in simulator of that ``autopilot`` personality."""
+    personality = [] if autopilot == "ardupilot" else [
+        option("sim-arg", option("autopilot", autopilot))]
     p = Proc(["-m", "uavcov.onboard", "--id", str(uav), "--connect",
-              f"tcp/127.0.0.1:{port}", "--speedup", speedup, "--timeout", "150"],
+              f"tcp/127.0.0.1:{port}", "--speedup", speedup, "--timeout", "150",
+              *personality],
              tmp_path, tmp_path / f"agent-{uav}.err")
     procs.append(p)
     return p
