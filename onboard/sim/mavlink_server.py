@@ -741,9 +741,23 @@ class SimServer:
         elif kind == "MISSION_SET_CURRENT":
             if self.vehicle.set_current(msg.seq + self.personality.mission_offset):
                 self._send(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
+        elif kind == "PARAM_REQUEST_READ":
+            self._param(msg)
         elif kind == "REQUEST_DATA_STREAM" and msg.req_message_rate > 0 and msg.start_stop:
             for mid in POSITION_STREAMS:
                 self._set_interval(mid, 1.0 / msg.req_message_rate)
+
+    def _param(self, msg: Any) -> None:
+        """PARAM_VALUE for a parameter the personality has (by name, or by index >= 0);
+        nothing for another."""
+        names = list(self.personality.params)
+        name = msg.param_id if msg.param_index < 0 else \
+            (names[msg.param_index] if msg.param_index < len(names) else "")
+        if name not in self.personality.params:
+            return
+        value = self.personality.param_value(self.personality.params[name])
+        self.mav.param_value_send(name.encode(), value, mavlink.MAV_PARAM_TYPE_INT32,
+                                  len(names), names.index(name))
 
     # ---- commands -------------------------------------------------------------------------
 

@@ -206,6 +206,8 @@ class SimConfig:
     initial_mode: Mode = Mode.STABILIZE
     armable_modes: frozenset[Mode] = frozenset({Mode.STABILIZE, Mode.GUIDED})
     land_disarm_s: float = 0.0
+    #: the geofence enforced from power-on (ArduCopter: off until MAV_CMD_DO_FENCE_ENABLE)
+    fence_enabled: bool = False
 
 
 @dataclass(frozen=True)
@@ -327,11 +329,12 @@ class Vehicle:
         self._wp_speed_mps: float | None = None  # DO_CHANGE_SPEED's, None: speed_mps
         self.mission: list[MissionItem] = [self._home_item()]
         self.fence: list[MissionItem] = []
-        self.fence_enabled = False
+        self.fence_enabled = config.fence_enabled
         self._exclusions: list[tuple[tuple[float, float, float, float],
                                      list[tuple[float, float]]]] = []  # (bbox, ENU ring)
         self._inside_fence: set[int] = set()  # exclusion polygons the vehicle is inside
         self.mission_current = 0
+        self.finished_at_s = -math.inf  # when AUTO last ran past the mission's last item
         self._events: list[Event] = []
         self._armed_at_s = 0.0
         self._took_off = False
@@ -686,6 +689,7 @@ class Vehicle:
         self._hold_until_s = None
         if seq >= len(self.mission):
             self._phase = "done"
+            self.finished_at_s = self.time_s
             self._target = self.pos_m.copy()
             self._say("Mission complete")
             return

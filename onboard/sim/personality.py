@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import re
+import struct
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
@@ -64,6 +65,8 @@ class Personality(Protocol):
     quiet_until_s: float
     #: AUTOPILOT_VERSION.flight_sw_version
     flight_sw_version: int
+    #: the INT32 parameters PARAM_REQUEST_READ is answered for, by name
+    params: dict[str, int]
 
     def adapt(self, config: SimConfig) -> SimConfig:
         """The model's parameters for this autopilot (modes, disarm delay, fault seqs)."""
@@ -111,6 +114,10 @@ class Personality(Protocol):
         """Send the feedback of one photo with the pymavlink encoder ``mav``."""
         ...
 
+    def param_value(self, value: int) -> float:
+        """PARAM_VALUE.param_value of an INT32 parameter."""
+        ...
+
 
 def _result(refusal: Refusal | None) -> int:
     return _ACCEPTED if refusal is None else refusal.result
@@ -136,6 +143,7 @@ class ArduPilot:
 
     def __init__(self, mode_reject: Mode | None = None) -> None:
         self.mode_reject = mode_reject
+        self.params: dict[str, int] = {}  # the simulator never answered parameter reads
 
     @staticmethod
     def parse_mode(value: Any) -> Mode:
@@ -184,6 +192,9 @@ class ArduPilot:
             shot.alt_rel_m, shot.roll_deg, shot.pitch_deg, shot.yaw_deg, 0.0,
             mavlink.CAMERA_FEEDBACK_PHOTO, shot.img_idx)
 
+    def param_value(self, value: int) -> float:
+        return float(value)  # ArduPilot casts
+
 
 # ---- PX4 ------------------------------------------------------------------------------------
 
@@ -215,6 +226,9 @@ MIS_TAKEOFF_ALT_M = 2.5
 COM_DISARM_LAND_S = 10.0
 #: PX4 v1.15.4, FIRMWARE_VERSION_TYPE_OFFICIAL (major << 24 | minor << 16 | patch << 8 | type)
 PX4_VERSION = (1 << 24) | (15 << 16) | (4 << 8) | 0xFF
+#: GF_ACTION (geofence_params.c: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land):
+#: 3, what the model does on a breach (PX4's default is 2, hold)
+GF_ACTION_RETURN = 3
 
 
 @dataclass(frozen=True)
@@ -329,8 +343,12 @@ class Px4:
 
     def __init__(self, mode_reject: Px4Mode | None = None) -> None:
         self.mode_reject = mode_reject
+        self.params = {"GF_ACTION": GF_ACTION_RETURN}
         #: the manual main mode the model's STABILIZE shows (the last one asked for)
         self._manual_main = MAIN_POSCTL
+        #: when AUTO.MISSION was last asked for (simulated s): after the mission's end it
+        #: shows AUTO.MISSION (holding there) rather than AUTO.LOITER
+        self._mission_asked_s = -math.inf
 
     @staticmethod
     def parse_mode(value: Any) -> Px4Mode:
@@ -339,7 +357,8 @@ class Px4:
 
     def adapt(self, config: SimConfig) -> SimConfig:
         """Idle in AUTO.LOITER; armable in the hold, manual and mission modes; disarm
-        10 s after touchdown; the faults' mission seqs given on the wire (from 0)."""
+        10 s after touchdown; the fence enforced from power-on (PX4 has no switch: its
+        GF_ACTION decides); the faults' mission seqs given on the wire (from 0)."""
         f = config.faults
         faults = replace(
             f, mode_reject=None,
@@ -349,13 +368,15 @@ class Px4:
         return replace(config, initial_mode=Mode.GUIDED,
                        armable_modes=frozenset({Mode.STABILIZE, Mode.GUIDED, Mode.BRAKE,
                                                 Mode.AUTO}),
-                       land_disarm_s=COM_DISARM_LAND_S, faults=faults)
+                       land_disarm_s=COM_DISARM_LAND_S, fence_enabled=True, faults=faults)
 
     def mode(self, vehicle: Vehicle) -> Px4Mode:
         """The PX4 mode the vehicle's state shows."""
         m = vehicle.mode
         if m == Mode.AUTO:
-            return LOITER if vehicle.mission_finished else MISSION
+            finished = vehicle.mission_finished and \
+                self._mission_asked_s <= vehicle.finished_at_s
+            return LOITER if finished else MISSION
         if m == Mode.RTL:
             return Px4Mode(MAIN_AUTO, SUB_RTL)
         if m == Mode.LAND:
@@ -463,7 +484,8 @@ class Px4:
                 v.say("Switching to Mission is currently not possible", Severity.CRITICAL)
                 return _TEMPORARILY_REJECTED
             if v.mode == Mode.AUTO:
-                return _ACCEPTED  # flying it (or loitering after it: stays there)
+                self._mission_asked_s = v.time_s  # after its end: holds there, in MISSION
+                return _ACCEPTED
             refusal = v.set_mode(Mode.AUTO)
             if refusal is None and v.armed:
                 v.say("Executing Mission")
@@ -546,6 +568,10 @@ class Px4:
             round(shot.lon_deg * 1e7), round(shot.alt_msl_m * 1000),
             round(shot.alt_rel_m * 1000),
             _quaternion(shot.roll_deg, shot.pitch_deg, shot.yaw_deg), index, 1, b"")
+
+    def param_value(self, value: int) -> float:
+        """PX4 sends an INT32's bytes in the float (MAVLink's bytewise encoding)."""
+        return float(struct.unpack("<f", struct.pack("<i", value))[0])
 
 
 def _quaternion(roll_deg: float, pitch_deg: float, yaw_deg: float) -> list[float]:

@@ -13,6 +13,7 @@ import json
 import math
 import select
 import socket
+import struct
 import subprocess
 import sys
 from collections.abc import Callable
@@ -146,9 +147,10 @@ class Px4Sim:
     def heartbeat(self) -> Any:
         return self.wait("HEARTBEAT", timeout_s=2.0, step_s=0.25)
 
-    def upload(self, items: list[Item]) -> tuple[list[tuple[str, int]], list[Any]]:
+    def upload(self, items: list[Item], mission_type: int = 0,
+               ) -> tuple[list[tuple[str, int]], list[Any]]:
         """Upload ``items``; the requests (type, seq) and every message after the last."""
-        answer = self.send(_GCS.mission_count_encode(1, 1, len(items), 0))
+        answer = self.send(_GCS.mission_count_encode(1, 1, len(items), mission_type))
         requests: list[tuple[str, int]] = []
         while True:
             reqs = [a for a in answer if a.get_type() in ("MISSION_REQUEST",
@@ -158,11 +160,11 @@ class Px4Sim:
             requests += [(r.get_type(), r.seq) for r in reqs]
             frame, cmd, p1, p2, p3, p4, x, y, z = items[reqs[-1].seq]
             answer = self.send(_GCS.mission_item_int_encode(
-                1, 1, reqs[-1].seq, frame, cmd, 0, 1, p1, p2, p3, p4, x, y, z, 0))
+                1, 1, reqs[-1].seq, frame, cmd, 0, 1, p1, p2, p3, p4, x, y, z, mission_type))
 
-    def upload_ok(self, items: list[Item]) -> list[Any]:
+    def upload_ok(self, items: list[Item], mission_type: int = 0) -> list[Any]:
         """Upload ``items``, which must be accepted; every message after the last."""
-        _, answer = self.upload(items)
+        _, answer = self.upload(items, mission_type)
         assert _ack(answer).type == m.MAV_MISSION_ACCEPTED
         return answer
 
@@ -350,6 +352,40 @@ def test_a_mission_without_rtl_ends_loitering_in_the_air() -> None:
     assert later[2] > ALT_M - 1.0  # hovering, not landing
     assert math.dist(here, later) < 0.5
     assert sim.vehicle.armed
+
+
+def test_asked_for_auto_mission_after_the_end_it_holds_there_in_auto_mission() -> None:
+    sim = Px4Sim()
+    sim.upload_ok(px4_mission([(40.0, 0.0), (40.0, 40.0)], rtl=False))
+    sim.ready()
+    assert sim.command(m.MAV_CMD_MISSION_START, 0, 0) == m.MAV_RESULT_ACCEPTED
+    sim.wait("STATUSTEXT", lambda t: t.text == "Mission finished, loitering", timeout_s=120.0)
+    assert sim.heartbeat().custom_mode == LOITER
+    assert sim.set_mode(4, 4) == m.MAV_RESULT_ACCEPTED
+    assert sim.heartbeat().custom_mode == MISSION
+    answer = sim.send(_GCS.mission_set_current_encode(1, 1, 1))  # fly waypoint 1 again
+    assert [c.seq for c in answer if c.get_type() == "MISSION_CURRENT"] == [1]
+    sim.wait("MISSION_ITEM_REACHED", lambda r: r.seq == 2, timeout_s=60.0)
+    sim.wait("HEARTBEAT", lambda h: h.custom_mode == LOITER, timeout_s=10.0)
+    assert sim.texts().count("Mission finished, loitering") == 2
+
+
+def test_the_fence_is_enforced_without_a_switch_and_gf_action_says_return() -> None:
+    sim = Px4Sim()
+    answer = sim.send(_GCS.param_request_read_encode(1, 1, b"GF_ACTION", -1))
+    value = next(a for a in answer if a.get_type() == "PARAM_VALUE")
+    assert (value.param_id, value.param_type) == ("GF_ACTION", m.MAV_PARAM_TYPE_INT32)
+    assert struct.unpack("<i", struct.pack("<f", value.param_value))[0] == 3  # bytewise
+    ring = [(15.0, -10.0), (25.0, -10.0), (25.0, 10.0), (15.0, 10.0)]  # on the first leg
+    fence: list[Item] = [(0, m.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, 4, 0, 0, 0,
+                          *_latlon_e7(e, n), 0.0) for e, n in ring]
+    sim.upload_ok(fence, mission_type=m.MAV_MISSION_TYPE_FENCE)
+    sim.upload_ok(px4_mission([(40.0, 0.0)]))
+    sim.ready()
+    assert sim.command(m.MAV_CMD_MISSION_START, 0, 0) == m.MAV_RESULT_ACCEPTED
+    sim.wait("HEARTBEAT", lambda h: h.custom_mode == RTL, timeout_s=60.0)
+    assert any("Geofence" in t for t in sim.texts())
+    assert sim.vehicle.position_enu_m()[0] < 27.0  # turned back at the fence
 
 
 def test_the_takeoff_command_climbs_in_auto_takeoff_then_loiters() -> None:
