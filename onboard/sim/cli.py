@@ -1,6 +1,11 @@
 """``uav-sim``: the built-in ArduCopter-like quadcopter on a MAVLink 2 port (composition root).
 
-    uav-sim --listen udp:127.0.0.1:14550 [--home=LAT,LON,ALT] [--speedup X] [--seed N] ...
+    uav-sim --listen udp:127.0.0.1:14550 [--autopilot=px4] [--home=LAT,LON,ALT] [--speedup X] ...
+
+``--autopilot`` picks how it looks on the wire (:mod:`uavcov.onboard.sim.personality`):
+``ardupilot`` (the default) or ``px4``; with ``px4``, ``--fault-mode-reject`` takes PX4 mode
+names (AUTO.MISSION, AUTO.LOITER, ...) and the mission seqs of ``--fault-stuck-waypoint`` /
+``--fault-drop-shots-at`` count from PX4's seq 0 (no home item).
 
 ``udp:`` binds and talks to whoever sent last (connect with pymavlink ``udpout:``), ``tcp:``
 serves one client (pymavlink ``tcp:``) and starts the simulated clock when it connects,

@@ -54,6 +54,11 @@ What the vehicle does mirrors ArduCopter (V4.x) where a ground station can see i
 
 Everything the ground station should hear about is queued as a :class:`Event`
 (``drain_events``); the I/O shell turns them into STATUSTEXT / MISSION_ITEM_REACHED.
+
+The model always speaks ArduCopter (its modes, its texts, home at mission seq 0). The PX4
+personality (:mod:`~uavcov.onboard.sim.personality`) rewords it at the edge and sets the
+few parameters that differ: ``SimConfig.initial_mode``, ``armable_modes``,
+``land_disarm_s`` (disarm that long after a touchdown) and ``fence_enabled``.
 """
 
 from __future__ import annotations
