@@ -2,7 +2,12 @@
 
 Run against the in-memory FakeAutopilot and, when the built-in simulator is present,
 against the MAVLink adapter flying the simulator as a real subprocess over loopback UDP
-(speedup 50). Faults are named like the simulator's ``--fault-*`` flags.
+(speedup 50): as ArduCopter on every test ("mavlink-sim"), and as PX4
+(``--autopilot=px4``, "mavlink-px4") on the tests where the two autopilots differ on the
+wire (:data:`px4_too`). Faults are named like the simulator's ``--fault-*`` flags; a mode
+in them is ArduCopter's, translated to PX4's (:data:`PX4_MODES`) for PX4. Mode names in
+the assertions are the factory's (:attr:`Factory.mission_mode`, :attr:`Factory.hold_mode`):
+each autopilot's own.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from uavcov.onboard.autopilot import (
     ItemReached,
     LinkLost,
     MissionItem,
+    StatusText,
     TelemetrySample,
     VehicleEvent,
 )
@@ -32,6 +38,8 @@ from uavcov.onboard.autopilot import (
 HOME = (45.0, 7.6)
 ALT_M = 30.0
 HAS_SIM = importlib.util.find_spec("uavcov.onboard.sim.cli") is not None
+#: the simulator can be PX4 (``uav-sim --autopilot=px4``)
+HAS_PX4_SIM = HAS_SIM and importlib.util.find_spec("uavcov.onboard.sim.personality") is not None
 WALL_LIMIT_S = 30.0
 
 
@@ -76,15 +84,23 @@ FAULTS: dict[str, tuple[dict[str, object], list[str]]] = {
     "never-ready": ({"never_ready": True}, ["--ready-after-s=1000000"]),
     "drop-shot-1": ({"drop_shots": frozenset({1})}, ["--fault-drop-shots=1"]),
 }
+#: ArduCopter's mode names in FAULTS -> PX4's mode of the same role
+PX4_MODES = {"AUTO": "AUTO.MISSION", "BRAKE": "AUTO.LOITER"}
 
 class Factory:
     """``factory(fault)``: a new vehicle with that fault, connected; ``reconnect()``: a
     second connection to the last one made, as an agent restarted mid-flight opens it
-    (the first connection is abandoned, not closed: the old agent died)."""
+    (the first connection is abandoned, not closed: the old agent died). ``px4``: the
+    vehicle is PX4 (else ArduCopter, or the fake, which is ArduCopter-named);
+    ``mission_mode`` / ``hold_mode``: its names of the modes start_mission / pause
+    select."""
 
     def __init__(self, make: Callable[[str], Autopilot],
-                 again: Callable[[], Autopilot]) -> None:
+                 again: Callable[[], Autopilot], px4: bool = False) -> None:
         self._make, self.reconnect = make, again
+        self.px4 = px4
+        self.mission_mode, self.hold_mode = \
+            (PX4_MODES["AUTO"], PX4_MODES["BRAKE"]) if px4 else ("AUTO", "BRAKE")
 
     def __call__(self, fault: str) -> Autopilot:
         return self._make(fault)
@@ -100,8 +116,16 @@ def _fake_factory() -> Iterator[Factory]:
     yield Factory(make, lambda: made[-1])  # the in-memory vehicle is its own link
 
 
+def sim_flags(fault: str, px4: bool) -> tuple[str, ...]:
+    """The simulator's flags for ``fault`` (PX4: ``--autopilot=px4``, PX4's mode names)."""
+    flags = FAULTS[fault][1]
+    if not px4:
+        return tuple(flags)
+    return ("--autopilot=px4", *(PX4_MODES.get(f, f) for f in flags))
+
+
 @contextlib.contextmanager
-def _mavlink_factory() -> Iterator[Factory]:
+def _mavlink_factory(px4: bool = False) -> Iterator[Factory]:
     from uavcov.onboard.autopilot.mavlink import MavlinkAutopilot
     from uavcov.onboard.flight import FlightMission
     from uavcov.onboard.fly import simulator
@@ -110,21 +134,31 @@ def _mavlink_factory() -> Iterator[Factory]:
     urls: list[str] = []
     with contextlib.ExitStack() as stack:
         def make(fault: str) -> Autopilot:
-            urls.append(stack.enter_context(simulator(home, 50.0, tuple(FAULTS[fault][1]))))
+            urls.append(stack.enter_context(simulator(home, 50.0, sim_flags(fault, px4))))
             return stack.enter_context(MavlinkAutopilot(urls[-1], *HOME))
 
         def again() -> Autopilot:
             return stack.enter_context(MavlinkAutopilot(urls[-1], *HOME))
-        yield Factory(make, again)
+        yield Factory(make, again, px4=px4)
 
 
-@pytest.fixture(params=[
+_BACKENDS = [
     "fake",
     pytest.param("mavlink-sim", marks=pytest.mark.skipif(
         not HAS_SIM, reason="needs the built-in simulator (uavcov.onboard.sim)")),
-])
+]
+#: a test where ArduCopter and PX4 differ on the wire runs against the PX4 simulator too
+px4_too = pytest.mark.parametrize("make_autopilot", [
+    *_BACKENDS,
+    pytest.param("mavlink-px4", marks=pytest.mark.skipif(
+        not HAS_PX4_SIM, reason="needs the simulator's PX4 personality")),
+], indirect=True)
+
+
+@pytest.fixture(params=_BACKENDS)
 def make_autopilot(request: pytest.FixtureRequest) -> Iterator[Factory]:
-    factory = _fake_factory() if request.param == "fake" else _mavlink_factory()
+    factory = _fake_factory() if request.param == "fake" else \
+        _mavlink_factory(px4=request.param == "mavlink-px4")
     with factory as make:
         yield make
 
@@ -165,6 +199,7 @@ def test_implements_the_autopilot_protocol(make_autopilot: Factory) -> None:
     assert isinstance(make_autopilot("none"), Autopilot)
 
 
+@px4_too
 def test_flies_the_mission_reaching_every_item_in_order_then_lands_disarmed(
         make_autopilot: Factory) -> None:
     ap = make_autopilot("none")
@@ -202,10 +237,11 @@ def test_a_disarmed_vehicle_on_the_ground_says_so(make_autopilot: Factory) -> No
     ap = make_autopilot("none")
     status = ap.status()
     assert not status.armed
-    assert status.mode != "AUTO"
+    assert status.mode != make_autopilot.mission_mode
     assert status.landed is not False
 
 
+@px4_too
 def test_the_uploaded_mission_downloads_as_stored(make_autopilot: Factory) -> None:
     ap = make_autopilot("none")
     ap.upload_mission(MISSION)
@@ -230,7 +266,7 @@ def test_a_second_connection_mid_flight_reads_the_mission_and_current_item_back(
 
     again = make_autopilot.reconnect()  # the agent restarted; the vehicle flew on
     status = again.status()
-    assert (status.armed, status.mode) == (True, "AUTO")
+    assert (status.armed, status.mode) == (True, make_autopilot.mission_mode)
     stored = again.download_mission()
     assert [it.kind for it in stored.items] == [it.kind for it in MISSION]
     assert before < stored.current_seq <= len(MISSION)
@@ -242,19 +278,21 @@ def test_a_second_connection_mid_flight_reads_the_mission_and_current_item_back(
     assert max(after) >= len(MISSION) - 1  # the last PoI (the RTL item may say nothing)
 
 
+@px4_too
 def test_pause_holds_in_brake_and_start_mission_flies_on_from_the_current_item(
         make_autopilot: Factory) -> None:
     ap = make_autopilot("none")
+    hold = make_autopilot.hold_mode  # ArduCopter's BRAKE, PX4's AUTO.LOITER
     seen: list[VehicleEvent] = []
     past_item_2(ap, seen)
     ap.pause()
-    assert ap.status().mode == "BRAKE"
-    stopped = poll_until(ap, lambda t: t.mode == "BRAKE" and math.hypot(
+    assert ap.status().mode == hold
+    stopped = poll_until(ap, lambda t: t.mode == hold and math.hypot(
         t.vel_north_mps, t.vel_east_mps) < 0.1, seen)
     during: list[VehicleEvent] = []
     later = poll_until(ap, lambda t: t.time_s >= stopped.time_s + 20.0, during)
     samples = [e for e in during if isinstance(e, TelemetrySample)]
-    assert all(t.mode == "BRAKE" and t.armed for t in samples)
+    assert all(t.mode == hold and t.armed for t in samples)
     assert all(math.hypot(t.vel_north_mps, t.vel_east_mps) < 0.3 for t in samples)
     moved_m = math.hypot((later.lat_deg - stopped.lat_deg) * 111_195.0,
                          (later.lon_deg - stopped.lon_deg) * 111_195.0 *
@@ -264,7 +302,7 @@ def test_pause_holds_in_brake_and_start_mission_flies_on_from_the_current_item(
     assert not [e for e in during if isinstance(e, ItemReached)]  # no progress while paused
 
     ap.start_mission()
-    assert ap.status().mode == "AUTO"
+    assert ap.status().mode == make_autopilot.mission_mode
     after: list[VehicleEvent] = []
     poll_until(ap, lambda t: t.time_s > later.time_s and landed(t), after)
     reached = [e.seq for e in after if isinstance(e, ItemReached)]
@@ -272,6 +310,7 @@ def test_pause_holds_in_brake_and_start_mission_flies_on_from_the_current_item(
     assert min(reached) >= 3  # not the mission from its start again
 
 
+@px4_too
 def test_a_refused_pause_names_the_brake_mode_and_the_mission_goes_on(
         make_autopilot: Factory) -> None:
     ap = make_autopilot("mode-reject-brake")
@@ -280,9 +319,9 @@ def test_a_refused_pause_names_the_brake_mode_and_the_mission_goes_on(
     ap.start_mission()
     with pytest.raises(AutopilotError) as err:
         ap.pause()
-    assert err.value.step == "set mode BRAKE"
+    assert err.value.step == f"set mode {make_autopilot.hold_mode}"
     assert err.value.answer.startswith("MAV_RESULT_")
-    assert ap.status().mode == "AUTO"
+    assert ap.status().mode == make_autopilot.mission_mode
     ap.return_to_launch()
     poll_until(ap, landed, seen)
 
@@ -292,10 +331,13 @@ def test_the_fence_is_accepted(make_autopilot: Factory) -> None:
     ap.upload_fence(FENCE)
 
 
+@px4_too
 def test_the_uploaded_fence_can_be_enabled_and_disabled(make_autopilot: Factory) -> None:
     ap = make_autopilot("none")
     ap.upload_fence(FENCE)
-    ap.enable_fence(True)
+    ap.enable_fence(True)  # PX4: no switch, its GF_ACTION (3, return) enforces the fence
+    assert not [e for e in ap.poll(0.0) if isinstance(e, StatusText)
+                and "not enforced" in e.text]
     ap.enable_fence(False)
 
 
@@ -310,6 +352,7 @@ def test_a_refused_fence_enable_names_the_step_and_the_vehicle_answer(
     assert "vehicle said: 'Fence" in err.value.answer
 
 
+@px4_too
 def test_an_arm_refusal_names_the_arm_step_and_the_vehicle_answer(
         make_autopilot: Factory) -> None:
     ap = make_autopilot("arm-refuse")
@@ -319,7 +362,10 @@ def test_an_arm_refusal_names_the_arm_step_and_the_vehicle_answer(
         ap.arm_and_takeoff(ALT_M)
     assert err.value.step == "arm"
     assert "MAV_RESULT_" in err.value.answer
-    assert "vehicle said: 'PreArm" in err.value.answer
+    # ArduPilot's "PreArm: ...", PX4's "Preflight Fail: ..." / "Arming denied: ..."
+    said = ("vehicle said: 'Preflight Fail", "vehicle said: 'Arming denied") \
+        if make_autopilot.px4 else ("vehicle said: 'PreArm",)
+    assert any(s in err.value.answer for s in said), err.value.answer
 
 
 def test_a_vehicle_that_never_gets_ready_names_what_wait_ready_waited_for(
@@ -331,7 +377,10 @@ def test_a_vehicle_that_never_gets_ready_names_what_wait_ready_waited_for(
     assert err.value.step == "wait ready"
     assert err.value.answer.startswith("vehicle not ready after 1 s: waiting for GPS 3D fix "
                                        "(fix_type "), err.value.answer
-    assert "EKF (flags 0x" in err.value.answer
+    if make_autopilot.px4:  # no EKF_STATUS_REPORT: PX4's prearm bit covers its estimator
+        assert "EKF" not in err.value.answer
+    else:
+        assert "EKF (flags 0x" in err.value.answer
 
 
 def test_an_upload_the_vehicle_never_acknowledges_names_the_upload_step(
@@ -343,13 +392,22 @@ def test_an_upload_the_vehicle_never_acknowledges_names_the_upload_step(
     assert "MISSION_" in err.value.answer
 
 
+@px4_too
 def test_a_rejected_mode_names_the_mode(make_autopilot: Factory) -> None:
     ap = make_autopilot("mode-reject-auto")
     seen: list[VehicleEvent] = []
-    airborne(ap, seen)
+    if make_autopilot.px4:  # PX4 takes off in AUTO.MISSION: refused, it stays on the pad
+        ap.wait_ready(10.0)
+        ap.upload_mission(MISSION)
+        with pytest.raises(AutopilotError) as err:
+            ap.arm_and_takeoff(ALT_M)
+        assert err.value.step == "takeoff"
+        assert "AUTO.MISSION" in err.value.answer  # the vehicle's words
+    else:
+        airborne(ap, seen)
     with pytest.raises(AutopilotError) as err:
         ap.start_mission()
-    assert err.value.step == "set mode AUTO"
+    assert err.value.step == f"set mode {make_autopilot.mission_mode}"
     assert err.value.answer.startswith("MAV_RESULT_")
     ap.return_to_launch()  # still obeys RTL
     poll_until(ap, landed, seen)
@@ -413,6 +471,7 @@ def distance_m(a: tuple[float, float], b: tuple[float, float]) -> float:
     return math.hypot(north, east)
 
 
+@px4_too
 def test_each_camera_trigger_is_confirmed_by_a_capture_at_its_poi(
         make_autopilot: Factory) -> None:
     seen = fly_camera_mission(make_autopilot("none"))
@@ -455,6 +514,7 @@ SPEED_MISSION = (
 )
 
 
+@px4_too
 def test_the_leg_speeds_download_as_stored_and_are_flown(make_autopilot: Factory) -> None:
     ap = make_autopilot("none")
     seen: list[VehicleEvent] = []
