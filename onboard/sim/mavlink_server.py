@@ -690,6 +690,8 @@ class SimServer:
     # ---- incoming -------------------------------------------------------------------------
 
     def _receive(self, data: bytes) -> None:
+        if _to_us(self.sim_now_s()) < self._quiet_until_us:
+            return  # the autopilot's MAVLink is not up yet: nobody hears it
         try:
             msgs = self.parser.parse_buffer(data) or []
         except mavlink.MAVError as exc:

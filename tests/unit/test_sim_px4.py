@@ -185,7 +185,10 @@ def _ack(answer: list[Any]) -> Any:
 def test_the_heartbeat_says_px4_from_1_s_and_packs_main_and_sub_mode() -> None:
     sim = Px4Sim(boot_s=3.0)
     sim.server.tick()
-    assert sim._new() == []  # PX4 is still starting: nothing on the link
+    assert sim.send(_GCS.command_long_encode(1, 1, m.MAV_CMD_REQUEST_MESSAGE, 0,
+                                             m.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                             0, 0, 0, 0, 0, 0)) == []
+    assert sim.seen == []  # PX4 is still starting: nothing on the link, nothing answered
     hb = sim.heartbeat()
     assert 0.99 <= sim.clock[0] <= 1.3
     assert (hb.autopilot, hb.type) == (m.MAV_AUTOPILOT_PX4, m.MAV_TYPE_QUADROTOR)
@@ -356,6 +359,7 @@ def test_a_mission_without_rtl_ends_loitering_in_the_air() -> None:
 
 def test_asked_for_auto_mission_after_the_end_it_holds_there_in_auto_mission() -> None:
     sim = Px4Sim()
+    sim.heartbeat()
     sim.upload_ok(px4_mission([(40.0, 0.0), (40.0, 40.0)], rtl=False))
     sim.ready()
     assert sim.command(m.MAV_CMD_MISSION_START, 0, 0) == m.MAV_RESULT_ACCEPTED
@@ -372,6 +376,7 @@ def test_asked_for_auto_mission_after_the_end_it_holds_there_in_auto_mission() -
 
 def test_the_fence_is_enforced_without_a_switch_and_gf_action_says_return() -> None:
     sim = Px4Sim()
+    sim.heartbeat()
     answer = sim.send(_GCS.param_request_read_encode(1, 1, b"GF_ACTION", -1))
     value = next(a for a in answer if a.get_type() == "PARAM_VALUE")
     assert (value.param_id, value.param_type) == ("GF_ACTION", m.MAV_PARAM_TYPE_INT32)
