@@ -256,8 +256,11 @@ class Px4Mode:
 
     @classmethod
     def parse(cls, text: str) -> Px4Mode:
-        """``AUTO.MISSION``, ``MISSION`` (an AUTO sub-mode alone) or ``POSCTL``."""
+        """``AUTO.MISSION``, ``MISSION`` (an AUTO sub-mode alone), ``AUTO`` (the mission)
+        or ``POSCTL``."""
         words = text.upper().removeprefix("AUTO.")
+        if words == "AUTO":
+            return cls(MAIN_AUTO, SUB_MISSION)  # PX4: AUTO without a sub-mode
         for sub, name in _SUB_NAMES.items():
             if words == name:
                 return cls(MAIN_AUTO, sub)
@@ -519,7 +522,8 @@ class Px4:
 
     def _mission_start(self, v: Vehicle, first: float) -> int:
         """MAV_CMD_MISSION_START (param1 first item, wire seq; -1: the current one):
-        AUTO.MISSION and arm, as PX4's commander (``Commander.cpp``)."""
+        AUTO.MISSION and arm, as PX4's commander (``Commander.cpp``). From the ground it
+        starts at the NAV_TAKEOFF (seq 0) whatever param1; in the air at item param1."""
         if not self._valid_mission(v):
             v.say("Mission start denied! No valid mission", Severity.CRITICAL)
             return _DENIED
@@ -528,15 +532,16 @@ class Px4:
             return _DENIED
         if self._rejected(v, MISSION) is not None:
             return _TEMPORARILY_REJECTED
-        refusal = v.set_mode(Mode.AUTO)
+        on_ground = v.landed
+        refusal = v.set_mode(Mode.AUTO)  # armed, that starts it
         if refusal is None and not v.armed:
             refusal = v.arm()
-        if refusal is None:
+        if refusal is None and v.landed:  # not started yet: from its take-off item
             refusal = v.start_mission()
         if refusal is not None:
             v.say("Mission start denied", Severity.CRITICAL)
             return _TEMPORARILY_REJECTED
-        if first >= 1 and not v.landed:
+        if not on_ground and first >= 0:  # in the air: from item ``first`` (-1: on)
             v.set_current(int(first) + self.mission_offset)
         v.say("Executing Mission")
         return _ACCEPTED

@@ -393,6 +393,28 @@ def test_the_fence_is_enforced_without_a_switch_and_gf_action_says_return() -> N
     assert sim.vehicle.position_enu_m()[0] < 27.0  # turned back at the fence
 
 
+def test_auto_loiter_pauses_in_the_air_and_auto_mission_resumes_at_the_current_item() -> None:
+    sim = Px4Sim()
+    sim.heartbeat()
+    sim.upload_ok(px4_mission([(200.0, 0.0), (200.0, 100.0)]))
+    sim.ready()
+    assert sim.command(m.MAV_CMD_MISSION_START, 0, 0) == m.MAV_RESULT_ACCEPTED
+    sim.wait("MISSION_CURRENT", lambda c: c.seq == 1, timeout_s=30.0)  # on the first leg
+    sim.run_for(5.0)
+    assert sim.set_mode(4, 3) == m.MAV_RESULT_ACCEPTED  # AUTO.LOITER: hold
+    sim.run_for(10.0)
+    held = sim.vehicle.position_enu_m()
+    sim.run_for(10.0)
+    assert math.dist(held, sim.vehicle.position_enu_m()) < 0.3
+    assert held[0] < 150.0  # stopped short of the waypoint
+    assert sim.heartbeat().custom_mode == LOITER
+    assert sim.command(m.MAV_CMD_MISSION_START, -1, 0) == m.MAV_RESULT_ACCEPTED  # resume
+    assert sim.heartbeat().custom_mode == MISSION
+    reached = sim.wait("MISSION_ITEM_REACHED", timeout_s=60.0)
+    assert reached.seq == 1  # on to the same waypoint, not the take-off again
+    assert sim.command(m.MAV_CMD_MISSION_START, 7, 0) == m.MAV_RESULT_DENIED  # no item 7
+
+
 def test_the_takeoff_command_climbs_in_auto_takeoff_then_loiters() -> None:
     sim = Px4Sim()
     sim.ready()
