@@ -15,16 +15,17 @@ It speaks standard MAVLink 2 common messages:
 * **Mission upload** (``MISSION_COUNT`` -> the vehicle asks with ``MISSION_REQUEST`` or
   ``MISSION_REQUEST_INT``, possibly twice for one seq -> ``MISSION_ITEM_INT`` -> the
   vehicle's ``MISSION_ACK``): the dialect's items (ArduPilot: a home placeholder at seq 0;
-  PX4: none, from seq 0); ``MISSION_COUNT`` is resent when
-  the vehicle stays silent; a NACK names its ``MAV_MISSION_RESULT``. The upload is then
-  read back and compared, since uploads are not atomic.
+  PX4: none, the items from seq 0); ``MISSION_COUNT`` is resent when the vehicle stays
+  silent; a NACK names its ``MAV_MISSION_RESULT``. The upload is then read back and
+  compared, since uploads are not atomic.
 * **A booting vehicle** (:mod:`.readiness`): an upload waits while the HEARTBEAT says
   ``MAV_STATE_UNINIT`` / ``_BOOT`` / ``_CALIBRATING``, and a ``MAV_MISSION_NO_SPACE`` with
   ``Only 0 items are supported`` (ArduCopter's mission storage before it is initialised)
   is *not ready yet*: the upload is tried again with back-off, for up to
   :attr:`MavlinkTimeouts.ready_s`. A NO_SPACE for a mission larger than the vehicle holds
   fails at once, giving both numbers. :meth:`MavlinkAutopilot.wait_ready` waits for a GPS
-  3D fix, the EKF and the prearm checks, and names what is still missing when it gives up.
+  3D fix, the EKF (ArduPilot) and the prearm checks, and names what is still missing when
+  it gives up.
 * **Mission download** (an agent restarted mid-flight): ``MISSION_REQUEST_LIST`` ->
   ``MISSION_COUNT`` -> ``MISSION_REQUEST_INT`` per seq -> ``MISSION_ITEM_INT``, each request
   resent when unanswered; ``MISSION_ACK`` ends it; then a fresh ``MISSION_CURRENT`` (asked
@@ -39,9 +40,8 @@ It speaks standard MAVLink 2 common messages:
   messages it reads, at the rates it needs them (the dialect's ``streams_hz``: position at
   10 Hz, status at 2 Hz), and leaves every other stream at the vehicle's own rate.
 * **Link**: we send a GCS HEARTBEAT every second (PX4: every 0.5 s); a vehicle silent for
-  ``heartbeat_s``
-  gives :class:`LinkLost` from ``poll`` and an ``AutopilotError("heartbeat", ...)`` from a
-  step in progress.
+  ``heartbeat_s`` gives :class:`LinkLost` from ``poll`` and an
+  ``AutopilotError("heartbeat", ...)`` from a step in progress.
 
 Answers are sent as soon as a request is received (no sleeps), because ArduPilot's
 protocol timeouts run in simulated time: at a high speedup a slow client loses the upload.
