@@ -499,7 +499,11 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
         reporter.on_record(record)
 
     def emit(line: str) -> None:
-        reporter.on_line(line)  # stamped before it is logged: a log reader sees it made
+        # reported before it is logged (a log reader sees it made), a visit as soon as the
+        # flight knows it, not with the next telemetry record
+        if cores:
+            reporter.merge_visited(cores[-1][0].visited_poi_ids)
+        reporter.on_line(line)
         log.info(line, extra={"uav": uav})
 
     def take_commands() -> list[str]:

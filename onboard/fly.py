@@ -62,10 +62,9 @@ SIM_START_S = 20.0
 SIM_BOOT_S = 2.0
 #: the built-in simulator's cap on each stream, messages per wall second (its
 #: ``--max-wall-hz``): a vehicle streams position at 10 Hz of its own time, 400 per wall s
-#: at 40x, which costs the agent a Kalman step and a put each; capped, a fast-time fleet
-#: runs on a small machine as a real one runs on its telemetry radio (which carries a few
-#: Hz). No cap below 2x.
-SIM_MAX_WALL_HZ = 20.0
+#: at 40x, which costs the agent a Kalman step and a put each (four such agents saturated
+#: two cores); capped, a fast-time fleet runs on a small machine. No cap up to 5x.
+SIM_MAX_WALL_HZ = 50.0
 
 log = logging.getLogger("uavcov.onboard.flight")
 

@@ -195,7 +195,9 @@ SIM_GPS_NOISE_M = 0.5  # the simulator's default 1-sigma GPS noise per horizonta
 
 def test_telemetry_is_filtered_published_at_10_hz_and_follows_the_flight(plan: Path) -> None:
     out = plan.parent / "telemetry.jsonl"
-    r = fly(plan, "--telemetry", out)
+    # every position fix of the vehicle's 10 Hz stream (in vehicle time): the fast-time
+    # cap of the simulator the agent starts (20 per wall s) lifted
+    r = fly(plan, "--telemetry", out, "--sim-arg=--max-wall-hz=10000")
     assert r.returncode == 0, explain(r)
     records = [json.loads(line) for line in out.read_text(encoding="utf-8").splitlines()]
     assert len(records) > 100

@@ -112,13 +112,14 @@ def all_lonlat(geometry: dict[str, Any] | None) -> np.ndarray:
 
 def assert_flown_within_5_m(frame: EnuFrame, pois: dict[int, tuple[float, float]],
                             records: list[dict[str, Any]], uav: int) -> None:
-    """Every PoI of ``pois`` (id -> lat, lon) passed within 5 m by UAV ``uav``'s telemetry."""
-    rows = [r for r in records if r.get("uav") == uav]
-    assert rows, f"no telemetry from UAV {uav}"
-    track = frame.to_enu([r["lat_deg"] for r in rows], [r["lon_deg"] for r in rows])[:, :2]
+    """Every PoI of ``pois`` (id -> lat, lon) passed within 5 m by UAV ``uav``'s track
+    (its telemetry fixes joined in time order)."""
+    rows = sorted((r for r in records if r.get("uav") == uav), key=lambda r: r["t_s"])
+    assert len(rows) >= 2, f"no track from UAV {uav}"
+    track = shapely.LineString(
+        frame.to_enu([r["lat_deg"] for r in rows], [r["lon_deg"] for r in rows])[:, :2])
     for poi, (lat, lon) in pois.items():
-        here = frame.to_enu(lat, lon)[0, :2]
-        miss = float(np.min(np.hypot(*(track - here).T)))
+        miss = float(track.distance(shapely.Point(frame.to_enu(lat, lon)[0, :2])))
         assert miss <= 5.0, f"UAV {uav} passed PoI {poi} {miss:.1f} m away"
 
 
