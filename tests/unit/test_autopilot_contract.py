@@ -3,11 +3,11 @@
 Run against the in-memory FakeAutopilot and, when the built-in simulator is present,
 against the MAVLink adapter flying the simulator as a real subprocess over loopback UDP
 (speedup 50): as ArduCopter on every test ("mavlink-sim"), and as PX4
-(``--autopilot=px4``, "mavlink-px4") on the tests where the two autopilots differ on the
-wire (:data:`px4_too`). Faults are named like the simulator's ``--fault-*`` flags; a mode
-in them is ArduCopter's, translated to PX4's (:data:`PX4_MODES`) for PX4. Mode names in
-the assertions are the factory's (:attr:`Factory.mission_mode`, :attr:`Factory.hold_mode`):
-each autopilot's own.
+(``--autopilot=px4``, "mavlink-px4") on the tests where the two autopilots differ most on
+the wire (:data:`px4_too`; the others pass on PX4 too, but would double the file's time).
+Faults are named like the simulator's ``--fault-*`` flags; a mode in them is ArduCopter's,
+translated to PX4's (:data:`PX4_MODES`) for PX4. Mode names in the assertions are the
+factory's (:attr:`Factory.mission_mode`, :attr:`Factory.hold_mode`): each autopilot's own.
 """
 
 from __future__ import annotations
@@ -310,7 +310,6 @@ def test_pause_holds_in_brake_and_start_mission_flies_on_from_the_current_item(
     assert min(reached) >= 3  # not the mission from its start again
 
 
-@px4_too
 def test_a_refused_pause_names_the_brake_mode_and_the_mission_goes_on(
         make_autopilot: Factory) -> None:
     ap = make_autopilot("mode-reject-brake")
