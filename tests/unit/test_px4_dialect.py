@@ -1,7 +1,8 @@
 """The PX4 dialect of the MAVLink adapter (onboard/autopilot/px4.py): PX4's mode numbers
 and names, the port's mission numbering on PX4's wire, the TAKEOFF and RTL items PX4
 accepts, the dialect chosen from the HEARTBEAT, and the GF_ACTION warning; each step's
-commands checked against a recording link."""
+commands checked against a recording link (and ArduPilot's, which must not change), and the
+adapter against a wire-level PX4 on loopback UDP."""
 
 from __future__ import annotations
 
@@ -185,6 +186,7 @@ class Link:
     no COMMAND_ACK) and takes the mode a DO_SET_MODE names at once."""
 
     answers: dict[int, str | None] = field(default_factory=dict)
+    ardupilot: bool = False  # DO_SET_MODE param2 is an ArduCopter mode number
     gf_action: float | None = None
     mode: str = "AUTO.LOITER"
     armed: bool = False
@@ -199,7 +201,8 @@ class Link:
         if answer != "MAV_RESULT_ACCEPTED":
             raise AutopilotError(step, answer)
         if command == mavlink.MAV_CMD_DO_SET_MODE:
-            self.mode = mode_name(pack_mode(int(params[1]), int(params[2])))
+            self.mode = ArduPilot(HOME).mode_name(int(params[1])) if self.ardupilot else \
+                mode_name(pack_mode(int(params[1]), int(params[2])))
         elif command == 262:
             self.mode = {6: "AUTO.MISSION", 5: "AUTO.RTL"}[int(params[0])]
         elif command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
@@ -209,7 +212,8 @@ class Link:
         self.sent.append((command, params))
 
     def send_set_mode(self, custom_mode: int) -> None:
-        raise AssertionError("PX4 is not sent SET_MODE")
+        self.sent.append((-11, (float(custom_mode),)))  # the SET_MODE message
+        self.mode = ArduPilot(HOME).mode_name(custom_mode)
 
     def confirm(self, step: str, done: Callable[[], bool], why: str) -> None:
         if not done():
@@ -496,3 +500,30 @@ def test_the_adapter_flies_a_px4_vehicle_in_px4s_numbering_and_modes(
 
         ap.return_to_launch()
         assert ap.status().mode == "AUTO.RTL"
+
+
+# ------------------------------------------------- ArduPilot's steps, as they always were
+
+
+def test_ardupilot_takes_off_in_guided_arms_then_commands_the_takeoff() -> None:
+    link = Link(ardupilot=True, mode="STABILIZE")
+    ArduPilot(HOME).arm_and_takeoff(link, 30.0)
+    assert [c for c, _ in link.sent] == [DO_SET_MODE, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                         mavlink.MAV_CMD_NAV_TAKEOFF]
+    assert link.sent[0][1] == (CUSTOM, 4)  # GUIDED
+    assert link.sent[2][1][6] == 30.0
+    assert link.armed
+
+
+def test_ardupilot_sends_set_mode_when_do_set_mode_is_unsupported() -> None:
+    link = Link(answers={DO_SET_MODE: "MAV_RESULT_UNSUPPORTED"}, ardupilot=True,
+                mode="GUIDED")
+    ArduPilot(HOME).set_mode(link, "BRAKE")
+    assert link.sent == [(DO_SET_MODE, (CUSTOM, 17)), (-11, (17.0,))]
+    assert link.mode == "BRAKE"
+
+
+def test_px4_is_never_sent_the_set_mode_message() -> None:
+    link = Link(answers={DO_SET_MODE: "MAV_RESULT_UNSUPPORTED"})
+    PX4().set_mode(link, "AUTO.MISSION")
+    assert -11 not in [c for c, _ in link.sent]
