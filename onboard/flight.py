@@ -51,6 +51,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from .autopilot.base import (
+    FENCE_NOT_ENFORCED,
     AutopilotError,
     Capture,
     FlightMode,
@@ -599,6 +600,8 @@ class FlightCore:
                 # ArduCopter says "Fence Breached" at NOTICE: keep it as if a warning
                 if ev.severity <= 4 or _is_fence_breach(ev.text):
                     self._last_text = ev.text
+                if ev.text.startswith(FENCE_NOT_ENFORCED):  # the adapter's (PX4's GF_ACTION)
+                    lines.append(f"warning: {ev.text}")
             elif isinstance(ev, ItemReached):
                 lines += self._reach(ev.seq, now_s)
             elif isinstance(ev, MissionCurrent):

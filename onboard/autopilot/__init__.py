@@ -3,6 +3,7 @@ in-memory :class:`FakeAutopilot`, and (in :mod:`.mavlink`, imported on demand be
 loads pymavlink) the MAVLink adapter."""
 
 from .base import (
+    FENCE_NOT_ENFORCED,
     Autopilot,
     AutopilotError,
     Capture,
@@ -23,6 +24,7 @@ from .base import (
 from .fake import FakeAutopilot, FakeFaults
 
 __all__ = [
+    "FENCE_NOT_ENFORCED",
     "Autopilot",
     "AutopilotError",
     "Capture",

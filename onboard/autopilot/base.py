@@ -25,12 +25,13 @@ from typing import Protocol, runtime_checkable
 from uavcov.common.errors import UavcovError
 
 __all__ = [
+    "FENCE_NOT_ENFORCED",
     "Autopilot",
     "AutopilotError",
     "Capture",
     "FencePolygon",
-    "ItemKind",
     "FlightMode",
+    "ItemKind",
     "ItemReached",
     "LinkLost",
     "MissionCurrent",
@@ -216,6 +217,10 @@ class Capture:
     time_s: float
 
 
+#: how an adapter's own warning that the vehicle will not enforce the uploaded fence begins
+#: (a WARNING :class:`StatusText` from ``poll``; PX4 with GF_ACTION 0 or 1)
+FENCE_NOT_ENFORCED = "fence not enforced"
+
 VehicleEvent = TelemetrySample | MissionCurrent | ItemReached | StatusText | LinkLost | Capture
 
 
@@ -241,27 +246,32 @@ class Autopilot(Protocol):
         """Replace the geofence by these exclusion polygons; raises if not accepted."""
 
     def enable_fence(self, enabled: bool) -> None:
-        """Switch the uploaded geofence on or off at run time (MAV_CMD_DO_FENCE_ENABLE,
-        param1 1 / 0); raises naming the step and the refusal."""
+        """Switch the uploaded geofence on or off at run time (ArduPilot:
+        MAV_CMD_DO_FENCE_ENABLE, param1 1 / 0; raises naming the step and the refusal).
+        PX4 has no switch: it reads GF_ACTION and reports a WARNING StatusText when a
+        breach would not stop the vehicle."""
 
     def arm_and_takeoff(self, alt_m: float) -> None:
-        """GUIDED, arm, take off towards ``alt_m``; returns once the takeoff is accepted."""
+        """Arm and take off; returns once the take-off is accepted. ArduPilot: GUIDED, arm,
+        MAV_CMD_NAV_TAKEOFF to ``alt_m``. PX4: arm, MAV_CMD_MISSION_START (it climbs to the
+        mission's TAKEOFF item's altitude; ``alt_m`` unused)."""
 
     def start_mission(self) -> None:
-        """Fly the uploaded mission (AUTO). In the air after :meth:`pause` it resumes at
-        the current item (ArduCopter with its default ``MIS_RESTART`` 0)."""
+        """Fly the uploaded mission (AUTO; PX4 AUTO.MISSION). In the air after
+        :meth:`pause` it resumes at the current item (ArduCopter with its default
+        ``MIS_RESTART`` 0)."""
 
     def pause(self) -> None:
-        """Stop and hold position and altitude in the air (ArduCopter's BRAKE, what
-        QGroundControl's Pause selects), confirmed by HEARTBEAT; :meth:`start_mission`
-        flies on."""
+        """Stop and hold position and altitude in the air (ArduCopter's BRAKE, PX4's
+        AUTO.LOITER: what QGroundControl's Pause selects on each), confirmed by HEARTBEAT;
+        :meth:`start_mission` flies on."""
 
     def set_current(self, seq: int) -> None:
         """Fly mission item ``seq`` next (MISSION_SET_CURRENT, confirmed by the vehicle's
         MISSION_CURRENT); used after a mission is replaced in flight."""
 
     def return_to_launch(self) -> None:
-        """Fly home and land (RTL, LAND if RTL is refused)."""
+        """Fly home and land (RTL, LAND if RTL is refused; PX4 AUTO.RTL, AUTO.LAND)."""
 
     def poll(self, timeout_s: float) -> list[VehicleEvent]:
         """What the vehicle reported in the next ``timeout_s`` at most (returns early once

@@ -66,7 +66,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from .ardupilot import STREAMS_HZ as ARDUPILOT_STREAMS_HZ
-from .base import AutopilotError, ItemKind, MissionItem, StatusText
+from .base import FENCE_NOT_ENFORCED, AutopilotError, ItemKind, MissionItem, StatusText
 from .dialect import Link
 from .mavlink_items import WireItem, wire_item
 
@@ -159,7 +159,7 @@ def fence_warning(gf_action: int) -> str | None:
     1 warning only); None when a breach makes PX4 act."""
     if gf_action not in (0, 1):
         return None
-    return (f"fence not enforced: PX4's GF_ACTION is {gf_action} ({GF_ACTIONS[gf_action]}), "
+    return (f"{FENCE_NOT_ENFORCED}: PX4's GF_ACTION is {gf_action} ({GF_ACTIONS[gf_action]}), "
             "a breach would not stop the vehicle (set GF_ACTION to 2 hold, 3 return or "
             "5 land)")
 
@@ -222,6 +222,8 @@ class PX4:
                           main, sub)
 
     def arm_and_takeoff(self, link: Link, alt_m: float) -> None:
+        if link.status().mode in self.return_modes:  # landed by an RTL: not armable
+            self.set_mode(link, self.hold_mode)  # ("Arming denied: not in an armable mode")
         link.command("arm", _ml.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         # PX4 takes off from the mission's NAV_TAKEOFF (its altitude), flying the mission
         link.command("takeoff", _ml.MAV_CMD_MISSION_START, 0, 0)

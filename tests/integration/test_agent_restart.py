@@ -13,6 +13,7 @@ from pathlib import Path
 
 from fleet_support import Proc, ground, mission_toml, uav_sim, wait_for_file_line
 
+from uavcov.common.argv import option
 from uavcov.common.geometry import EnuFrame
 from uavcov.ground.fleet_plan import pad_offsets
 from uavcov.ground.local_fleet import free_loopback_port
@@ -60,10 +61,13 @@ def test_a_restarted_agent_resumes_its_vehicle_without_revisiting(procs: list[Pr
 
     frame = EnuFrame(*ORIGIN)
     urls = {}
+    # the restarted agent's vehicle is a PX4 (its mission read back from seq 0), the other
+    # an ArduCopter
     for uav, (de, dn) in zip((1, 2), pad_offsets(2, 5.0), strict=True):
         pad = frame.to_geodetic([[BASE_M[0] + de, BASE_M[1] + dn]])[0]
         _, urls[uav] = uav_sim(procs, tmp_path, f"sim-{uav}", (float(pad[0]), float(pad[1])),
-                               SPEEDUP, "--seed", str(uav))
+                               SPEEDUP, "--seed", str(uav),
+                               option("autopilot", "px4" if uav == 1 else "ardupilot"))
     first = _agent(procs, tmp_path, 1, port, urls[1], "agent-1.err")
     other = _agent(procs, tmp_path, 2, port, urls[2], "agent-2.err")
 

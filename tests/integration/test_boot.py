@@ -94,16 +94,17 @@ def fly_with_booting_sim(plan: Path, *sim_flags: str) -> tuple[subprocess.Comple
     return agent, sim_err
 
 
-@pytest.mark.parametrize(("boot_state", "agent_saw", "sim_said"), [
-    # the heartbeat shows the boot: the upload waits for it
-    ("BOOT", "vehicle booting: the mission upload waits", ""),
+@pytest.mark.parametrize(("autopilot", "boot_state", "agent_saw", "sim_said"), [
+    # the heartbeat shows the boot: the upload waits for it (PX4 booting, as it does)
+    ("px4", "BOOT", "vehicle booting: the mission upload waits", ""),
     # it does not (ArduCopter once landed-complete): "Only 0 items" is retried
-    ("STANDBY", "mission storage not ready (Only 0 items are supported)",
+    ("ardupilot", "STANDBY", "mission storage not ready (Only 0 items are supported)",
      "Only 0 items are supported"),
 ])
 def test_started_with_a_booting_vehicle_the_agent_waits_and_flies_the_whole_tour(
-        plan: Path, boot_state: str, agent_saw: str, sim_said: str) -> None:
-    r, sim_err = fly_with_booting_sim(plan, option("boot-state", boot_state))
+        plan: Path, autopilot: str, boot_state: str, agent_saw: str, sim_said: str) -> None:
+    r, sim_err = fly_with_booting_sim(plan, option("boot-state", boot_state),
+                                      option("autopilot", autopilot))
     assert r.returncode == 0, explain(r, sim_err)
     assert agent_saw in r.stderr, explain(r, sim_err)  # it did meet the vehicle booting
     assert sim_said in sim_err
@@ -132,6 +133,10 @@ def failure(r: subprocess.CompletedProcess[str]) -> str:
     (["--ready-after-s=1000000"],
      "wait ready: vehicle not ready after 3 s: waiting for GPS 3D fix (fix_type 1), EKF "
      "(flags 0x0081), prearm checks (SYS_STATUS prearm bit not healthy)"),
+    # PX4 sends no EKF_STATUS_REPORT: its prearm bit (in SYS_STATUS health) covers it
+    (["--ready-after-s=1000000", "--autopilot=px4"],
+     "wait ready: vehicle not ready after 3 s: waiting for GPS 3D fix (fix_type 1), prearm "
+     "checks (SYS_STATUS prearm bit not healthy)"),
 ])
 def test_a_vehicle_that_never_gets_ready_fails_naming_what_the_agent_waited_for(
         plan: Path, sim_args: list[str], message: str) -> None:

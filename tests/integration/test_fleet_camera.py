@@ -63,7 +63,9 @@ def photos(tmp_path: Path) -> tuple[dict[str, Any], list[str]]:
 
 def test_a_camera_mission_ends_with_one_confirmed_photo_per_poi(
         procs: list[Proc], tmp_path: Path) -> None:
-    status, doc, (gs, *_) = fly(procs, tmp_path)
+    # a mixed fleet: UAV 2's photos confirmed by PX4's CAMERA_IMAGE_CAPTURED, UAV 1's by
+    # ArduPilot's CAMERA_FEEDBACK
+    status, doc, (gs, *_) = fly(procs, tmp_path, uav2_sim=("--autopilot=px4",))
     assert status == 0, "\n".join(gs.lines)
     n = doc["pois"]
     assert 6 <= n <= 12
@@ -96,7 +98,8 @@ def test_dropped_shots_are_retaken_and_a_poi_past_its_retakes_is_reported(
     # both retakes (2 by default), whenever they come: reported without a photo
     # at 15x: a retake is the agent's answer to its vehicle's telemetry, and at 60x the
     # vehicle has flown a few PoIs on before this 2-core machine's agents answer
-    status, doc, (gs, *_) = fly(procs, tmp_path, uav1_sim=("--fault-drop-shots=1",),
+    status, doc, (gs, *_) = fly(procs, tmp_path,
+                                uav1_sim=("--fault-drop-shots=1", "--autopilot=px4"),
                                 uav2_sim=("--fault-drop-shots-at=4",), speedup="15")
     assert status == 1, "\n".join(gs.lines)  # incomplete: one PoI has no photo
     n = doc["pois"]

@@ -128,36 +128,39 @@ def test_pause_resume_and_rtl_of_a_flying_agent(procs: list[Proc], tmp_path: Pat
                                                  ground_bus: tuple[ZenohBus, int]) -> None:
     bus, port = ground_bus
     ground = Ground(bus, assignment())
-    uav = agent(procs, tmp_path, 1, port, speedup=f"{SPEEDUP:g}")
+    # on PX4 (the operator CLI's test flies ArduPilot): its pause is AUTO.LOITER, its
+    # mission mode AUTO.MISSION
+    uav = agent(procs, tmp_path, 1, port, speedup=f"{SPEEDUP:g}", autopilot="px4")
 
     def cruising(m: Any) -> bool:
-        return isinstance(m, Telemetry) and m.mode == "AUTO" and speed_mps(m) > 8.0
-    ground.wait_for(cruising, 40, "cruise in AUTO")
+        return isinstance(m, Telemetry) and m.mode == "AUTO.MISSION" and speed_mps(m) > 8.0
+    ground.wait_for(cruising, 40, "cruise in AUTO.MISSION")
 
-    # pause: BRAKE, the UAV stops and stays stopped past the stall limit, no fault
+    # pause: hold, the UAV stops and stays stopped past the stall limit, no fault
     ack = ground.send(1, "pause")
     assert (ack.command, ack.accepted) == ("pause", True), ack
     at, _ = ground.wait_for(lambda m: isinstance(m, Progress) and m.state == "paused", 5,
                             "paused state")
-    at, stopped = ground.wait_for(lambda m: isinstance(m, Telemetry) and m.mode == "BRAKE"
-                                  and speed_mps(m) < 0.3, 5, "a stop in BRAKE", since=at)
+    at, stopped = ground.wait_for(lambda m: isinstance(m, Telemetry) and
+                                  m.mode == "AUTO.LOITER" and speed_mps(m) < 0.3, 5,
+                                  "a stop in AUTO.LOITER", since=at)
     until, later = ground.wait_for(lambda m: isinstance(m, Telemetry) and
                                    m.t_s > stopped.t_s + STALL_S + 5.0, 10,
                                    "telemetry past the stall limit", since=at)
     held = [m for m in ground.messages[at:until + 1] if isinstance(m, Telemetry)]
-    assert all(m.mode == "BRAKE" for m in held)
+    assert all(m.mode == "AUTO.LOITER" for m in held)
     assert max(speed_mps(m) for m in held) < 0.5
     assert distance_m(stopped, later) < 2.0
     assert abs(later.alt_m - stopped.alt_m) < 1.0
     said = [m for m in ground.messages[at:until + 1] if isinstance(m, Progress)]
     assert not said, [(p.event, p.message) for p in said]  # no fault, no state change
 
-    # resume: AUTO again, moving on
+    # resume: AUTO.MISSION again, moving on
     ack = ground.send(2, "resume")
     assert (ack.command, ack.accepted) == ("resume", True), ack
     at, _ = ground.wait_for(lambda m: isinstance(m, Progress) and m.state == "flying" and
                             m.message.startswith("resumed: "), 5, "flying again", since=until)
-    ground.wait_for(cruising, 10, "cruise in AUTO after the resume", since=at)
+    ground.wait_for(cruising, 10, "cruise in AUTO.MISSION after the resume", since=at)
 
     # rtl: home, landed, recalled; the agent exits 0
     ack = ground.send(3, "rtl")

@@ -101,10 +101,11 @@ def test_a_ground_killed_during_a_swap_and_an_agent_killed_between_sorties_lose_
     mission = load_mission(MISSION)
     de, dn = pad_offsets(2, 5.0)[1]  # UAV 2's pad, beside the base
     pad = mission.frame.to_geodetic([[mission.base_m[0] + de, mission.base_m[1] + dn]])[0]
-    # UAV 2's vehicle outlives its agent: a simulator of its own, slower to swap (120 s)
+    # UAV 2's vehicle outlives its agent: a simulator of its own, slower to swap (120 s),
+    # and a PX4 (UAV 1 flies ArduPilot)
     flags = [f.split("=", 1)[1] for f in simulator_args(mission.energy, 120.0)]
     _, url = uav_sim(procs, tmp_path, "sim-2", (float(pad[0]), float(pad[1])), SPEEDUP,
-                     *flags)
+                     *flags, option("autopilot", "px4"))
     port = free_loopback_port()
     first = ground(procs, tmp_path, MISSION, port)
     first.wait_for(lambda line: line.startswith("ground station on"), 60)

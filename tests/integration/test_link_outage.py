@@ -83,7 +83,7 @@ def fly(procs: list[Proc], tmp_path: Path, mission: Path,
     gs.wait_for(lambda line: line.startswith("ground station on"), 60)
     relay = LinkRelay(port).start()
     one = agent(procs, tmp_path, 1, relay_port(relay), speedup=SPEEDUP)
-    two = agent(procs, tmp_path, 2, port, speedup=SPEEDUP)
+    two = agent(procs, tmp_path, 2, port, speedup=SPEEDUP, autopilot="px4")  # a mixed fleet
     return gs, one, two, relay
 
 

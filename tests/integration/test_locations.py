@@ -41,7 +41,7 @@ from uavcov.common.argv import option
 from uavcov.common.geometry import EnuFrame
 from uavcov.common.mission_file import load_mission, mission_from_geojson
 from uavcov.ground.exports import read_qgc_plan
-from uavcov.ground.local_fleet import free_loopback_port
+from uavcov.ground.local_fleet import AUTOPILOTS, free_loopback_port
 from uavcov.ground.planner import plan_mission
 
 
@@ -230,9 +230,12 @@ def test_the_whole_pipeline_flies_the_same_field_at(site: Site, tmp_path: Path,
     mission.write_text(mission_toml(site))
     state = tmp_path / "state"
     port = free_loopback_port()
+    # a mixed fleet at every site, UAV 1 on one autopilot in the fleet and on the other alone
+    order = AUTOPILOTS if SITES.index(site) % 2 == 0 else AUTOPILOTS[::-1]
     gs = Proc(["-m", "uavcov.ground", "start", str(mission), option("local-fleet", 2),
                option("speedup", SPEEDUP), option("listen", f"tcp/127.0.0.1:{port}"),
-               option("state-dir", state), option("timeout", 150), "--no-figure"],
+               option("state-dir", state), option("timeout", 150), "--no-figure",
+               option("autopilot", ",".join(order))],
               tmp_path, tmp_path / "ground.err")
     procs.append(gs)
     gs.wait_for(lambda line: line.startswith("ground station on"), 60)
@@ -241,7 +244,8 @@ def test_the_whole_pipeline_flies_the_same_field_at(site: Site, tmp_path: Path,
     # the vehicle as wall time x speedup, so a starved simulator would look slow to them)
     fly = Proc(["-m", "uavcov.onboard", option("id", 1), "fly", str(state / "plan.json"),
                 option("speedup", SPEEDUP), option("telemetry", tmp_path / "fly.jsonl"),
-                option("timeout", 120)], tmp_path, tmp_path / "fly.err")
+                option("timeout", 120), option("sim-arg", option("autopilot", order[1]))],
+               tmp_path, tmp_path / "fly.err")
     procs.append(fly)
     assert fly.finish(150) == 0, "\n".join(fly.lines[-20:]) + (tmp_path / "fly.err").read_text()
     assert any("done: " in line and "landed and disarmed" in line for line in fly.lines)

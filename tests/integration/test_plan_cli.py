@@ -585,13 +585,14 @@ def test_demo_writes_the_plan_and_prints_a_summary_of_it(tmp_path: Path) -> None
 
 def test_demo_surveys_scenario_2_with_a_local_fleet_and_a_confirmed_photo_at_every_poi(
         tmp_path: Path) -> None:
-    """On a terminal, as a new user runs it: every event shows once (the fleet line, not
-    also a log line with the same text); events.jsonl records them all; the simulators'
-    cameras leave one confirmed photo per PoI in photos.geojson and geo.txt."""
+    """On a terminal, as a new user runs it (with a mixed fleet: UAVs 2 and 4 on PX4):
+    every event shows once (the fleet line, not also a log line with the same text);
+    events.jsonl records them all; the simulators' cameras leave one confirmed photo per
+    PoI in photos.geojson and geo.txt."""
     out = tmp_path / "demo"
     status, screen = run_on_terminal(
         [sys.executable, "-m", "uavcov.ground", "demo", "--out", str(out), "--speedup", "30",
-         "--timeout", "240"], cwd=tmp_path, timeout_s=300)
+         "--timeout", "240", "--autopilot=ardupilot,px4"], cwd=tmp_path, timeout_s=300)
     assert status == 0, screen
     doc = load_json(out / "plan.json")
     total = len(doc["pois"])

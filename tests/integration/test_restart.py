@@ -33,7 +33,7 @@ def test_a_killed_ground_station_resumes_the_mission_and_counts_each_poi_once(
     first = start_ground(procs, tmp_path, mission, port, "ground-1.err")
     first.wait_for(lambda line: line.startswith("ground station on"), 60)
     agent(procs, tmp_path, 1, port)
-    agent(procs, tmp_path, 2, port)
+    agent(procs, tmp_path, 2, port, autopilot="px4")  # a mixed fleet
     # mid-mission: some PoIs visited, not all
     first.wait_for(lambda line: (m := COVERAGE.search(line)) is not None
                    and 0.0 < float(m.group(1)) < 60.0, 120)

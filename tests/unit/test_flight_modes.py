@@ -6,11 +6,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import pytest
-
-from uavcov.onboard.autopilot import FlightMode, ItemReached, flight_mode
-from uavcov.onboard.flight import Action, FlightCore, mission_from_plan
-
 from test_flight_core import GROUND_STEPS, hold_mission, plan_doc, sample
+
+from uavcov.onboard.autopilot import (
+    FENCE_NOT_ENFORCED,
+    FlightMode,
+    ItemReached,
+    StatusText,
+    flight_mode,
+)
+from uavcov.onboard.flight import Action, FlightCore, mission_from_plan
 
 
 @dataclass(frozen=True)
@@ -117,3 +122,11 @@ def test_a_restarted_agent_finds_a_px4_pilot_mode_and_names_px4_s_modes() -> Non
     lines = core.resume_in_flight(3, "POSCTL", 0.0)
     assert any("armed in mode POSCTL, neither AUTO.MISSION" in ln and
                "switch it to AUTO.MISSION" in ln for ln in lines), lines
+
+
+def test_a_fence_the_vehicle_will_not_enforce_is_a_warning_line_and_the_flight_goes_on() -> None:
+    core = flying(PX4)
+    text = f"{FENCE_NOT_ENFORCED}: PX4's GF_ACTION is 1 (warning only)"
+    assert core.observe([StatusText(4, text)], 11.0) == [f"warning: {text}"]
+    assert core.outcome is None
+    assert core.next_action() is Action.POLL

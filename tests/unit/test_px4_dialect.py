@@ -284,6 +284,17 @@ def test_px4_takes_off_by_arming_then_starting_the_mission() -> None:
     assert link.armed
 
 
+@pytest.mark.parametrize("landed_in", ["AUTO.RTL", "AUTO.LAND"])
+def test_px4_landed_by_a_return_holds_before_it_arms_for_the_next_sortie(
+        landed_in: str) -> None:
+    link = Link(mode=landed_in)  # PX4: "Arming denied: not in an armable mode"
+    PX4().arm_and_takeoff(link, 20.0)
+    assert link.sent == [(DO_SET_MODE, (CUSTOM, 4, 3)),  # AUTO.LOITER
+                         (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)),
+                         (mavlink.MAV_CMD_MISSION_START, (0, 0))]
+    assert link.armed
+
+
 def test_an_arm_refusal_on_px4_names_the_arm_step() -> None:
     link = Link(answers={mavlink.MAV_CMD_COMPONENT_ARM_DISARM: "MAV_RESULT_DENIED"})
     with pytest.raises(AutopilotError) as err:
@@ -304,7 +315,10 @@ def test_enabling_the_fence_with_gf_action_none_or_warning_reports_a_warning(
         action: int) -> None:
     link = Link(gf_action=struct.unpack("<f", struct.pack("<i", action))[0])
     PX4().enable_fence(link, True)
-    assert link.reported == [StatusText(mavlink.MAV_SEVERITY_WARNING, fence_warning(action))]
+    text = fence_warning(action)
+    assert text is not None
+    assert "fence not enforced" in text
+    assert link.reported == [StatusText(mavlink.MAV_SEVERITY_WARNING, text)]
     assert link.sent == []  # PX4 has no fence switch to send
 
 
