@@ -837,7 +837,8 @@ def vehicle_factory(opts: AgentOptions) -> AutopilotFactory:
             vehicle = stack.enter_context(MavlinkAutopilot(
                 url, mission.home_lat_deg, mission.home_lon_deg,
                 timeouts=MavlinkTimeouts(ready_s=opts.ready_timeout_s)))
-            log.info("connected to %s", url, extra={"uav": opts.uav_id})
+            log.info("connected to %s: %s", url, vehicle.dialect.name,
+                     extra={"uav": opts.uav_id, "autopilot": vehicle.dialect.name})
             yield vehicle
 
     return connect

@@ -73,8 +73,10 @@ __all__ = ["Action", "CameraSettings", "CommandAnswer", "FlightCore", "FlightLim
 
 
 def _is_fence_breach(text: str) -> bool:
-    """A vehicle's STATUSTEXT reporting a geofence breach ("Fence Breached", ...)."""
-    return "fence breach" in text.lower()
+    """A vehicle's STATUSTEXT reporting a geofence breach (ArduCopter "Fence Breached",
+    PX4 "Geofence ... violated", "Geofence breached")."""
+    low = text.lower()
+    return "fence breach" in low or ("geofence" in low and "violat" in low)
 
 
 class Action(enum.Enum):
@@ -216,6 +218,7 @@ class FlightCore:
         self._brake_seen = False  # a sample in BRAKE since the pause was sent
         self._recalled = False  # the operator's rtl: the flight ends recalled
         self._names = _ModeNames()  # the vehicle's own names of its mission and hold modes
+        self._home_limit_s = 0.0  # the way home's time limit (vehicle s), from its farthest
         lim = self.limits
         self.photos = PhotoBook(mission.poi_positions(), lim.capture_tolerance_m,
                                 lim.shot_wait_s, lim.max_retakes)
@@ -624,6 +627,7 @@ class FlightCore:
     def _enter(self, phase: _Phase, now_s: float) -> None:
         self._phase = phase
         self._since_s, self._since_v = now_s, self._vnow
+        self._home_limit_s = 0.0
 
     def _said(self, message: str) -> str:
         return f"{message}; vehicle said: '{self._last_text}'" if self._last_text else message
@@ -879,7 +883,11 @@ class FlightCore:
             here = (self._last.lat_deg, self._last.lon_deg) if self._last else \
                 (m.home_lat_deg, m.home_lon_deg)
             home = _distance_m(here, (m.home_lat_deg, m.home_lon_deg))
-            limit = lim.home_margin_s + lim.leg_factor * home / m.cruise_speed_mps
+            # from the farthest it was since the way home began: the limit must not shrink
+            # as the vehicle nears home (it did: a long RTL then failed over the pad)
+            self._home_limit_s = max(self._home_limit_s, lim.home_margin_s +
+                                     lim.leg_factor * home / m.cruise_speed_mps)
+            limit = self._home_limit_s
             if waited > limit:
                 if self._phase is _Phase.HOMING:
                     return self._fault(self._said(

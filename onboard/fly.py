@@ -441,7 +441,7 @@ def _run(opts: FlyOptions, mission: FlightMission, limits: FlightLimits | None, 
             ap = stack.enter_context(MavlinkAutopilot(
                 url, mission.home_lat_deg, mission.home_lon_deg,
                 timeouts=MavlinkTimeouts(ready_s=opts.ready_timeout_s)))
-            emit(f"connected to {url}")
+            emit(f"connected to {url}: {ap.dialect.name}")
             core = FlightCore(mission, limits)
             outcome = fly(core, ap, clock, emit,
                           ready_timeout_s=opts.ready_timeout_s, deadline=deadline,

@@ -781,6 +781,35 @@ def test_rtl_while_paused_goes_home_too() -> None:
     assert core.outcome.recalled
 
 
+def test_a_long_way_home_keeps_the_time_it_was_given_from_its_farthest_point() -> None:
+    """1.5 km out when recalled: 180 s + 3 x 150 s to land; the limit does not shrink to
+    the margin alone as the vehicle nears home (it used to: a long RTL failed over the
+    pad, descending)."""
+    core = core_flying()
+    core.command("rtl", 20.0)
+    core.succeeded(Action.RETURN_TO_LAUNCH, 20.0)
+    far = (HOME[0] + 1500.0 / 111_195.0, HOME[1])
+    assert core.observe([sample(21.0, mode="RTL", lat_lon=far)], 21.0) == []
+    for t in range(30, 230, 10):  # flying home, then descending over the pad
+        north_m = max(0.0, 1500.0 - 10.0 * (t - 21))
+        lines = core.observe([sample(float(t), mode="RTL", alt_m=40.0 if north_m else 5.0,
+                                     lat_lon=(HOME[0] + north_m / 111_195.0, HOME[1]))],
+                             float(t))
+        assert lines == [], (t, lines)
+    core.observe([sample(235.0, mode="RTL", alt_m=0.0, armed=False, landed=True)], 235.0)
+    assert core.outcome is not None
+    assert core.outcome.recalled
+    # and a vehicle that never lands still fails, once past that limit
+    core = core_flying()
+    core.command("rtl", 20.0)
+    core.succeeded(Action.RETURN_TO_LAUNCH, 20.0)
+    core.observe([sample(21.0, mode="RTL", lat_lon=far)], 21.0)
+    core.observe([sample(600.0, mode="RTL", alt_m=5.0)], 600.0)
+    assert core.outcome is None
+    lines = core.observe([sample(652.0, mode="RTL", alt_m=5.0)], 652.0)
+    assert lines[-1].startswith("flight failed: landing: not landed 632 s after RTL"), lines
+
+
 def test_rtl_before_take_off_ends_the_flight_at_once_without_flying() -> None:
     core = FlightCore(mission_from_plan(plan_doc(), 1, "plan.json"))
     core.succeeded(Action.UPLOAD_MISSION, 0.0)
