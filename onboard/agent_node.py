@@ -78,9 +78,11 @@ from types import FrameType
 from typing import TYPE_CHECKING
 
 import numpy as np
+import shapely
 
 from uavcov.common.bus import Bus
 from uavcov.common.errors import InputError, UavcovError
+from uavcov.common.geometry import FloatArray
 from uavcov.common.keys import DEFAULT_NAMESPACE, KeySpace
 from uavcov.common.planning.progress import ProgressFn
 from uavcov.common.planning.routing import solve_open_route
@@ -110,7 +112,7 @@ from .agent import (
     telemetry_message,
     tour_message,
 )
-from .autopilot.base import Autopilot, AutopilotError
+from .autopilot.base import Autopilot, AutopilotError, ItemKind
 from .autopilot.readiness import READY_TIMEOUT_S
 from .captures import CapturePublisher
 from .command_desk import CommandDesk
@@ -509,21 +511,18 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
     def take_commands() -> list[str]:
         return desk.handle(clock())
 
-    def amend() -> FlightMission | None:
-        """A re-plan received: the mission from here through its PoIs not yet visited to
-        the pad (its Tour published), or None; a sortie flies on as it is (the re-plan is
-        taken on the pad)."""
-        newer = inbox.take_newer()
-        if newer is None:
-            return None
-        if run is not None:
-            run.newer = newer
-            emit(f"re-plan revision {newer.revision} received: taken after this sortie")
-            return None
+    amending: list[Assignment] = []  # the re-plan being flown in (for recheck)
+
+    def here_enu(newer: Assignment) -> FloatArray:
+        """The vehicle's latest position (ENU m), else its pad."""
+        return (frame.to_enu(last_fix[0].lat_deg, last_fix[0].lon_deg)[0, :2]
+                if last_fix else np.asarray(newer.pad_enu_m))
+
+    def solve_from(newer: Assignment, here: FloatArray) -> FlightMission | None:
+        """The mission from ``here`` through ``newer``'s PoIs not yet visited to the pad
+        (its Tour published), or None (a warning) if it cannot be flown."""
         todo = [(i, p) for i, p in zip(newer.poi_ids, newer.pois_enu_m, strict=True)
                 if i not in reporter.visited]
-        here = (frame.to_enu(last_fix[0].lat_deg, last_fix[0].lon_deg)[0, :2]
-                if last_fix else np.asarray(newer.pad_enu_m))
         try:
             route = solve_open_route(here, newer.pad_enu_m, [p for _, p in todo],
                                      [i for i, _ in todo], newer.no_fly_enu_m,
@@ -540,6 +539,37 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
                                           "pois": len(route.poi_order),
                                           "length_m": round(route.length_m, 1)})
         return mission_from_assignment(newer, route.path_m, route.path_poi, takeoff=False)
+
+    def amend() -> FlightMission | None:
+        """A re-plan received: the mission from here (:func:`solve_from`), or None; a
+        sortie flies on as it is (the re-plan is taken on the pad)."""
+        newer = inbox.take_newer()
+        if newer is None:
+            return None
+        if run is not None:
+            run.newer = newer
+            emit(f"re-plan revision {newer.revision} received: taken after this sortie")
+            return None
+        amending[:] = [newer]
+        return solve_from(newer, here_enu(newer))
+
+    def recheck(uploaded: FlightMission) -> FlightMission | None:
+        """The re-plan solved again from where the vehicle is now if the straight line from
+        there to the uploaded mission's first waypoint crosses a no-fly zone (it flew on
+        while the route was solved and uploaded), else None."""
+        if not amending or not last_fix:
+            return None
+        newer = amending[0]
+        first = next((it for it in uploaded.items if it.kind is ItemKind.WAYPOINT), None)
+        if first is None:
+            return None
+        here = here_enu(newer)
+        leg = shapely.LineString([here, frame.to_enu(first.lat_deg, first.lon_deg)[0, :2]])
+        if not any(leg.intersects(shapely.Polygon(ring)) for ring in newer.no_fly_enu_m):
+            return None
+        log.info("re-plan solved again from the vehicle's position: the first leg from "
+                 "there crosses a no-fly zone", extra={"uav": uav, "revision": newer.revision})
+        return solve_from(newer, here)
 
     def battery() -> float | None:
         return last_fix[0].battery_pct if last_fix else None
@@ -602,6 +632,7 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
                 outcome = fly(core, proxy, clock, emit,
                               ready_timeout_s=opts.ready_timeout_s, deadline=expired,
                               tracker=tracker, publish=publish, amend=amend,
+                              recheck=recheck,
                               commands=take_commands)
                 first = False
                 if run is None or book is None:

@@ -145,7 +145,9 @@ def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
         publish: Callable[[TelemetryRecord], None] = lambda _record: None,
         landing_cleared: Callable[[], bool] = lambda: False,
         amend: Callable[[], FlightMission | None] = lambda: None,
-        commands: Callable[[], list[str]] = list) -> Outcome:
+        commands: Callable[[], list[str]] = list,
+        recheck: Callable[[FlightMission], FlightMission | None] = lambda _m: None) \
+        -> Outcome:
     """Run ``core``'s actions on ``autopilot`` until it has an outcome. ``clock`` gives the
     vehicle time (s) the core reasons in; ``deadline()`` True aborts (RTL, then fail), so
     does Ctrl-C. With a ``tracker``, every vehicle event also goes to it (after the core,
@@ -154,15 +156,19 @@ def fly(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float],
     landing (the ground's clearance, for a ``hold_for_clearance`` mission). ``amend()``,
     asked while the core can take a new mission in the air, may return one (a re-plan):
     it is uploaded, the vehicle is sent to its item 1, and the core flies it on; if that
-    fails the vehicle goes home. ``commands()``, called at each turn of the loop, applies
-    the commands received meanwhile to ``core`` (:meth:`FlightCore.command`) and returns
-    their progress lines; the core's PAUSE is ``autopilot.pause()`` (BRAKE) and its
+    fails the vehicle goes home. ``recheck(uploaded)``, asked once the upload is stored and
+    the vehicle's newest telemetry is in, may return a replacement (its first leg from
+    where the vehicle is now would cross a no-fly zone: the vehicle flew on during the
+    solve and upload), uploaded instead before the vehicle is sent to item 1.
+    ``commands()``, called at each turn of the loop, applies the commands received
+    meanwhile to ``core`` (:meth:`FlightCore.command`) and returns their progress lines;
+    the core's PAUSE is ``autopilot.pause()`` (BRAKE; PX4 AUTO.LOITER) and its
     RESUME_MISSION ``autopilot.start_mission()`` (AUTO); a RETAKE_PHOTO is
     ``autopilot.set_current(core.retake_seq)`` (back to that PoI, in AUTO), and the
     SKIP_AHEAD after it ``autopilot.set_current(core.skip_seq)`` (on from where it was)."""
     try:
         return _fly_loop(core, autopilot, clock, emit, ready_timeout_s, poll_s, deadline,
-                         tracker, publish, landing_cleared, amend, commands)
+                         tracker, publish, landing_cleared, amend, commands, recheck)
     except KeyboardInterrupt:
         with contextlib.suppress(AutopilotError):
             autopilot.return_to_launch()
@@ -176,7 +182,8 @@ def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float]
               publish: Callable[[TelemetryRecord], None],
               landing_cleared: Callable[[], bool],
               amend: Callable[[], FlightMission | None],
-              commands: Callable[[], list[str]]) -> Outcome:
+              commands: Callable[[], list[str]],
+              recheck: Callable[[FlightMission], FlightMission | None]) -> Outcome:
     while core.outcome is None:
         for line in commands():
             emit(line)
@@ -196,6 +203,15 @@ def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float]
                     except AutopilotError as first:  # a busy link: one more go
                         emit(f"warning: re-plan upload failed ({first}); trying again")
                         autopilot.upload_mission(new.items)
+                    # what the vehicle said until now is about the old mission (items
+                    # reached during the upload): the core sees it before the swap
+                    lines = _observe(core, autopilot.poll(0.0), clock(), tracker, publish)
+                    again = recheck(new)
+                    if again is not None:
+                        new = again
+                        autopilot.upload_mission(new.items)
+                        lines += _observe(core, autopilot.poll(0.0), clock(), tracker,
+                                          publish)
                     uploaded = time.monotonic()
                     autopilot.set_current(1)
                     if flight_mode(autopilot.status().mode) is FlightMode.HOLD:
@@ -203,9 +219,7 @@ def _fly_loop(core: FlightCore, autopilot: Autopilot, clock: Callable[[], float]
                     log.info("re-plan uploaded in flight", extra={
                         "upload_s": round(uploaded - started, 3),
                         "set_current_s": round(time.monotonic() - uploaded, 3)})
-                    # what the vehicle said until now is about the old mission (items
-                    # reached during the upload): the core sees it before the swap
-                    lines = _observe(core, autopilot.poll(0.0), clock(), tracker, publish)
+                    lines += _observe(core, autopilot.poll(0.0), clock(), tracker, publish)
                     if core.amendable:
                         lines += core.replace_mission(new, clock())
                 except AutopilotError as exc:
