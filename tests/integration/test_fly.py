@@ -103,8 +103,10 @@ def test_the_simulator_it_started_is_stopped(plan: Path) -> None:
 
 
 @pytest.mark.parametrize(("sim_args", "step", "words"), [
-    (["--fault-upload-timeout"], "mission upload: ", "no MISSION_ACK"),
+    (["--fault-upload-timeout", "--autopilot=px4"], "mission upload: ", "no MISSION_ACK"),
     (["--fault-arm-refuse"], "arm: ", "MAV_RESULT_FAILED; vehicle said: 'PreArm"),
+    (["--fault-arm-refuse", "--autopilot=px4"], "arm: ",
+     "MAV_RESULT_DENIED; vehicle said: 'Preflight Fail"),
     (["--fault-mode-reject=GUIDED"], "set mode GUIDED: ", "MAV_RESULT_FAILED"),
 ])
 def test_a_fault_on_the_ground_exits_1_naming_the_step_and_the_answer(
@@ -119,7 +121,9 @@ def test_a_fault_on_the_ground_exits_1_naming_the_step_and_the_answer(
 @pytest.mark.parametrize(("sim_args", "step"), [
     (["--fault-mode-reject=AUTO"], "set mode AUTO: MAV_RESULT_FAILED"),
     (["--fault-stuck-waypoint=5"], "waypoint: mission item 5 "),
-    (["--fault-low-battery-at=150"], "battery: 10% remaining"),
+    # PX4 counts its items from 0: its item 4 is the port's (and the log's) 5
+    (["--fault-stuck-waypoint=4", "--autopilot=px4"], "waypoint: mission item 5 "),
+    (["--fault-low-battery-at=150", "--autopilot=px4"], "battery: 10% remaining"),
 ])
 def test_a_fault_in_the_air_sends_the_vehicle_home_then_exits_1(
         plan: Path, sim_args: list[str], step: str) -> None:
@@ -135,8 +139,12 @@ def test_a_refused_fence_enable_is_a_warning_and_the_tour_is_flown(plan: Path) -
            "said: 'Fence: enable refused (injected)'); flying without it" in r.stdout, explain(r)
 
 
+@pytest.mark.parametrize(("autopilot", "left", "said"), [
+    ("ardupilot", "AUTO for RTL", "Fence Breached: exclusion polygon 2"),
+    ("px4", "AUTO.MISSION for AUTO.RTL", "Geofence exclusion polygon 2 violated, returning"),
+])
 def test_a_fence_breach_brings_the_vehicle_home_and_exits_1_quoting_it(
-        plan: Path, tmp_path: Path) -> None:
+        plan: Path, tmp_path: Path, autopilot: str, left: str, said: str) -> None:
     doc: dict[str, Any] = json.loads(plan.read_text(encoding="utf-8"))
     wp = doc["uavs"][0]["tour"]["waypoints"][4]  # a no-fly zone around the 5th waypoint
     d_lat, d_lon = 20 / 111_195.0, 20 / (111_195.0 * math.cos(math.radians(wp["lat_deg"])))
@@ -145,10 +153,10 @@ def test_a_fence_breach_brings_the_vehicle_home_and_exits_1_quoting_it(
     doc["mission"]["no_fly"].append({"name": "late notice", "polygon_lonlat": ring})
     breached = tmp_path / "plan.json"
     breached.write_text(json.dumps(doc), encoding="utf-8")
-    r = fly(breached)
+    r = fly(breached, f"--sim-arg=--autopilot={autopilot}")
     message = failure_line(r)
-    assert message == "fence: the vehicle breached the geofence and left AUTO for RTL; " \
-                      "vehicle said: 'Fence Breached: exclusion polygon 2'", explain(r)
+    assert message == f"fence: the vehicle breached the geofence and left {left}; " \
+                      f"vehicle said: '{said}'", explain(r)
     assert "the vehicle is going home by itself" in r.stdout
     assert "landed and disarmed" in r.stdout
     assert len(VISITED.findall(r.stdout)) < 5

@@ -591,7 +591,7 @@ def test_demo_surveys_scenario_2_with_a_local_fleet_and_a_confirmed_photo_at_eve
     PoI in photos.geojson and geo.txt."""
     out = tmp_path / "demo"
     status, screen = run_on_terminal(
-        [sys.executable, "-m", "uavcov.ground", "demo", "--out", str(out), "--speedup", "30",
+        [sys.executable, "-m", "uavcov.ground", "demo", "--out", str(out), "--speedup", "50",
          "--timeout", "240", "--autopilot=ardupilot,px4"], cwd=tmp_path, timeout_s=300)
     assert status == 0, screen
     doc = load_json(out / "plan.json")
