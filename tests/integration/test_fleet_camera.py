@@ -96,11 +96,11 @@ def test_dropped_shots_are_retaken_and_a_poi_past_its_retakes_is_reported(
     # UAV 1's first shot is lost once (retaken); UAV 2's first PoI (its camera trigger is
     # mission item 4, after TAKEOFF, MOUNT_PITCH and the PoI's WAYPOINT) loses its shot and
     # both retakes (2 by default), whenever they come: reported without a photo
-    # at 15x: a retake is the agent's answer to its vehicle's telemetry, and at 60x the
+    # at 25x: a retake is the agent's answer to its vehicle's telemetry, and at 60x the
     # vehicle has flown a few PoIs on before this 2-core machine's agents answer
     status, doc, (gs, *_) = fly(procs, tmp_path,
                                 uav1_sim=("--fault-drop-shots=1", "--autopilot=px4"),
-                                uav2_sim=("--fault-drop-shots-at=4",), speedup="15")
+                                uav2_sim=("--fault-drop-shots-at=4",), speedup="25")
     assert status == 1, "\n".join(gs.lines)  # incomplete: one PoI has no photo
     n = doc["pois"]
     assert not doc["complete"]

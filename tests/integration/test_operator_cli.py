@@ -38,7 +38,7 @@ def test_pause_resume_and_rtl_from_the_command_line(procs: list[Proc], tmp_path:
     url = f"http://127.0.0.1:{http}/"
     gs = ground(procs, tmp_path, mission, port, "--http", f"127.0.0.1:{http}")
     gs.wait_for(lambda line: line.startswith("dashboard: "), 60)
-    agents = [agent(procs, tmp_path, uav, port, speedup="15") for uav in (1, 2)]
+    agents = [agent(procs, tmp_path, uav, port, speedup="25") for uav in (1, 2)]
     gs.wait_for(lambda line: "UAV 2: ready -> flying" in line, 90)
     wait_until("both UAVs on their missions (AUTO)", lambda: all(
         u["mode"] == "AUTO" for u in _view(url)["uavs"]), 60, lambda: "\n".join(gs.lines[-20:]))
