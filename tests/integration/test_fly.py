@@ -22,7 +22,7 @@ from fleet_support import mission_toml
 
 pytest.importorskip("uavcov.onboard.sim.cli", reason="needs the built-in simulator")
 
-SPEEDUP = "50"
+SPEEDUP = "100"
 RUN_TIMEOUT_S = 120
 MISSION_TOML = mission_toml("fly-20", seed=3, outer_m=(600.0, 500.0), base_m=(-50.0, -50.0),
                             footprint_m=70.0, pois=20, uavs=1, altitude_m=40.0,
@@ -205,7 +205,7 @@ def test_telemetry_is_filtered_published_at_10_hz_and_follows_the_flight(plan: P
     out = plan.parent / "telemetry.jsonl"
     # every position fix of the vehicle's 10 Hz stream (in vehicle time): the fast-time
     # cap of the simulator the agent starts (20 per wall s) lifted
-    r = fly(plan, "--telemetry", out, "--sim-arg=--max-wall-hz=10000")
+    r = fly(plan, "--telemetry", out, "--sim-arg=--max-wall-hz=10000", "--speedup=50")
     assert r.returncode == 0, explain(r)
     records = [json.loads(line) for line in out.read_text(encoding="utf-8").splitlines()]
     assert len(records) > 100

@@ -2,7 +2,7 @@
 
 Run against the in-memory FakeAutopilot and, when the built-in simulator is present,
 against the MAVLink adapter flying the simulator as a real subprocess over loopback UDP
-(speedup 50): as ArduCopter on every test ("mavlink-sim"), and as PX4
+(speedup 100): as ArduCopter on every test ("mavlink-sim"), and as PX4
 (``--autopilot=px4``, "mavlink-px4") on the tests where the two autopilots differ most on
 the wire (:data:`px4_too`; the others pass on PX4 too, but would double the file's time).
 Faults are named like the simulator's ``--fault-*`` flags; a mode in them is ArduCopter's,
@@ -41,6 +41,8 @@ HAS_SIM = importlib.util.find_spec("uavcov.onboard.sim.cli") is not None
 #: the simulator can be PX4 (``uav-sim --autopilot=px4``)
 HAS_PX4_SIM = HAS_SIM and importlib.util.find_spec("uavcov.onboard.sim.personality") is not None
 WALL_LIMIT_S = 30.0
+#: the simulator's speedup (vehicle s per wall s)
+SPEEDUP = 100.0
 
 
 def offset(north_m: float, east_m: float) -> tuple[float, float]:
@@ -134,7 +136,7 @@ def _mavlink_factory(px4: bool = False) -> Iterator[Factory]:
     urls: list[str] = []
     with contextlib.ExitStack() as stack:
         def make(fault: str) -> Autopilot:
-            urls.append(stack.enter_context(simulator(home, 50.0, sim_flags(fault, px4))))
+            urls.append(stack.enter_context(simulator(home, SPEEDUP, sim_flags(fault, px4))))
             return stack.enter_context(MavlinkAutopilot(urls[-1], *HOME))
 
         def again() -> Autopilot:
