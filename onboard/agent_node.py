@@ -130,6 +130,10 @@ __all__ = ["DEFAULT_CONNECT", "AgentOptions", "AutopilotFactory", "check_options
 
 log = logging.getLogger("uavcov.onboard.agent")
 
+#: the deceleration (m/s^2) an in-flight re-plan assumes of the vehicle: ArduCopter's
+#: WPNAV_ACCEL default (250 cm/s/s), the built-in simulator's ``accel_mps2``
+BRAKE_MPS2 = 2.5
+
 #: Where the ground station's Zenoh router listens by default.
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 
@@ -513,10 +517,17 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
 
     amending: list[Assignment] = []  # the re-plan being flown in (for recheck)
 
-    def here_enu(newer: Assignment) -> FloatArray:
-        """The vehicle's latest position (ENU m), else its pad."""
-        return (frame.to_enu(last_fix[0].lat_deg, last_fix[0].lon_deg)[0, :2]
-                if last_fix else np.asarray(newer.pad_enu_m))
+    def here_enu(newer: Assignment) -> tuple[FloatArray, FloatArray]:
+        """Where the vehicle is (ENU m) and where it would stop, braking now on its way (a
+        re-plan starts there: a vehicle at speed cannot turn on the spot); its pad twice
+        before any telemetry."""
+        if not last_fix:
+            pad = np.asarray(newer.pad_enu_m, dtype=float)
+            return pad, pad
+        fix = last_fix[0]
+        here = frame.to_enu(fix.lat_deg, fix.lon_deg)[0, :2]
+        vel = np.asarray(fix.vel_enu_mps[:2], dtype=float)
+        return here, here + vel * float(np.hypot(*vel)) / (2.0 * BRAKE_MPS2)
 
     def solve_from(newer: Assignment, here: FloatArray) -> FlightMission | None:
         """The mission from ``here`` through ``newer``'s PoIs not yet visited to the pad
@@ -551,25 +562,28 @@ def _work(bus: Bus, keys: KeySpace, opts: AgentOptions, a: Assignment, reporter:
             emit(f"re-plan revision {newer.revision} received: taken after this sortie")
             return None
         amending[:] = [newer]
-        return solve_from(newer, here_enu(newer))
+        return solve_from(newer, here_enu(newer)[1])
 
     def recheck(uploaded: FlightMission) -> FlightMission | None:
-        """The re-plan solved again from where the vehicle is now if the straight line from
-        there to the uploaded mission's first waypoint crosses a no-fly zone (it flew on
-        while the route was solved and uploaded), else None."""
+        """The re-plan solved again from where the vehicle would stop now if its turn onto
+        the uploaded mission's first waypoint (the triangle of where it is, where it would
+        stop and that waypoint) crosses a no-fly zone: it flew on while the route was
+        solved and uploaded. None when the turn is clear."""
         if not amending or not last_fix:
             return None
         newer = amending[0]
         first = next((it for it in uploaded.items if it.kind is ItemKind.WAYPOINT), None)
         if first is None:
             return None
-        here = here_enu(newer)
-        leg = shapely.LineString([here, frame.to_enu(first.lat_deg, first.lon_deg)[0, :2]])
-        if not any(leg.intersects(shapely.Polygon(ring)) for ring in newer.no_fly_enu_m):
+        here, stop = here_enu(newer)
+        turn = shapely.MultiPoint([here, stop, frame.to_enu(first.lat_deg, first.lon_deg)[0, :2]])
+        if not any(turn.convex_hull.intersects(shapely.Polygon(ring))
+                   for ring in newer.no_fly_enu_m):
             return None
-        log.info("re-plan solved again from the vehicle's position: the first leg from "
-                 "there crosses a no-fly zone", extra={"uav": uav, "revision": newer.revision})
-        return solve_from(newer, here)
+        log.info("re-plan solved again from where the vehicle is now: its turn onto the "
+                 "first leg would cross a no-fly zone",
+                 extra={"uav": uav, "revision": newer.revision})
+        return solve_from(newer, stop)
 
     def battery() -> float | None:
         return last_fix[0].battery_pct if last_fix else None
