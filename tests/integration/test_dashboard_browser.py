@@ -62,7 +62,7 @@ def test_the_dashboard_shows_the_mission_and_sends_a_uav_home(procs: list[Proc],
     gs = Proc(["-m", "uavcov.ground", "start", str(mission), "--listen",
                f"tcp/127.0.0.1:{port}", "--state-dir", str(tmp_path / "state"),
                "--timeout", "240", "--no-figure", "--http", f"127.0.0.1:{http}",
-               "--local-fleet", "4", "--speedup", "30", "--lost-after=2"],
+               "--local-fleet", "4", "--speedup", "40", "--lost-after=2"],
               tmp_path, tmp_path / "ground.err")
     procs.append(gs)
     url = gs.wait_for(lambda line: line.startswith("dashboard: "), 60).split(" ", 1)[1]

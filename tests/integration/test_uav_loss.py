@@ -31,7 +31,7 @@ def test_a_killed_agent_s_pois_are_flown_by_the_others(procs: list[Proc],
     procs.append(gs)
     gs.wait_for(lambda line: line.startswith("ground station on"), 60)
     # a mixed fleet: UAVs 2 (the one lost) and 4 fly PX4, 1 and 3 ArduPilot
-    agents = {uav: agent(procs, tmp_path, uav, port, speedup="40",
+    agents = {uav: agent(procs, tmp_path, uav, port, speedup="60",
                          autopilot="px4" if uav % 2 == 0 else "ardupilot")
               for uav in (1, 2, 3, 4)}
     gs.wait_for(lambda line: (m := COVERAGE.search(line)) is not None
