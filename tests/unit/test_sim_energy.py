@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_sim_model import _FakeLink, _messages  # the simulator tests' link, its decoding
+from test_sim_model import _messages  # the simulator tests' decoding
 
 from uavcov.common.geometry import EnuFrame
 from uavcov.common.planning.energy import (
@@ -42,6 +42,7 @@ from uavcov.onboard.sim.model import (
     SimConfig,
     Vehicle,
 )
+from uavcov.onboard.sim.testing import MemoryLink
 
 HOME = (47.397742, 8.545594, 488.0)
 REL = 3  # MAV_FRAME_GLOBAL_RELATIVE_ALT
@@ -383,7 +384,7 @@ def test_without_the_energy_model_the_flat_drain_is_as_before() -> None:
 
 def battery_messages(v: Vehicle, seconds: float) -> list[Any]:
     clock = [0.0]
-    link = _FakeLink()
+    link = MemoryLink()
     server = SimServer(v, link, ServerOptions(), clock=lambda: clock[0])
     server.start_clock()
     for k in range(round(seconds * 10) + 1):

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import socket
 from typing import Any
 
 import numpy as np
@@ -34,6 +33,7 @@ from uavcov.onboard.sim.model import (
     SimConfig,
     Vehicle,
 )
+from uavcov.onboard.sim.testing import MemoryLink
 
 HOME = (47.397742, 8.545594, 488.0)
 REL = 3  # MAV_FRAME_GLOBAL_RELATIVE_ALT
@@ -559,36 +559,8 @@ def test_fault_fence_enable_refuse() -> None:
 # ---- the I/O shell's schedule (a fake link and clock: no socket) ------------------------------
 
 
-class _FakeLink:
-    """A :class:`~uavcov.onboard.sim.mavlink_server.Link` that keeps each datagram written."""
-
-    def __init__(self) -> None:
-        self.datagrams: list[bytes] = []
-
-    def readers(self) -> list[socket.socket]:
-        return []
-
-    def writers(self) -> list[socket.socket]:
-        return []
-
-    def on_readable(self, sock: socket.socket) -> list[bytes]:
-        return []
-
-    def on_writable(self, sock: socket.socket) -> None:
-        return None
-
-    def write(self, data: bytes) -> None:
-        self.datagrams.append(data)
-
-    def connected(self) -> bool:
-        return True
-
-    def close(self) -> None:
-        return None
-
-
-def _server(clock: list[float]) -> tuple[SimServer, _FakeLink]:
-    link = _FakeLink()
+def _server(clock: list[float]) -> tuple[SimServer, MemoryLink]:
+    link = MemoryLink()
     server = SimServer(make(), link, ServerOptions(), clock=lambda: clock[0])
     server.start_clock()
     return server, link
@@ -649,7 +621,7 @@ def test_set_message_interval_puts_the_stream_on_its_own_grid() -> None:
 
 def test_max_wall_hz_caps_every_stream_in_wall_time_at_a_high_speedup() -> None:
     clock = [0.0]
-    link = _FakeLink()
+    link = MemoryLink()
     server = SimServer(make(), link, ServerOptions(speedup=10.0, max_wall_hz=20.0),
                        clock=lambda: clock[0])
     server.start_clock()
@@ -707,15 +679,15 @@ def test_without_a_boot_phase_the_storage_is_there_at_once() -> None:
 _GCS = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
 
 
-def _answers(server: SimServer, link: _FakeLink, msg: Any) -> list[Any]:
+def _answers(server: SimServer, link: MemoryLink, msg: Any) -> list[Any]:
     """What the server sends back right after it receives ``msg`` from the ground."""
     before = len(link.datagrams)
     server._receive(msg.pack(_GCS))
     return [m for d in link.datagrams[before:] for m in _messages(d)]
 
 
-def _booting_server(clock: list[float], **kw: object) -> tuple[SimServer, _FakeLink]:
-    link = _FakeLink()
+def _booting_server(clock: list[float], **kw: object) -> tuple[SimServer, MemoryLink]:
+    link = MemoryLink()
     server = SimServer(make(**kw), link, ServerOptions(), clock=lambda: clock[0])
     server.start_clock()
     return server, link
@@ -893,7 +865,7 @@ def test_image_start_capture_of_one_image_is_a_shot_too_and_a_series_is_denied()
 
 def test_a_dropped_shot_is_still_accepted_but_sends_no_feedback() -> None:
     clock = [0.0]
-    link = _FakeLink()
+    link = MemoryLink()
     server = SimServer(make(faults=Faults(drop_shots=frozenset({1}))), link, ServerOptions(),
                        clock=lambda: clock[0])
     server.start_clock()
